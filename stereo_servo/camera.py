@@ -61,7 +61,7 @@ def look_at_rotation(
         raise ModelError("look_at target coincides with the camera position")
     k = k / nk
     up = np.asarray(up, float)
-    i = np.cross(k, -up)  # right = forward × down
+    i = np.cross(k, up)  # right = forward × up
     ni = np.linalg.norm(i)
     if ni < 1e-9:
         raise ModelError("look_at 'up' vector is parallel to the viewing direction")
