@@ -1,0 +1,267 @@
+"""Target contours C ⊂ R³: analytic curves parametrised by arc length.
+
+Every curve gives ``point(s)`` for arc length ``s`` ∈ [0, length] [m], a dense ordered
+sampling for rendering and ground truth, and the 3-D distance from points to the curve.
+Kinds: ``line`` (segment), ``circle``, ``ellipse``, ``helix`` and ``points`` (a smooth
+cubic spline through listed points, open or closed).
+
+Imports numpy and scipy only.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+import numpy as np
+
+from .errors import ModelError
+
+__all__ = [
+    "Contour",
+    "Line",
+    "Circle",
+    "Ellipse",
+    "Helix",
+    "Spline",
+    "CONTOUR_KINDS",
+]
+
+
+def _unit(v: np.ndarray, what: str) -> np.ndarray:
+    v = np.asarray(v, dtype=float).reshape(3)
+    n = np.linalg.norm(v)
+    if n < 1e-12:
+        raise ModelError(f"{what} must be a non-zero vector")
+    return v / n
+
+
+def _plane_basis(normal: np.ndarray, major: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Orthonormal (a, b) spanning the plane ⟂ normal; ``a`` along ``major`` projected."""
+    n = _unit(normal, "normal")
+    if major is None:
+        ref = np.array([0.0, 0.0, 1.0]) if abs(n[2]) < 0.9 else np.array([1.0, 0.0, 0.0])
+    else:
+        ref = np.asarray(major, dtype=float)
+    a = ref - n * (ref @ n)
+    if np.linalg.norm(a) < 1e-9:
+        raise ModelError("major axis must not be parallel to the normal")
+    a = a / np.linalg.norm(a)
+    b = np.cross(n, a)
+    return a, b
+
+
+class Contour(ABC):
+    """A smooth curve in R³ parametrised by arc length [m]."""
+
+    kind: str = ""
+    closed: bool = False
+
+    def __init__(self) -> None:
+        # Dense parameter table t ↔ s for curves without closed-form arc length.
+        self._t_table, self._s_table = self._arc_table()
+
+    # --- subclasses implement a raw parametrisation t ∈ [0, 1] -------------------
+    @abstractmethod
+    def _raw(self, t: np.ndarray) -> np.ndarray:
+        """Points (n, 3) at raw parameters t ∈ [0, 1]."""
+
+    def _arc_table(self, n: int = 20001) -> tuple[np.ndarray, np.ndarray]:
+        t = np.linspace(0.0, 1.0, n)
+        p = self._raw(t)
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+        return t, s
+
+    @property
+    def length(self) -> float:
+        """Arc length [m]."""
+        return float(self._s_table[-1])
+
+    def point(self, s: float | np.ndarray) -> np.ndarray:
+        """Point(s) at arc length ``s`` [m]; (3,) for a scalar, (n, 3) for an array."""
+        s_arr = np.atleast_1d(np.asarray(s, dtype=float))
+        if self.closed:
+            s_arr = np.mod(s_arr, self.length)
+        else:
+            s_arr = np.clip(s_arr, 0.0, self.length)
+        t = np.interp(s_arr, self._s_table, self._t_table)
+        p = self._raw(t)
+        return p[0] if np.ndim(s) == 0 else p
+
+    def dense(self, spacing: float = 5e-4) -> np.ndarray:
+        """Ordered points about ``spacing`` [m] apart, (n, 3). For a closed curve the first
+        point is not repeated at the end."""
+        n = max(int(np.ceil(self.length / spacing)), 2)
+        if self.closed:
+            s = np.linspace(0.0, self.length, n, endpoint=False)
+        else:
+            s = np.linspace(0.0, self.length, n + 1)
+        return self.point(s)
+
+    def nearest(self, points: np.ndarray, spacing: float = 2e-4) -> tuple[np.ndarray, np.ndarray]:
+        """Arc length of the nearest curve point and the distance [m], for points (..., 3).
+
+        Exact to the chord error of a ``spacing``-sampled polyline (≪ 1 µm at 0.2 mm)."""
+        P = np.asarray(points, dtype=float)
+        flat = P.reshape(-1, 3)
+        V = self._dense_cache(spacing)
+        A = V if self.closed else V[:-1]
+        B = np.roll(V, -1, axis=0) if self.closed else V[1:]
+        seg = B - A
+        seg_len2 = np.einsum("ij,ij->i", seg, seg)
+        s0 = self._dense_s(spacing)
+        best_d = np.full(len(flat), np.inf)
+        best_s = np.zeros(len(flat))
+        for i, p in enumerate(flat):
+            w = p - A
+            tt = np.clip(np.einsum("ij,ij->i", w, seg) / seg_len2, 0.0, 1.0)
+            d2 = np.einsum("ij,ij->i", w - tt[:, None] * seg, w - tt[:, None] * seg)
+            j = int(np.argmin(d2))
+            best_d[i] = np.sqrt(d2[j])
+            best_s[i] = s0[j] + tt[j] * np.sqrt(seg_len2[j])
+        return best_s.reshape(P.shape[:-1]), best_d.reshape(P.shape[:-1])
+
+    def distance(self, points: np.ndarray) -> np.ndarray:
+        """3-D distance [m] from points (..., 3) to the curve."""
+        return self.nearest(points)[1]
+
+    def _dense_cache(self, spacing: float) -> np.ndarray:
+        cache = self.__dict__.setdefault("_dense_by_spacing", {})
+        if spacing not in cache:
+            cache[spacing] = self.dense(spacing)
+        return cache[spacing]
+
+    def _dense_s(self, spacing: float) -> np.ndarray:
+        V = self._dense_cache(spacing)
+        seg = np.diff(np.vstack([V, V[:1]]) if self.closed else V, axis=0)
+        return np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])[: len(seg)]
+
+    def bounding_points(self, spacing: float = 2e-3) -> np.ndarray:
+        """A sampling coarse enough for quick field-of-view and reach checks."""
+        return self.dense(spacing)
+
+
+class Line(Contour):
+    """Straight segment from ``start`` to ``end`` [m]."""
+
+    kind = "line"
+    closed = False
+
+    def __init__(self, start: np.ndarray, end: np.ndarray) -> None:
+        self.start = np.asarray(start, dtype=float).reshape(3)
+        self.end = np.asarray(end, dtype=float).reshape(3)
+        if np.linalg.norm(self.end - self.start) < 1e-6:
+            raise ModelError("line start and end coincide")
+        super().__init__()
+
+    def _raw(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)[:, None]
+        return self.start + t * (self.end - self.start)
+
+    @property
+    def direction(self) -> np.ndarray:
+        return _unit(self.end - self.start, "line direction")
+
+
+class Ellipse(Contour):
+    """Ellipse with ``center``, semi-axes ``semi_axes`` = (a, b) [m] in the plane ⟂ ``normal``,
+    ``a`` along ``major_axis`` (projected into the plane)."""
+
+    kind = "ellipse"
+    closed = True
+
+    def __init__(
+        self,
+        center: np.ndarray,
+        semi_axes: tuple[float, float],
+        normal: np.ndarray,
+        major_axis: np.ndarray | None = None,
+    ) -> None:
+        self.center = np.asarray(center, dtype=float).reshape(3)
+        self.semi_axes = (float(semi_axes[0]), float(semi_axes[1]))
+        if min(self.semi_axes) <= 0:
+            raise ModelError("ellipse semi-axes must be > 0")
+        self.normal = _unit(normal, "normal")
+        self._a, self._b = _plane_basis(self.normal, major_axis)
+        super().__init__()
+
+    def _raw(self, t: np.ndarray) -> np.ndarray:
+        th = 2.0 * np.pi * np.asarray(t, dtype=float)[:, None]
+        a, b = self.semi_axes
+        return self.center + a * np.cos(th) * self._a + b * np.sin(th) * self._b
+
+
+class Circle(Ellipse):
+    """Circle of ``radius`` [m] about ``center`` in the plane ⟂ ``normal``."""
+
+    kind = "circle"
+
+    def __init__(self, center: np.ndarray, radius: float, normal: np.ndarray) -> None:
+        if radius <= 0:
+            raise ModelError("circle radius must be > 0")
+        self.radius = float(radius)
+        super().__init__(center, (radius, radius), normal)
+
+
+class Helix(Contour):
+    """Helix about ``axis`` through ``center`` (the middle of the helix): ``radius`` [m],
+    ``pitch`` [m per turn], ``turns`` (may be fractional)."""
+
+    kind = "helix"
+    closed = False
+
+    def __init__(
+        self,
+        center: np.ndarray,
+        radius: float,
+        pitch: float,
+        turns: float,
+        axis: np.ndarray = (0.0, 0.0, 1.0),
+    ) -> None:
+        if radius <= 0 or turns <= 0:
+            raise ModelError("helix radius and turns must be > 0")
+        self.center = np.asarray(center, dtype=float).reshape(3)
+        self.radius, self.pitch, self.turns = float(radius), float(pitch), float(turns)
+        self.axis = _unit(axis, "axis")
+        self._a, self._b = _plane_basis(self.axis)
+        super().__init__()
+
+    def _raw(self, t: np.ndarray) -> np.ndarray:
+        t = np.asarray(t, dtype=float)[:, None]
+        th = 2.0 * np.pi * self.turns * t
+        h = self.pitch * self.turns * (t - 0.5)
+        return (
+            self.center + self.radius * (np.cos(th) * self._a + np.sin(th) * self._b) + h * self.axis
+        )
+
+
+class Spline(Contour):
+    """Smooth cubic spline through ``points`` (n, 3) [m], open (natural ends) or closed
+    (periodic), parametrised by chord length between the points."""
+
+    kind = "points"
+
+    def __init__(self, points: np.ndarray, closed: bool = False) -> None:
+        from scipy.interpolate import CubicSpline
+
+        P = np.asarray(points, dtype=float)
+        if P.ndim != 2 or P.shape[1] != 3:
+            raise ModelError(f"spline points must have shape (n, 3), got {P.shape}")
+        min_pts = 3 if closed else 2
+        if len(P) < min_pts:
+            raise ModelError(f"a {'closed' if closed else 'open'} spline needs ≥ {min_pts} points")
+        self.points = P
+        self.closed = bool(closed)
+        if self.closed:
+            P = np.vstack([P, P[:1]])
+        chord = np.linalg.norm(np.diff(P, axis=0), axis=1)
+        if np.any(chord < 1e-9):
+            raise ModelError("spline points must be distinct (consecutive points coincide)")
+        u = np.concatenate([[0.0], np.cumsum(chord)])
+        u /= u[-1]
+        self._cs = CubicSpline(u, P, bc_type="periodic" if self.closed else "natural")
+        super().__init__()
+
+    def _raw(self, t: np.ndarray) -> np.ndarray:
+        return self._cs(np.asarray(t, dtype=float))
+
+
+CONTOUR_KINDS = {"line": Line, "circle": Circle, "ellipse": Ellipse, "helix": Helix, "points": Spline}
