@@ -8,32 +8,53 @@
 
   <size nkey="1"/>
 
+  <asset>
+    <material name="tip" emission="1" specular="0" shininess="0" rgba="1 0.1 0.1 1"/>
+    <mesh name="base" content_type="model/stl" file="base.stl"/>
+    <mesh name="shoulder" content_type="model/stl" file="shoulder.stl"/>
+    <mesh name="upperarm" content_type="model/stl" file="upperarm.stl"/>
+    <mesh name="forearm" content_type="model/stl" file="forearm.stl"/>
+    <mesh name="wrist1" content_type="model/stl" file="wrist1.stl"/>
+    <mesh name="wrist2" content_type="model/stl" file="wrist2.stl"/>
+    <mesh name="wrist3" content_type="model/stl" file="wrist3.stl"/>
+  </asset>
+
   <worldbody>
     <body name="base_link" gravcomp="1">
       <inertial pos="0 0 0" quat="0.5 0.5 -0.5 0.5" mass="4" diaginertia="0.0072 0.00443333 0.00443333"/>
+      <geom quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" rgba="0.72 0.72 0.74 1" mesh="base"/>
       <body name="shoulder_link" pos="0 0 0.089159" gravcomp="1">
         <inertial pos="0 0 0" mass="3.7" diaginertia="0.0102675 0.0102675 0.00666"/>
         <joint name="shoulder_pan_joint" range="-6.28319 6.28319" actuatorfrcrange="-150 150" armature="0.1" damping="1" limited="true" actuatorfrclimited="true"/>
+        <geom type="mesh" contype="0" conaffinity="0" rgba="0.72 0.72 0.74 1" mesh="shoulder"/>
         <body name="upper_arm_link" pos="0 0.13585 0" quat="0.707107 0 0.707107 0" gravcomp="1">
           <inertial pos="0 0 0.28" mass="8.393" diaginertia="0.226891 0.226891 0.0151074"/>
           <joint name="shoulder_lift_joint" range="-6.28319 6.28319" actuatorfrcrange="-150 150" armature="0.1" damping="1" axis="0 1 0" limited="true" actuatorfrclimited="true"/>
+          <geom quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" rgba="0.72 0.72 0.74 1" mesh="upperarm"/>
           <body name="forearm_link" pos="0 -0.1197 0.425" gravcomp="1">
             <inertial pos="0 0 0.25" mass="2.275" diaginertia="0.0494433 0.0494433 0.004095"/>
             <joint name="elbow_joint" range="-3.14159 3.14159" actuatorfrcrange="-150 150" armature="0.1" damping="1" axis="0 1 0" limited="true" actuatorfrclimited="true"/>
+            <geom quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" rgba="0.72 0.72 0.74 1" mesh="forearm"/>
             <body name="wrist_1_link" pos="0 0 0.39225" quat="0.707107 0 0.707107 0" gravcomp="1">
               <inertial pos="0 0 0" quat="0.5 0.5 -0.5 0.5" mass="1.219" diaginertia="0.21942 0.111173 0.111173"/>
               <joint name="wrist_1_joint" range="-6.28319 6.28319" actuatorfrcrange="-28 28" armature="0.1" damping="1" axis="0 1 0" limited="true" actuatorfrclimited="true"/>
+              <geom quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" rgba="0.72 0.72 0.74 1" mesh="wrist1"/>
               <body name="wrist_2_link" pos="0 0.093 0" gravcomp="1">
                 <inertial pos="0 0 0" quat="0.5 0.5 -0.5 0.5" mass="1.219" diaginertia="0.21942 0.111173 0.111173"/>
                 <joint name="wrist_2_joint" range="-6.28319 6.28319" actuatorfrcrange="-28 28" armature="0.1" damping="1" limited="true" actuatorfrclimited="true"/>
+                <geom pos="3.38813e-21 1.38778e-17 -2.35922e-16" quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" rgba="0.72 0.72 0.74 1" mesh="wrist2"/>
                 <body name="wrist_3_link" pos="0 0 0.09465" gravcomp="1">
                   <inertial pos="0 0 0" quat="0.5 0.5 -0.5 0.5" mass="0.1879" diaginertia="0.033822 0.0171365 0.0171365"/>
                   <joint name="wrist_3_joint" range="-6.28319 6.28319" actuatorfrcrange="-28 28" armature="0.1" damping="1" axis="0 1 0" limited="true" actuatorfrclimited="true"/>
+                  <geom quat="1 0 0 0" type="mesh" contype="0" conaffinity="0" rgba="0.72 0.72 0.74 1" mesh="wrist3"/>
                   <body name="ee_link" pos="0 0.0823 0" quat="0.707107 0 0 0.707107" gravcomp="1">
                     <inertial pos="0 0 0" mass="0" diaginertia="0 0 0"/>
+                    <geom size="0.005 0.005 0.005" pos="-0.01 0 0" type="box" contype="0" conaffinity="0" rgba="0.72 0.72 0.74 1"/>
                   </body>
                   <body name="tool0" pos="0 0.0823 0" quat="0.707107 -0.707107 0 0" gravcomp="1">
                     <inertial pos="0 0 0" mass="0" diaginertia="0 0 0"/>
+                    <geom name="tool_rod" size="0.004 0.06" pos="0 0 0.06" quat="0 1 0 0" type="capsule" contype="0" conaffinity="0" rgba="0.35 0.35 0.38 1" mass="0"/>
+                    <geom name="tip" size="0.006" pos="0 0 0.126" contype="0" conaffinity="0" mass="0" material="tip"/>
                     <site name="tool0" size="0.002" rgba="0 0 0 0"/>
                     <site name="tip" size="0.001" pos="0 0 0.126" rgba="0 0 0 0"/>
                   </body>

@@ -1,0 +1,525 @@
+"""Scene files: a human-readable TOML description of one experiment.
+
+A scene gives the camera rig, the target contour, the arm's initial configuration, the
+controller's calibration errors (the approximate model G_q), the controller gains and the
+episode settings. :func:`load_scene` validates every key (unknown or misspelt keys, wrong
+types, bad values, a contour out of view or out of reach) and raises :class:`SceneError`
+naming the file, the key and what is allowed.
+
+Keys carry their units in their names (``_m``, ``_mm``, ``_deg``, ``_s``, ``_hz``, ``_px``);
+internally everything is SI. The README has the full reference table (generated from
+:data:`SCHEMA` by ``scripts/scene_reference.py``).
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .camera import CameraSpec, StereoRig, look_at_rotation, rotation_about
+from .contour import CONTOUR_KINDS, Circle, Contour, Ellipse, Helix, Line, Spline
+from .errors import ModelError, SceneError
+from .robot import SCENES_DIR
+
+__all__ = ["Scene", "load_scene", "list_scenes", "resolve_scene_path", "SCHEMA", "parse_override"]
+
+
+# ---------------------------------------------------------------------------------------
+# Schema: key → (type, default, description). ``REQUIRED`` marks keys without a default.
+# Types: "float", "int", "str", "bool", "vec3", "vec2", "ivec2", "vec3list", "table".
+# ---------------------------------------------------------------------------------------
+REQUIRED = object()
+
+_CAMERA_KEYS: dict[str, tuple[str, Any, str]] = {
+    "name": ("str", REQUIRED, "camera name (also the MuJoCo camera's name)"),
+    "position_m": ("vec3", REQUIRED, "optical centre in the world frame [m]"),
+    "look_at_m": ("vec3", None, "world point on the optical axis [m] (give this or direction)"),
+    "direction": ("vec3", None, "optical-axis direction in world (give this or look_at_m)"),
+    "up": ("vec3", [0.0, 0.0, 1.0], "world direction that appears up in the image"),
+    "rotate_deg": (
+        "vec3",
+        [0.0, 0.0, 0.0],
+        "extra rotation about the camera's own i (right), j (down), k (forward) axes, applied "
+        "in that order after look_at/direction [deg]; +j pans towards the image's right",
+    ),
+    "focal_length_mm": ("float", None, "per-camera focal length [mm] (default: rig's)"),
+    "sensor_size_mm": ("vec2", None, "per-camera sensor (width, height) [mm] (default: rig's)"),
+}
+
+_MODEL_ERROR_KEYS: dict[str, tuple[str, Any, str]] = {
+    "rotation_deg": ("float", 0.0, "rotation error of the model camera [deg]"),
+    "rotation_axis": ("vec3", [0.0, 1.0, 0.0], "axis of the rotation error, in the true camera's frame (i, j, k)"),
+    "position_mm": ("vec3", [0.0, 0.0, 0.0], "position error of the model camera, world frame [mm]"),
+    "focal_pct": ("float", 0.0, "focal-length error [%]"),
+    "principal_px": ("vec2", [0.0, 0.0], "principal-point error [px]"),
+}
+
+_CONTOUR_KEYS: dict[str, dict[str, tuple[str, Any, str]]] = {
+    "line": {
+        "start_m": ("vec3", REQUIRED, "first end [m]"),
+        "end_m": ("vec3", REQUIRED, "second end [m]"),
+    },
+    "circle": {
+        "center_m": ("vec3", REQUIRED, "centre [m]"),
+        "radius_m": ("float", REQUIRED, "radius [m]"),
+        "normal": ("vec3", REQUIRED, "normal of the circle's plane"),
+    },
+    "ellipse": {
+        "center_m": ("vec3", REQUIRED, "centre [m]"),
+        "semi_axes_m": ("vec2", REQUIRED, "semi-axes (a, b) [m]"),
+        "normal": ("vec3", REQUIRED, "normal of the ellipse's plane"),
+        "major_axis": ("vec3", None, "direction of the a semi-axis (projected into the plane)"),
+    },
+    "helix": {
+        "center_m": ("vec3", REQUIRED, "middle of the helix [m]"),
+        "radius_m": ("float", REQUIRED, "radius [m]"),
+        "pitch_m": ("float", REQUIRED, "rise per turn [m]"),
+        "turns": ("float", REQUIRED, "number of turns"),
+        "axis": ("vec3", [0.0, 0.0, 1.0], "helix axis"),
+    },
+    "points": {
+        "points_m": ("vec3list", REQUIRED, "points the smooth curve passes through [m]"),
+        "closed": ("bool", False, "close the curve (periodic spline)"),
+    },
+}
+_CONTOUR_COMMON = {
+    "kind": ("str", REQUIRED, "one of: " + ", ".join(CONTOUR_KINDS)),
+    "tube_radius_m": ("float", 0.0012, "radius of the rendered tube [m]"),
+    "rgb": ("vec3", [0.1, 0.9, 0.1], "colour of the rendered tube (saturated green)"),
+}
+
+SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
+    "": {
+        "name": ("str", None, "scene name (default: the file's stem)"),
+        "description": ("str", "", "one-line description (shown by `stereo-servo list`)"),
+    },
+    "rig": {
+        "focal_length_mm": ("float", 12.0, "focal length of both cameras [mm]"),
+        "sensor_size_mm": ("vec2", [8.8, 6.6], "sensor (width, height) [mm] (2/3-inch)"),
+        "resolution": ("ivec2", [640, 480], "image (width, height) [px]"),
+        "margin_px": ("float", 8.0, "the contour and the start must be this far inside both images [px]"),
+    },
+    "arm": {
+        "initial_tip_m": ("vec3", None, "start tip position [m], solved by IK (or give initial_q_rad)"),
+        "initial_q_rad": ("vecn", None, "start joint configuration [rad] (6 values)"),
+        "tool_axis": ("vec3", [1.0, 0.0, 0.0], "world direction of the tool (tool0 +z) to keep"),
+    },
+    "controller": {
+        "k": ("float", 20.0, "gain k of the saturated law (eq. 10) [1/s]"),
+        "v_max_mm_s": ("float", 50.0, "maximum tip speed v_max [mm/s]"),
+        "epsilon_mm": ("float", 0.02, "falsifier radius ε on the image plane [mm] (converted to px by the pixel size)"),
+    },
+    "vision": {
+        "noise_sigma": ("float", 0.0, "Gaussian pixel noise added to rendered images [grey levels]"),
+    },
+    "episode": {
+        "duration_s": ("float", 30.0, "maximum episode length [s]"),
+        "control_rate_hz": ("float", 30.0, "camera and controller rate [Hz]"),
+        "physics_dt_s": ("float", 0.002, "physics step [s]"),
+        "tip_lost_timeout_s": ("float", 0.5, "how long the tip may stay unseen before `tip_lost` [s]"),
+        "seed": ("int", 0, "random seed (pixel noise)"),
+    },
+    "render": {
+        "shadows": ("bool", False, "shadow-casting light (about 7× slower on CPU)"),
+        "floor": ("bool", True, "draw a floor"),
+    },
+}
+_TABLES = {"rig", "arm", "controller", "vision", "episode", "render", "contour", "model_error"}
+
+
+def _err(path: str, key: str | None, msg: str) -> SceneError:
+    return SceneError(path, key, msg)
+
+
+def _unknown_key(path: str, prefix: str, key: str, allowed: list[str]) -> SceneError:
+    full = f"{prefix}.{key}" if prefix else key
+    close = difflib.get_close_matches(key, allowed, n=1)
+    hint = f" (did you mean '{close[0]}'?)" if close else ""
+    return _err(path, full, f"unknown key{hint}; allowed: {', '.join(sorted(allowed))}")
+
+
+def _coerce(path: str, key: str, typ: str, value: Any) -> Any:
+    """Check and convert one value; raise SceneError naming the key and the expected type."""
+
+    def bad(expect: str) -> SceneError:
+        return _err(path, key, f"expected {expect}, got {value!r} ({type(value).__name__})")
+
+    def number(v: Any) -> bool:
+        return isinstance(v, (int, float)) and not isinstance(v, bool)
+
+    if typ == "float":
+        if not number(value) or not np.isfinite(value):
+            raise bad("a finite number")
+        return float(value)
+    if typ == "int":
+        if not isinstance(value, int) or isinstance(value, bool):
+            raise bad("an integer")
+        return int(value)
+    if typ == "str":
+        if not isinstance(value, str):
+            raise bad("a string")
+        return value
+    if typ == "bool":
+        if not isinstance(value, bool):
+            raise bad("true or false")
+        return value
+    if typ in ("vec3", "vec2", "ivec2", "vecn"):
+        n = {"vec3": 3, "vec2": 2, "ivec2": 2, "vecn": None}[typ]
+        ok = isinstance(value, list) and all(number(v) for v in value)
+        if not ok or (n is not None and len(value) != n):
+            raise bad(f"a list of {n if n else 'some'} numbers")
+        if typ == "ivec2":
+            if not all(isinstance(v, int) and v > 0 for v in value):
+                raise bad("a list of 2 positive integers")
+            return [int(v) for v in value]
+        if not all(np.isfinite(v) for v in value):
+            raise bad("finite numbers")
+        return [float(v) for v in value]
+    if typ == "vec3list":
+        if not isinstance(value, list) or not all(
+            isinstance(p, list) and len(p) == 3 and all(number(v) for v in p) for p in value
+        ):
+            raise bad("a list of [x, y, z] points")
+        return [[float(v) for v in p] for p in value]
+    raise AssertionError(f"unknown schema type {typ}")
+
+
+def _check_table(path: str, prefix: str, raw: dict, keys: dict[str, tuple[str, Any, str]]) -> dict:
+    out: dict[str, Any] = {}
+    for k, v in raw.items():
+        if k not in keys:
+            raise _unknown_key(path, prefix, k, list(keys))
+        out[k] = _coerce(path, f"{prefix}.{k}" if prefix else k, keys[k][0], v)
+    for k, (_, default, _) in keys.items():
+        if k not in out:
+            if default is REQUIRED:
+                raise _err(path, f"{prefix}.{k}" if prefix else k, "missing required key")
+            out[k] = copy.deepcopy(default)
+    return out
+
+
+def parse_override(text: str) -> tuple[str, Any]:
+    """``"controller.k=10"`` → ``("controller.k", 10)``; values are TOML (strings may be bare)."""
+    if "=" not in text:
+        raise _err("<overrides>", text, "an override must look like key=value, e.g. controller.k=10")
+    key, value = text.split("=", 1)
+    key, value = key.strip(), value.strip()
+    try:
+        parsed = tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        parsed = value  # a bare string such as contour.kind=circle
+    return key, parsed
+
+
+def _apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
+    """Set dotted keys in a copy of the raw table; validation then checks them like file keys."""
+    raw = copy.deepcopy(raw)
+    for dotted, value in overrides.items():
+        *tables, leaf = dotted.split(".")
+        node = raw
+        for t in tables:
+            node = node.setdefault(t, {})
+            if not isinstance(node, dict):
+                raise _err("<overrides>", dotted, f"'{t}' is not a table")
+        node[leaf] = value
+    return raw
+
+
+# ---------------------------------------------------------------------------------------
+@dataclass
+class Scene:
+    """A validated scene: the true rig, the controller's model rig G_q, the contour and the
+    settings. ``settings`` is the fully resolved table (defaults filled in), as written to
+    ``metrics.json``."""
+
+    name: str
+    path: Path | None
+    description: str
+    rig: StereoRig  # the true cameras (simulator, ground truth)
+    model_rig: StereoRig  # G_q: what the controller believes
+    contour: Contour
+    settings: dict[str, Any] = field(repr=False)
+    initial_q: np.ndarray | None = None  # filled by load_scene (IK from the start tip)
+
+    @property
+    def resolution(self) -> tuple[int, int]:
+        return tuple(self.settings["rig"]["resolution"])  # type: ignore[return-value]
+
+    @property
+    def epsilon_px(self) -> float:
+        """ε converted from image-plane mm to pixels with the model camera's pixel size."""
+        px_mm = self.model_rig.cameras[0].pixel_size[0] * 1e3
+        return self.settings["controller"]["epsilon_mm"] / px_mm
+
+    @property
+    def tool_axis(self) -> np.ndarray:
+        a = np.asarray(self.settings["arm"]["tool_axis"], float)
+        return a / np.linalg.norm(a)
+
+
+def _make_camera(path: str, idx: int, cam: dict, rig: dict) -> CameraSpec:
+    prefix = f"rig.camera[{idx}]"
+    pos = np.array(cam["position_m"])
+    if (cam["look_at_m"] is None) == (cam["direction"] is None):
+        raise _err(path, prefix, "give exactly one of look_at_m or direction")
+    target = np.array(cam["look_at_m"]) if cam["look_at_m"] is not None else pos + np.array(cam["direction"])
+    try:
+        R = look_at_rotation(pos, target, cam["up"])
+    except ModelError as exc:
+        raise _err(path, prefix, str(exc)) from None
+    for axis_idx, angle in enumerate(cam["rotate_deg"]):
+        if angle:
+            R = rotation_about(R[:, axis_idx], np.radians(angle)) @ R
+    f_mm = cam["focal_length_mm"] if cam["focal_length_mm"] is not None else rig["focal_length_mm"]
+    sensor = cam["sensor_size_mm"] if cam["sensor_size_mm"] is not None else rig["sensor_size_mm"]
+    if f_mm <= 0:
+        raise _err(path, f"{prefix}.focal_length_mm", f"must be > 0, got {f_mm}")
+    if min(sensor) <= 0:
+        raise _err(path, f"{prefix}.sensor_size_mm", f"must be > 0, got {sensor}")
+    return CameraSpec(
+        name=cam["name"],
+        position=pos,
+        rotation=R,
+        focal_length=f_mm * 1e-3,
+        sensor_size=(sensor[0] * 1e-3, sensor[1] * 1e-3),
+        resolution=tuple(rig["resolution"]),
+    )
+
+
+def _make_contour(path: str, c: dict) -> Contour:
+    kind = c["kind"]
+    try:
+        if kind == "line":
+            return Line(c["start_m"], c["end_m"])
+        if kind == "circle":
+            return Circle(c["center_m"], c["radius_m"], c["normal"])
+        if kind == "ellipse":
+            return Ellipse(c["center_m"], c["semi_axes_m"], c["normal"], c["major_axis"])
+        if kind == "helix":
+            return Helix(c["center_m"], c["radius_m"], c["pitch_m"], c["turns"], c["axis"])
+        return Spline(np.array(c["points_m"]), closed=c["closed"])
+    except ModelError as exc:
+        raise _err(path, "contour", str(exc)) from None
+
+
+def _check_view(path: str, scene: Scene, margin_px: float) -> None:
+    """Every contour point (and the start) inside both true cameras with a margin."""
+    pts = scene.contour.dense(2e-3)
+    W, H = scene.resolution
+    for cam in scene.rig.cameras:
+        z = cam.depth(pts)
+        if np.any(z <= 0.05):
+            raise _err(path, "contour", f"part of the contour is behind camera '{cam.name}' (depth {z.min():.3f} m)")
+        uv = cam.project(pts)
+        lo = margin_px - 0.5
+        over = np.max(np.stack([lo - uv[:, 0], uv[:, 0] - (W - 0.5 - margin_px),
+                                lo - uv[:, 1], uv[:, 1] - (H - 0.5 - margin_px)]), axis=0)
+        if np.any(over > 0):
+            i = int(np.argmax(over))
+            s = i / max(len(pts) - 1, 1)
+            raise _err(
+                path,
+                "contour",
+                f"leaves camera '{cam.name}''s view by {over[i]:.1f} px (margin {margin_px:g} px) "
+                f"near {np.round(pts[i], 3).tolist()} m ({100 * s:.0f}% along the curve); "
+                f"image {W}×{H}, projected at ({uv[i, 0]:.1f}, {uv[i, 1]:.1f}) px",
+            )
+
+
+def load_scene(
+    source: str | Path,
+    overrides: dict[str, Any] | list[str] | None = None,
+    *,
+    check_reach: bool = True,
+) -> Scene:
+    """Load and validate a scene file (a path, or the name of a shipped scene).
+
+    Args:
+        source: path to a ``.toml`` file, or a shipped scene's name (see :func:`list_scenes`).
+        overrides: ``{"controller.k": 10}`` or ``["controller.k=10", ...]`` applied on top.
+        check_reach: solve IK for the start and along the contour (load-time reach check).
+    """
+    p = resolve_scene_path(source)
+    spath = str(p)
+    try:
+        raw = tomllib.loads(p.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise _err(spath, None, f"not valid TOML: {exc}") from None
+    if overrides:
+        if isinstance(overrides, list):
+            overrides = dict(parse_override(o) for o in overrides)
+        raw = _apply_overrides(raw, overrides)
+    return scene_from_dict(raw, spath, name_default=p.stem, check_reach=check_reach)
+
+
+def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "scene", check_reach: bool = True) -> Scene:
+    """Validate a scene given as a nested dict (the parsed TOML)."""
+    top_keys = set(SCHEMA[""]) | _TABLES
+    for k in raw:
+        if k not in top_keys:
+            raise _unknown_key(path, "", k, sorted(top_keys))
+    settings: dict[str, Any] = _check_table(path, "", {k: v for k, v in raw.items() if k not in _TABLES}, SCHEMA[""])
+    for table in ("rig", "arm", "controller", "vision", "episode", "render"):
+        sub = raw.get(table, {})
+        if not isinstance(sub, dict):
+            raise _err(path, table, "expected a table")
+        sub = dict(sub)
+        cams = sub.pop("camera", None) if table == "rig" else None
+        settings[table] = _check_table(path, table, sub, SCHEMA[table])
+        if table == "rig":
+            if not isinstance(cams, list) or len(cams) != 2 or not all(isinstance(c, dict) for c in cams):
+                raise _err(path, "rig.camera", "expected exactly two [[rig.camera]] tables")
+            settings["rig"]["camera"] = [
+                _check_table(path, f"rig.camera[{i}]", c, _CAMERA_KEYS) for i, c in enumerate(cams)
+            ]
+    names = [c["name"] for c in settings["rig"]["camera"]]
+    if names[0] == names[1]:
+        raise _err(path, "rig.camera[1].name", f"camera names must differ, both are '{names[0]}'")
+
+    # contour
+    craw = raw.get("contour")
+    if not isinstance(craw, dict):
+        raise _err(path, "contour", "missing [contour] table")
+    kind = craw.get("kind")
+    if kind not in _CONTOUR_KEYS:
+        raise _err(path, "contour.kind", f"unknown contour kind {kind!r}; allowed: {', '.join(_CONTOUR_KEYS)}")
+    settings["contour"] = _check_table(path, "contour", craw, {**_CONTOUR_COMMON, **_CONTOUR_KEYS[kind]})
+
+    # model errors, one sub-table per camera name
+    meraw = raw.get("model_error", {})
+    if not isinstance(meraw, dict):
+        raise _err(path, "model_error", "expected a table of per-camera tables")
+    for k in meraw:
+        if k not in names:
+            raise _unknown_key(path, "model_error", k, names)
+    settings["model_error"] = {
+        n: _check_table(path, f"model_error.{n}", meraw.get(n, {}), _MODEL_ERROR_KEYS) for n in names
+    }
+
+    # value checks
+    c, e = settings["controller"], settings["episode"]
+    for key in ("k", "v_max_mm_s", "epsilon_mm"):
+        if c[key] <= 0:
+            raise _err(path, f"controller.{key}", f"must be > 0, got {c[key]}")
+    for key in ("duration_s", "control_rate_hz", "physics_dt_s"):
+        if e[key] <= 0:
+            raise _err(path, f"episode.{key}", f"must be > 0, got {e[key]}")
+    if e["tip_lost_timeout_s"] < 0:
+        raise _err(path, "episode.tip_lost_timeout_s", "must be ≥ 0")
+    if e["physics_dt_s"] > 1.0 / e["control_rate_hz"]:
+        raise _err(path, "episode.physics_dt_s", "must not exceed the control period 1/control_rate_hz")
+    if settings["vision"]["noise_sigma"] < 0:
+        raise _err(path, "vision.noise_sigma", "must be ≥ 0")
+    if settings["contour"]["tube_radius_m"] <= 0:
+        raise _err(path, "contour.tube_radius_m", "must be > 0")
+    arm = settings["arm"]
+    if (arm["initial_tip_m"] is None) == (arm["initial_q_rad"] is None):
+        raise _err(path, "arm", "give exactly one of initial_tip_m or initial_q_rad")
+    if arm["initial_q_rad"] is not None and len(arm["initial_q_rad"]) != 6:
+        raise _err(path, "arm.initial_q_rad", f"expected 6 joint angles, got {len(arm['initial_q_rad'])}")
+    if np.linalg.norm(arm["tool_axis"]) < 1e-9:
+        raise _err(path, "arm.tool_axis", "must be a non-zero vector")
+
+    cams = [_make_camera(path, i, cam, settings["rig"]) for i, cam in enumerate(settings["rig"]["camera"])]
+    rig = StereoRig(tuple(cams))
+    errors = []
+    for n in names:
+        me = settings["model_error"][n]
+        errors.append(
+            dict(
+                rotation_deg=me["rotation_deg"],
+                rotation_axis=np.array(me["rotation_axis"]),
+                position_m=np.array(me["position_mm"]) * 1e-3,
+                focal_pct=me["focal_pct"],
+                principal_px=tuple(me["principal_px"]),
+            )
+        )
+    try:
+        model_rig = rig.with_errors(tuple(errors))
+    except ModelError as exc:
+        raise _err(path, "model_error", str(exc)) from None
+    contour = _make_contour(path, settings["contour"])
+    settings["name"] = settings["name"] or name_default
+    scene = Scene(
+        name=settings["name"],
+        path=Path(path) if not path.startswith("<") else None,
+        description=settings["description"],
+        rig=rig,
+        model_rig=model_rig,
+        contour=contour,
+        settings=settings,
+    )
+    _check_view(path, scene, settings["rig"]["margin_px"])
+    _resolve_arm(path, scene, check_reach)
+    return scene
+
+
+def _resolve_arm(path: str, scene: Scene, check_reach: bool) -> None:
+    """Initial configuration (IK from the start tip) and the contour reach check."""
+    from .errors import IKError
+    from .robot import load_pinocchio_arm
+
+    arm_set = scene.settings["arm"]
+    arm = load_pinocchio_arm()
+    axis = scene.tool_axis
+    if arm_set["initial_q_rad"] is not None:
+        q0 = np.array(arm_set["initial_q_rad"])
+        if np.any(q0 < arm.lower) or np.any(q0 > arm.upper):
+            raise _err(path, "arm.initial_q_rad", "outside the joint ranges of the UR5")
+    else:
+        from .ik import solve_tip_ik
+
+        try:
+            q0 = solve_tip_ik(arm, np.array(arm_set["initial_tip_m"]), tool_axis=axis)
+        except IKError as exc:
+            raise _err(path, "arm.initial_tip_m", f"the UR5 cannot reach it with the tool along {axis.round(3).tolist()}: {exc}") from None
+    start = arm.tip_position(q0)
+    W, H = scene.resolution
+    margin = scene.settings["rig"]["margin_px"]
+    for cam in scene.rig.cameras:
+        if not cam.in_view(start, margin):
+            uv = cam.project(start)
+            raise _err(path, "arm", f"the start tip {start.round(3).tolist()} m is outside camera '{cam.name}''s view "
+                       f"(projects to ({uv[0]:.0f}, {uv[1]:.0f}) px in a {W}×{H} image, margin {margin:g} px)")
+    scene.initial_q = q0
+    if check_reach:
+        from .ik import reachable
+
+        pts = scene.contour.point(np.linspace(0, scene.contour.length, 41))
+        ok = reachable(arm, pts, tool_axis=axis, q0=q0)
+        if not np.all(ok):
+            bad = np.flatnonzero(~ok)
+            raise _err(
+                path,
+                "contour",
+                f"{len(bad)} of {len(pts)} sampled contour points are out of the UR5's reach with the tool along "
+                f"{axis.round(3).tolist()}, e.g. {pts[bad[0]].round(3).tolist()} m "
+                f"({100 * bad[0] / (len(pts) - 1):.0f}% along the curve)",
+            )
+
+
+def resolve_scene_path(source: str | Path) -> Path:
+    """A path to an existing file, or the name of a shipped scene in ``scenes/``."""
+    p = Path(source)
+    if p.is_file():
+        return p
+    shipped = SCENES_DIR / f"{source}.toml"
+    if shipped.is_file():
+        return shipped
+    names = [s.stem for s in sorted(SCENES_DIR.glob("*.toml"))]
+    raise SceneError(str(source), None, f"no such scene file; shipped scenes: {', '.join(names)}")
+
+
+def list_scenes() -> list[tuple[str, str]]:
+    """(name, description) of every shipped scene."""
+    out = []
+    for p in sorted(SCENES_DIR.glob("*.toml")):
+        raw = tomllib.loads(p.read_text())
+        out.append((p.stem, str(raw.get("description", ""))))
+    return out

@@ -1,0 +1,194 @@
+"""Assemble the MuJoCo world of a scene with MjSpec.
+
+robot file (``models/ur5.xml``, meshes from the installed package) + the two cameras of the
+true rig + the contour as a chain of thin emissive capsules + a floor + one light without
+shadows (unless the scene asks for them) + offscreen-buffer and anti-aliasing settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import _gl  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+
+import mujoco
+import numpy as np
+
+from .camera import MUJOCO_FROM_OPENCV, CameraSpec
+from .robot import JOINT_NAMES, ROBOT_XML, ur5_mesh_dir
+from .scene import Scene
+
+__all__ = ["World", "build_world", "build_spec", "export_xml", "camera_quat", "TUBE_SEGMENT_M"]
+
+TUBE_SEGMENT_M = 4e-3  # [m] length of one capsule of the rendered contour tube
+
+
+def camera_quat(cam: CameraSpec) -> np.ndarray:
+    """MuJoCo (w, x, y, z) orientation of an OpenCV-convention camera."""
+    R_mj = cam.rotation @ MUJOCO_FROM_OPENCV
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, R_mj.flatten())
+    return q
+
+
+def robot_spec() -> mujoco.MjSpec:
+    """The robot file as an MjSpec, meshes resolved against the installed package."""
+    spec = mujoco.MjSpec.from_file(str(ROBOT_XML))
+    spec.meshdir = str(ur5_mesh_dir())
+    return spec
+
+
+def build_spec(scene: Scene) -> mujoco.MjSpec:
+    """The whole world of ``scene`` as an (uncompiled) MjSpec."""
+    spec = robot_spec()
+    spec.modelname = f"stereo_servo_{scene.name}"
+    W, H = scene.resolution
+    spec.visual.global_.offwidth = max(640, W)
+    spec.visual.global_.offheight = max(480, H)
+    spec.visual.quality.offsamples = 0  # crisp colour edges for segmentation
+    spec.visual.quality.shadowsize = 4096
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    spec.visual.headlight.diffuse = [0.35, 0.35, 0.35]
+    spec.visual.headlight.specular = [0.0, 0.0, 0.0]
+    spec.option.timestep = scene.settings["episode"]["physics_dt_s"]
+    wb = spec.worldbody
+
+    if scene.settings["render"]["floor"]:
+        tex = spec.add_texture(
+            name="floor_grid",
+            type=mujoco.mjtTexture.mjTEXTURE_2D,
+            builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+            rgb1=[0.42, 0.42, 0.42],
+            rgb2=[0.36, 0.36, 0.36],
+            width=256,
+            height=256,
+        )
+        mat = spec.add_material(name="floor", texrepeat=[8, 8], reflectance=0.0)
+        mat.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = tex.name
+        wb.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[3, 3, 0.05],
+                    material="floor", contype=0, conaffinity=0)
+
+    wb.add_light(
+        name="key_light",
+        pos=[1.5, 0.0, 2.0],
+        dir=[-0.5, 0.0, -1.0],
+        type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+        castshadow=bool(scene.settings["render"]["shadows"]),
+        diffuse=[0.6, 0.6, 0.6],
+        specular=[0.1, 0.1, 0.1],
+    )
+
+    for cam in scene.rig.cameras:
+        c = wb.add_camera(name=cam.name, pos=cam.position, quat=camera_quat(cam))
+        c.sensor_size = np.array(cam.sensor_size, dtype=float)
+        c.focal_length = np.array([cam.focal_length, cam.focal_length], dtype=float)
+        c.resolution = np.array(cam.resolution, dtype=float)
+
+    _add_tube(spec, scene)
+
+    q0 = scene.initial_q if scene.initial_q is not None else np.array(spec.key("home").qpos)
+    key = spec.add_key(name="initial", qpos=list(q0), ctrl=list(q0))
+    del key
+    return spec
+
+
+def _add_tube(spec: mujoco.MjSpec, scene: Scene) -> None:
+    c = scene.settings["contour"]
+    mat = spec.add_material(name="contour", rgba=[*c["rgb"], 1.0], emission=1.0, specular=0.0, shininess=0.0)
+    body = spec.worldbody.add_body(name="contour")
+    pts = scene.contour.dense(TUBE_SEGMENT_M)
+    if scene.contour.closed:
+        pts = np.vstack([pts, pts[:1]])
+    for i in range(len(pts) - 1):
+        body.add_geom(
+            name=f"contour_{i}",
+            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+            fromto=np.concatenate([pts[i], pts[i + 1]]),
+            size=[c["tube_radius_m"], 0, 0],
+            material=mat.name,
+            contype=0,
+            conaffinity=0,
+            group=1,
+        )
+
+
+@dataclass
+class World:
+    """A compiled world: model, data, and the ids the episode needs."""
+
+    scene: Scene
+    spec: mujoco.MjSpec
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    tip_site: int
+    tip_geom: int
+    qpos_adr: np.ndarray
+    dof_adr: np.ndarray
+    contour_geoms: np.ndarray
+
+    def reset(self) -> None:
+        """Back to the scene's initial configuration, at rest."""
+        mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("initial").id)
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self.data.qpos[self.qpos_adr].copy()
+
+    @property
+    def dq(self) -> np.ndarray:
+        return self.data.qvel[self.dof_adr].copy()
+
+    def set_q(self, q: np.ndarray) -> None:
+        """Teleport the arm (tests, rendering poses): qpos and servo targets, then forward."""
+        self.data.qpos[self.qpos_adr] = q
+        self.data.qvel[self.dof_adr] = 0.0
+        self.data.ctrl[:] = q
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def tip_position(self) -> np.ndarray:
+        """True 3-D tip position [m] (ground truth; never given to the controller)."""
+        return self.data.site_xpos[self.tip_site].copy()
+
+    @property
+    def velocity_limit(self) -> np.ndarray:
+        return np.asarray(self.model.numeric("velocity_limit").data, float).copy()
+
+
+def build_world(scene: Scene) -> World:
+    """Compile the scene's world and reset it to the initial configuration."""
+    spec = build_spec(scene)
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    joints = [model.joint(n) for n in JOINT_NAMES]
+    geoms = np.array(
+        [i for i in range(model.ngeom) if (model.geom(i).name or "").startswith("contour_")], dtype=int
+    )
+    world = World(
+        scene=scene,
+        spec=spec,
+        model=model,
+        data=data,
+        tip_site=model.site("tip").id,
+        tip_geom=model.geom("tip").id,
+        qpos_adr=np.array([j.qposadr[0] for j in joints]),
+        dof_adr=np.array([j.dofadr[0] for j in joints]),
+        contour_geoms=geoms,
+    )
+    world.reset()
+    return world
+
+
+def export_xml(scene: Scene, path: str | Path) -> Path:
+    """Write the assembled MJCF so it opens in MuJoCo's own viewer.
+
+    The mesh directory is written as an absolute path to the installed package so the file
+    is self-contained on this machine."""
+    spec = build_spec(scene)
+    spec.compile()
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(spec.to_xml())
+    return out
