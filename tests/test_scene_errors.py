@@ -1,0 +1,95 @@
+"""Bad scene input gets a SceneError naming the file, the key and what is allowed."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from stereo_servo.errors import SceneError
+from stereo_servo.robot import SCENES_DIR
+from stereo_servo.scene import load_scene
+
+BASE = (SCENES_DIR / "line.toml").read_text()
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    return p
+
+
+def expect(tmp_path: Path, text: str, *patterns: str) -> str:
+    p = write(tmp_path, text)
+    with pytest.raises(SceneError) as info:
+        load_scene(p)
+    msg = str(info.value)
+    assert str(p) in msg
+    for pat in patterns:
+        assert re.search(pat, msg), f"{pat!r} not in {msg!r}"
+    return msg
+
+
+def test_misspelt_key_names_key_and_suggests(tmp_path):
+    msg = expect(tmp_path, BASE.replace("focal_length_mm = 12.0", "focal_lenght_mm = 12.0"),
+                 r"rig\.focal_lenght_mm", r"did you mean 'focal_length_mm'", r"allowed: .*resolution")
+    assert "Traceback" not in msg
+
+
+def test_unknown_top_level_table(tmp_path):
+    expect(tmp_path, BASE + "\n[controler]\nk = 3\n", r"controler", r"did you mean 'controller'")
+
+
+def test_wrong_type(tmp_path):
+    expect(tmp_path, BASE.replace("resolution = [640, 480]", 'resolution = "640x480"'),
+           r"rig\.resolution", r"expected a list of 2 numbers")
+    expect(tmp_path, BASE.replace("duration_s = 20.0", "duration_s = true"),
+           r"episode\.duration_s", r"expected a finite number")
+
+
+def test_unknown_contour_kind_lists_the_kinds(tmp_path):
+    expect(tmp_path, BASE.replace('kind = "line"', 'kind = "spiral"'),
+           r"contour\.kind", r"'spiral'", r"line, circle, ellipse, helix, points")
+
+
+def test_missing_required_contour_key(tmp_path):
+    expect(tmp_path, BASE.replace("end_m = [0.53, 0.06, 0.50]\n", ""), r"contour\.end_m", r"missing")
+
+
+def test_contour_out_of_view_names_camera_and_amount(tmp_path):
+    msg = expect(tmp_path, BASE.replace("end_m = [0.53, 0.06, 0.50]", "end_m = [0.53, 0.30, 0.50]"),
+                 r"contour", r"camera '(left|right)'", r"by \d+\.\d px")
+    assert "along the curve" in msg
+
+
+def test_contour_out_of_reach(tmp_path):
+    text = BASE.replace("position_m = [1.45, -0.2, 0.40]", "position_m = [2.45, -0.2, 0.40]")
+    text = text.replace("position_m = [1.45, 0.2, 0.40]", "position_m = [2.45, 0.2, 0.40]")
+    text = text.replace("start_m = [0.47, -0.07, 0.30]", "start_m = [1.47, -0.07, 0.30]")
+    text = text.replace("end_m = [0.53, 0.06, 0.50]", "end_m = [1.53, 0.06, 0.50]")
+    expect(tmp_path, text, r"contour", r"out of the UR5's reach")
+
+
+def test_bad_values(tmp_path):
+    expect(tmp_path, BASE + "\n[controller]\nv_max_mm_s = -5\n", r"controller\.v_max_mm_s", r"> 0")
+    expect(tmp_path, BASE.replace("[arm]\n", "[arm]\ninitial_q_rad = [0, 0, 0, 0, 0, 0]\n"),
+           r"arm", r"exactly one of initial_tip_m or initial_q_rad")
+    expect(tmp_path, "rig = 3\n", r"rig", r"expected a table")
+    expect(tmp_path, "this is = not toml", r"not valid TOML")
+
+
+def test_model_error_for_unknown_camera(tmp_path):
+    expect(tmp_path, BASE + "\n[model_error.middle]\nrotation_deg = 2\n", r"model_error\.middle", r"left, right")
+
+
+def test_unknown_scene_name_lists_shipped_scenes():
+    with pytest.raises(SceneError, match=r"shipped scenes: .*circle"):
+        load_scene("no_such_scene")
+
+
+def test_overrides_are_validated_like_file_keys():
+    s = load_scene("line", ["controller.k=10", "episode.duration_s=3"])
+    assert s.settings["controller"]["k"] == 10.0 and s.settings["episode"]["duration_s"] == 3.0
+    with pytest.raises(SceneError, match=r"controller\.kk.*did you mean 'k'"):
+        load_scene("line", ["controller.kk=10"])
