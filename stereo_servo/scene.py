@@ -91,7 +91,6 @@ _CONTOUR_KEYS: dict[str, dict[str, tuple[str, Any, str]]] = {
 _CONTOUR_COMMON = {
     "kind": ("str", REQUIRED, "one of: " + ", ".join(CONTOUR_KINDS)),
     "tube_radius_m": ("float", 0.0012, "radius of the rendered tube [m]"),
-    "rgb": ("vec3", [0.1, 0.9, 0.1], "colour of the rendered tube (saturated green)"),
 }
 
 SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
@@ -523,3 +522,34 @@ def list_scenes() -> list[tuple[str, str]]:
         raw = tomllib.loads(p.read_text())
         out.append((p.stem, str(raw.get("description", ""))))
     return out
+
+
+def reference_table() -> str:
+    """The scene-file reference (Markdown table) generated from the schema."""
+
+    def fmt_default(d: Any) -> str:
+        if d is REQUIRED:
+            return "**required**"
+        if d is None:
+            return "—"
+        if isinstance(d, str):
+            return f'`"{d}"`' if d else '`""`'
+        return f"`{str(d).lower() if isinstance(d, bool) else d}`"
+
+    rows = ["| key | type | default | meaning |", "|---|---|---|---|"]
+
+    def add(prefix: str, keys: dict[str, tuple[str, Any, str]]) -> None:
+        for k, (typ, default, desc) in keys.items():
+            rows.append(f"| `{prefix}{k}` | {typ} | {fmt_default(default)} | {desc} |")
+
+    add("", SCHEMA[""])
+    for table in ("rig",):
+        add(f"{table}.", SCHEMA[table])
+    add("rig.camera[i].", _CAMERA_KEYS)
+    add("contour.", _CONTOUR_COMMON)
+    for kind, keys in _CONTOUR_KEYS.items():
+        add(f"contour.({kind}) ", keys)
+    add("model_error.CAMERA.", _MODEL_ERROR_KEYS)
+    for table in ("arm", "controller", "vision", "episode", "render"):
+        add(f"{table}.", SCHEMA[table])
+    return "\n".join(rows)

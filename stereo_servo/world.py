@@ -19,9 +19,10 @@ from .camera import MUJOCO_FROM_OPENCV, CameraSpec
 from .robot import JOINT_NAMES, ROBOT_XML, ur5_mesh_dir
 from .scene import Scene
 
-__all__ = ["World", "build_world", "build_spec", "export_xml", "camera_quat", "TUBE_SEGMENT_M"]
+__all__ = ["World", "build_world", "build_spec", "export_xml", "camera_quat", "TUBE_SEGMENT_M", "CONTOUR_RGB"]
 
 TUBE_SEGMENT_M = 4e-3  # [m] length of one capsule of the rendered contour tube
+CONTOUR_RGB = (0.1, 0.9, 0.1)  # saturated green, emissive: the vision pipeline's contour colour
 
 
 def camera_quat(cam: CameraSpec) -> np.ndarray:
@@ -95,7 +96,7 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
 
 def _add_tube(spec: mujoco.MjSpec, scene: Scene) -> None:
     c = scene.settings["contour"]
-    mat = spec.add_material(name="contour", rgba=[*c["rgb"], 1.0], emission=1.0, specular=0.0, shininess=0.0)
+    mat = spec.add_material(name="contour", rgba=[*CONTOUR_RGB, 1.0], emission=1.0, specular=0.0, shininess=0.0)
     body = spec.worldbody.add_body(name="contour")
     pts = scene.contour.dense(TUBE_SEGMENT_M)
     if scene.contour.closed:
