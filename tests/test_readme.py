@@ -1,0 +1,16 @@
+"""The README's generated blocks (scene list, scene-key reference) are up to date."""
+
+from __future__ import annotations
+
+import importlib.util
+
+from stereo_servo.robot import REPO_ROOT
+
+
+def test_readme_scene_blocks_match_the_schema_and_scenes():
+    spec = importlib.util.spec_from_file_location("scene_reference", REPO_ROOT / "scripts" / "scene_reference.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = (REPO_ROOT / "README.md").read_text()
+    for marker, body in {"scene-list": mod.scene_list(), "scene-reference": mod.reference_table()}.items():
+        assert mod.replace_block(text, marker, body) == text, f"README block {marker!r} is stale: run scripts/scene_reference.py --write"
