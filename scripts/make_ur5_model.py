@@ -26,15 +26,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from stereo_servo.robot import JOINT_NAMES, ROBOT_XML, TOOL, ur5_mesh_dir, ur5_urdf_path
+from stereo_servo.robot import HOME, JOINT_NAMES, ROBOT_XML, TOOL, ur5_mesh_dir, ur5_urdf_path
 
 # Position-servo stiffness per joint [N·m/rad] and the URDF effort limits [N·m].
 KP = (2000.0, 2000.0, 1500.0, 400.0, 400.0, 300.0)
 ARMATURE = 0.1  # [kg·m²] reflected rotor inertia (the UR5's harmonic drives), steadies 2 ms steps
 DAMPING = 1.0  # [N·m·s/rad] joint viscous friction
 
-#: Home configuration [rad]: elbow up, tool0's +z along world +x, tip ≈ (0.49, 0.11, 0.42) m.
-HOME_Q = (0.0, -1.9, 1.9, 0.0, 1.5708, 0.0)
 
 
 def urdf_for_mujoco(urdf_path: Path) -> str:
@@ -116,7 +114,7 @@ def build_spec() -> mujoco.MjSpec:
     tool0.add_site(name="tip", pos=[0, 0, TOOL.tip_offset], size=[0.001, 0, 0], rgba=[0, 0, 0, 0])
     tool0.gravcomp = 1.0
 
-    spec.add_key(name="home", qpos=list(HOME_Q), ctrl=list(HOME_Q))
+    spec.add_key(name="home", qpos=HOME.tolist(), ctrl=HOME.tolist())
     spec.option.timestep = 0.002
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     return spec

@@ -43,7 +43,7 @@ import numpy as np
 import pinocchio as pin
 
 from .errors import IKError
-from .robot import PinocchioArm
+from .robot import HOME, PinocchioArm
 
 __all__ = [
     "HOME",
@@ -55,10 +55,6 @@ __all__ = [
     "solve_tip_ik_path",
     "reachable",
 ]
-
-# [rad] home posture: tip ≈ (0.463, 0.109, 0.397) m, tool +z along world +x (towards the cameras)
-HOME = np.array([0.0, -1.9, 1.9, 0.0, 1.5708, 0.0])
-HOME.setflags(write=False)
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 

@@ -20,6 +20,7 @@ __all__ = [
     "SCENES_DIR",
     "ROBOT_XML",
     "JOINT_NAMES",
+    "HOME",
     "TOOL",
     "ToolGeometry",
     "ur5_urdf_path",
@@ -41,6 +42,11 @@ JOINT_NAMES = (
     "wrist_2_joint",
     "wrist_3_joint",
 )
+
+#: Home configuration [rad]: elbow up, tool0's +z along world +x (towards the cameras of the
+#: shipped scenes), tip ≈ (0.463, 0.109, 0.397) m. The robot file's ``home`` keyframe.
+HOME = np.array([0.0, -1.9, 1.9, 0.0, 1.5708, 0.0])
+HOME.setflags(write=False)
 
 
 @dataclass(frozen=True)
