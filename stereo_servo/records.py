@@ -1,8 +1,8 @@
 """Episode records: PNG images, streamed H.264 video, metrics JSON and the per-step log.
 
-Video goes through mediapy's streaming ``VideoWriter`` with the ffmpeg binary bundled in
-imageio-ffmpeg (works offline): frames are piped to the encoder as they come, never kept in
-a list, so memory does not grow with episode length. ``STEREO_SERVO_NO_VIDEO=1`` turns video
+Video is piped to the ffmpeg binary bundled in imageio-ffmpeg (works offline) as frames come,
+never kept in a list, so memory does not grow with episode length. (mediapy's reader passes
+``-vsync``, which the bundled ffmpeg 9 no longer accepts, so imageio-ffmpeg does both ways.) ``STEREO_SERVO_NO_VIDEO=1`` turns video
 encoding off everywhere (tests, notebooks under test).
 """
 
@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["write_png", "VideoWriter", "video_disabled", "write_json", "to_jsonable"]
+__all__ = ["write_png", "VideoWriter", "read_video", "video_disabled", "write_json", "to_jsonable"]
 
 
 def write_png(path: str | Path, rgb: np.ndarray) -> Path:
@@ -39,17 +39,23 @@ class VideoWriter:
 
     def __init__(self, path: str | Path, shape: tuple[int, int], fps: float) -> None:
         import imageio_ffmpeg
-        import mediapy
 
-        mediapy.set_ffmpeg(imageio_ffmpeg.get_ffmpeg_exe())
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         h, w = shape
         self.shape = (h + h % 2, w + w % 2)
-        self._writer = mediapy.VideoWriter(
-            self.path, shape=self.shape, fps=fps, codec="h264", encoded_format="yuv420p"
+        self._gen = imageio_ffmpeg.write_frames(
+            str(self.path),
+            (self.shape[1], self.shape[0]),
+            fps=fps,
+            codec="libx264",
+            pix_fmt_in="rgb24",
+            pix_fmt_out="yuv420p",
+            quality=None,
+            output_params=["-crf", "20", "-preset", "veryfast"],
+            macro_block_size=1,
         )
-        self._writer.__enter__()
+        self._gen.send(None)  # start ffmpeg
         self.frames = 0
 
     def add(self, frame: np.ndarray) -> None:
@@ -58,19 +64,30 @@ class VideoWriter:
             padded = np.zeros((h, w, 3), dtype=np.uint8)
             padded[: frame.shape[0], : frame.shape[1]] = frame
             frame = padded
-        self._writer.add_image(frame)
+        self._gen.send(np.ascontiguousarray(frame, dtype=np.uint8))
         self.frames += 1
 
     def close(self) -> None:
-        if self._writer is not None:
-            self._writer.__exit__(None, None, None)
-            self._writer = None
+        if self._gen is not None:
+            self._gen.close()
+            self._gen = None
 
     def __enter__(self) -> "VideoWriter":
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def read_video(path: str | Path) -> tuple[np.ndarray, float]:
+    """All frames of a video as uint8 RGB (n, H, W, 3), and its frame rate."""
+    import imageio_ffmpeg
+
+    gen = imageio_ffmpeg.read_frames(str(path), pix_fmt="rgb24")
+    meta = next(gen)
+    w, h = meta["size"]
+    frames = [np.frombuffer(f, dtype=np.uint8).reshape(h, w, 3) for f in gen]
+    return np.stack(frames) if frames else np.zeros((0, h, w, 3), np.uint8), float(meta["fps"])
 
 
 def to_jsonable(obj: Any) -> Any:

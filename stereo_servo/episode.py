@@ -1,0 +1,312 @@
+"""The closed loop: render → vision → controller → differential IK → servos → physics.
+
+Per control step (default 30 Hz): both cameras render the world's current state; the
+vision pipeline measures the tip's pixels in each image; the controller (which only ever
+sees the approximate model G_q and the two images' contours) computes the tip velocity u;
+the differential IK maps u to joint velocities; the joint targets are integrated from them
+and the position servos track them through the physics substeps (about 2 ms each), with
+dynamics and gravity. The true 3-D tip position is used for ground truth and metrics only.
+
+A failing episode ends with an explicit status and keeps everything it logged.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from . import _gl  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+
+import mujoco
+import numpy as np
+
+from .controller import ControllerConfig, StereoServoController, Status
+from .errors import IKError, StereoServoError, VisionError
+from .ik import DifferentialIK
+from .metrics import episode_metrics
+from .records import VideoWriter, video_disabled, write_json
+from .render import StereoRenderer
+from .robot import load_pinocchio_arm
+from .scene import Scene, load_scene
+from .vision import DEFAULT_VISION_CONFIG, TipTracker, capture_contours
+from .world import World, build_world
+
+__all__ = ["EpisodeResult", "run_episode", "EPISODE_STATUSES", "controller_config"]
+
+#: Every way an episode can end.
+EPISODE_STATUSES = (
+    "completed",  # the controller visited the whole contour (M(t) exhausted)
+    "timeout",  # episode.duration_s elapsed first
+    "tip_lost",  # the tip stayed unseen in an image longer than episode.tip_lost_timeout_s
+    "ik_failure",  # the differential IK could not produce a valid joint velocity
+    "stuck",  # the controller saw no progress for its stall time with the error above ε
+    "ghost",  # the controller detected convergence onto a ghost (e = 0 off the contour)
+    "degenerate",  # the contour lies (nearly) in an epipolar plane: the views cannot locate it
+    "interrupted",  # Ctrl-C
+    "error",  # any other exception (its message is in metrics["error"])
+)
+
+_TERMINAL = {
+    "COMPLETED": "completed",
+    "STUCK": "stuck",
+    "GHOST": "ghost",
+    "DEGENERATE": "degenerate",
+}
+
+
+def controller_config(scene: Scene) -> ControllerConfig:
+    """The controller's settings from the scene (mm → m, ε mm → px)."""
+    c = scene.settings["controller"]
+    return ControllerConfig(k=c["k"], v_max=c["v_max_mm_s"] * 1e-3, epsilon_px=scene.epsilon_px)
+
+
+@dataclass
+class EpisodeResult:
+    """What an episode produced: its status, metrics, per-step log and files written."""
+
+    scene: Scene
+    status: str
+    metrics: dict[str, Any]
+    log: dict[str, np.ndarray] = field(repr=False)
+    files: dict[str, Path] = field(default_factory=dict)
+
+    def plot(self, path: str | Path | None = None):
+        """The paper's figure layout (image planes, 3-D paths, distance vs time)."""
+        from .figures import episode_figure
+
+        return episode_figure(self, path)
+
+    def show_video(self, width: int = 960):
+        """The episode's video for a notebook cell (needs a run with video on)."""
+        from IPython.display import Video
+
+        if "video" not in self.files:
+            raise StereoServoError("this episode was run without video (video=False or STEREO_SERVO_NO_VIDEO)")
+        return Video(str(self.files["video"]), embed=True, width=width, html_attributes="controls loop")
+
+
+class _Log:
+    """Per-control-step arrays, preallocated for the whole episode."""
+
+    FIELDS = {
+        "t": (), "q": (6,), "dq": (6,), "q_cmd": (6,), "tip": (3,), "y": (4,), "visible": (2,),
+        "yd": (4,), "e": (4,), "u": (3,), "distance": (), "status": (),
+    }
+
+    def __init__(self, capacity: int) -> None:
+        self.n = 0
+        self._a = {
+            k: np.full((capacity, *shape), np.nan if k not in ("visible", "status") else 0,
+                       dtype=bool if k == "visible" else (np.int16 if k == "status" else float))
+            for k, shape in self.FIELDS.items()
+        }
+
+    def append(self, **row: Any) -> None:
+        for k, v in row.items():
+            self._a[k][self.n] = v
+        self.n += 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: v[: self.n].copy() for k, v in self._a.items()}
+
+
+def run_episode(
+    scene: Scene | str | Path,
+    *,
+    overrides: dict[str, Any] | list[str] | None = None,
+    out_dir: str | Path | None = None,
+    video: bool = True,
+    figure: bool = True,
+    progress: bool = False,
+    max_steps: int | None = None,
+) -> EpisodeResult:
+    """Run one closed-loop episode.
+
+    Args:
+        scene: a :class:`Scene` or a scene path/name (then ``overrides`` apply).
+        out_dir: where to write ``video.mp4``, ``figure.png``, ``metrics.json``, ``log.npz``;
+            ``None`` writes nothing.
+        video: encode the side-by-side video with overlays (also off when the environment
+            variable ``STEREO_SERVO_NO_VIDEO`` is set).
+        progress: show a progress bar (tqdm).
+        max_steps: stop after this many control steps (status ``timeout``).
+    """
+    if not isinstance(scene, Scene):
+        scene = load_scene(scene, overrides)
+    elif overrides:
+        raise StereoServoError("overrides apply to a scene path or name; load_scene(path, overrides) first")
+    out = Path(out_dir) if out_dir is not None else None
+    video = bool(video and out is not None and not video_disabled())
+    ep = scene.settings["episode"]
+    rate = ep["control_rate_hz"]
+    dt_c = 1.0 / rate
+    n_sub = max(1, int(round(dt_c / ep["physics_dt_s"])))
+    n_steps = int(np.floor(ep["duration_s"] * rate + 1e-9))
+    if max_steps is not None:
+        n_steps = min(n_steps, max_steps)
+    rng = np.random.default_rng(ep["seed"])
+    sigma = scene.settings["vision"]["noise_sigma"]
+
+    wall0 = time.perf_counter()
+    world = build_world(scene)
+    m, d = world.model, world.data
+    arm = load_pinocchio_arm()
+    ik = DifferentialIK(arm, dt=dt_c, q_ref=world.q, tool_axis=scene.tool_axis)
+    # Velocity feed-forward folded into the servo target: force = kp (ctrl − q) − kv q̇, so a
+    # target q_cmd + (kv/kp) q̇_cmd removes the servos' steady lag at constant joint speed.
+    kp = m.actuator_gainprm[:, 0].copy()
+    kv = -m.actuator_biasprm[:, 2].copy()
+    lead = kv / kp
+    q_cmd = world.q
+    dq_cmd = np.zeros(6)
+
+    log = _Log(n_steps + 1)
+    trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
+    status = "timeout"
+    error_msg: str | None = None
+    error_trace: str | None = None
+    writer = None
+    controller = None
+    contours = None
+    lost_since: float | None = None
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=n_steps, desc=scene.name, unit="step", leave=False)
+
+    timing = {"physics": 0.0, "render": 0.0, "vision": 0.0, "control": 0.0, "ik": 0.0, "log": 0.0}
+    renderer = StereoRenderer(world)
+    try:
+        if video:
+            from .overlay import VideoComposer
+
+            composer = VideoComposer(scene)
+            writer = VideoWriter(out / "video.mp4", composer.shape, fps=rate)
+        for k in range(n_steps + 1):
+            t = k * dt_c
+            t0 = time.perf_counter()
+            images = renderer.render()
+            if sigma > 0:
+                images = tuple(
+                    np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8) for img in images
+                )
+            t1 = time.perf_counter()
+            if controller is None:  # t = 0: capture the contours (M(0)) before the tip moves
+                contours = capture_contours({c.name: img for c, img in zip(scene.rig.cameras, images)},
+                                            DEFAULT_VISION_CONFIG, closed_hint=scene.contour.closed)
+                polylines = []
+                for c in scene.rig.cameras:
+                    obs = contours[c.name]
+                    if len(obs.pieces) != 1:
+                        raise VisionError(
+                            f"camera '{c.name}': the contour's image splits into {len(obs.pieces)} pieces at t = 0 "
+                            "(occluded or leaving the view); the controller needs one curve per image"
+                        )
+                    polylines.append(obs.pieces[0].polyline())
+                controller = StereoServoController(scene.model_rig, tuple(polylines), controller_config(scene))
+            obs = [tr.update(img) for tr, img in zip(trackers, images)]
+            visible = np.array([o.visible for o in obs])
+            t2 = time.perf_counter()
+
+            tip = world.tip_position
+            dist = float(scene.contour.distance(tip))
+            if visible.all():
+                lost_since = None
+                y = np.concatenate([o.center_px for o in obs])
+                step = controller.step(y, t)
+                u = np.asarray(step.u, float)
+                yd, e, cstat = step.yd, step.e, step.status
+            else:
+                y = np.concatenate([o.center_px if o.visible else np.full(2, np.nan) for o in obs])
+                u, yd, e, cstat = np.zeros(3), np.full(4, np.nan), np.full(4, np.nan), None
+                lost_since = t if lost_since is None else lost_since
+            t3 = time.perf_counter()
+            if not np.all(np.isfinite(u)):
+                raise StereoServoError(f"controller returned a non-finite command u = {u} at t = {t:.3f} s")
+
+            try:
+                dq_cmd = ik.solve(q_cmd, u) if visible.all() else np.zeros(6)
+            except IKError as exc:
+                status, error_msg = "ik_failure", str(exc)
+                dq_cmd = np.zeros(6)
+            t4 = time.perf_counter()
+
+            log.append(t=t, q=world.q, dq=world.dq, q_cmd=q_cmd, tip=tip, y=y, visible=visible, yd=yd, e=e, u=u,
+                       distance=dist, status=(list(Status).index(cstat) if cstat is not None else -1))
+            if writer is not None:
+                writer.add(composer.frame(images, obs, step if visible.all() else None, controller, t, dist))
+            t5 = time.perf_counter()
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cstat.name.lower() if cstat else "tip_lost?"))
+
+            # End conditions, checked after logging this step.
+            if status == "ik_failure":
+                break
+            if cstat is not None and cstat.name in _TERMINAL:
+                status = _TERMINAL[cstat.name]
+                break
+            if lost_since is not None and t - lost_since >= ep["tip_lost_timeout_s"]:
+                status = "tip_lost"
+                break
+            if k == n_steps:
+                break
+
+            # Joint targets integrated from the IK's velocities; servos track during substeps.
+            q_next = q_cmd + dq_cmd * dt_c
+            for i in range(n_sub):
+                a = (i + 1) / n_sub
+                d.ctrl[:] = (1 - a) * q_cmd + a * q_next + lead * dq_cmd
+                mujoco.mj_step(m, d)
+            q_cmd = q_next
+            t6 = time.perf_counter()
+            for key, dtm in zip(("render", "vision", "control", "ik", "log", "physics"),
+                                (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)):
+                timing[key] += dtm
+            if np.any(d.warning.number):
+                bad = [mujoco.mjtWarning(i).name for i in np.flatnonzero(d.warning.number)]
+                raise StereoServoError(f"MuJoCo warnings during the episode at t = {t:.3f} s: {bad}")
+    except KeyboardInterrupt:
+        status = "interrupted"
+    except Exception as exc:  # noqa: BLE001 - the episode ends "error" and keeps its log
+        import traceback
+
+        status, error_msg = "error", f"{type(exc).__name__}: {exc}"
+        error_trace = traceback.format_exc()
+    finally:
+        renderer.close()
+        if writer is not None:
+            writer.close()
+        if bar is not None:
+            bar.close()
+
+    arrays = log.arrays()
+    steps = int(len(arrays["t"]))
+    wall = time.perf_counter() - wall0
+    metrics = episode_metrics(scene, arrays, status=status)
+    metrics.update(
+        steps=steps,
+        wall_s=wall,
+        control_rate_hz=rate,
+        physics_substeps=n_sub,
+        realtime_factor=(steps * dt_c / wall) if wall > 0 else None,
+        timing_ms={k: 1e3 * v / max(steps - 1, 1) for k, v in timing.items()},
+        error=error_msg,
+        traceback=error_trace,
+        settings=scene.settings,
+    )
+    result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(out / "log.npz", status_names=np.array([s.name.lower() for s in Status]), **arrays)
+        result.files["log"] = out / "log.npz"
+        result.files["metrics"] = write_json(out / "metrics.json", metrics)
+        if writer is not None and writer.frames:
+            result.files["video"] = out / "video.mp4"
+        if figure:
+            result.files["figure"] = out / "figure.png"
+            result.plot(result.files["figure"])
+    return result

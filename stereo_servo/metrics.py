@@ -1,0 +1,88 @@
+"""Episode metrics from the logged ground truth (the true 3-D tip and the analytic contour).
+
+Contact is the first time the 3-D distance to the contour drops below ``CONTACT_M`` (1 mm).
+After contact: the following error (rms, 95th percentile, max, in mm), the mean speed along
+the contour (arc-length progress of the tip's nearest contour point per second) and the
+coverage (fraction of the contour's arc length visited within 1 mm).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .contour import Contour
+from .scene import Scene
+
+__all__ = ["episode_metrics", "coverage", "arc_progress", "CONTACT_M"]
+
+CONTACT_M = 1e-3  # [m]
+_BIN_M = 1e-3  # [m] arc-length bin of the coverage count
+
+
+def arc_progress(contour: Contour, s: np.ndarray) -> np.ndarray:
+    """Per-step arc-length increments |Δs| [m] of nearest-point positions, unwrapped for a
+    closed contour (a step across the seam counts its short way round)."""
+    ds = np.diff(s)
+    if contour.closed:
+        L = contour.length
+        ds = (ds + L / 2) % L - L / 2
+    return np.abs(ds)
+
+
+def coverage(contour: Contour, s: np.ndarray, dist: np.ndarray, within_m: float = CONTACT_M) -> float:
+    """Fraction of the arc length whose 1-mm bins were visited within ``within_m``; between
+    two consecutive samples that are both within, the bins in between count as visited."""
+    L = contour.length
+    n_bins = max(int(np.ceil(L / _BIN_M)), 1)
+    hit = np.zeros(n_bins, dtype=bool)
+    ok = dist < within_m
+    idx = np.flatnonzero(ok)
+    hit[np.minimum((s[idx] / L * n_bins).astype(int), n_bins - 1)] = True
+    for i in idx:
+        if i + 1 < len(s) and ok[i + 1]:
+            a, b = s[i], s[i + 1]
+            if contour.closed and abs(b - a) > L / 2:  # across the seam
+                a, b = (a, b + L) if b < a else (a + L, b)
+            lo, hi = sorted((a, b))
+            ks = np.arange(int(lo / L * n_bins), int(hi / L * n_bins) + 1) % n_bins
+            hit[ks] = True
+    return float(hit.mean())
+
+
+def episode_metrics(scene: Scene, log: dict[str, np.ndarray], *, status: str) -> dict[str, Any]:
+    """The metrics written to ``metrics.json`` (lengths in mm, speeds in mm/s)."""
+    t = log["t"]
+    tip = log["tip"]
+    dist = log["distance"]
+    out: dict[str, Any] = {"status": status, "duration_s": float(t[-1]) if len(t) else 0.0}
+    if len(t) == 0:
+        out.update(time_to_contact_s=None, following_error_mm=None, mean_speed_mm_s=None, coverage=0.0)
+        return out
+    s, _ = scene.contour.nearest(tip)
+    s = np.atleast_1d(s)
+    contact = np.flatnonzero(dist < CONTACT_M)
+    out["initial_distance_mm"] = float(dist[0] * 1e3)
+    out["final_distance_mm"] = float(dist[-1] * 1e3)
+    # Approach speed: mean tip speed before contact (the paper: almost constant v_max).
+    v = np.linalg.norm(np.diff(tip, axis=0), axis=1) / np.diff(t) if len(t) > 1 else np.zeros(0)
+    if len(contact) == 0:
+        out.update(time_to_contact_s=None, following_error_mm=None, mean_speed_mm_s=None,
+                   coverage=coverage(scene.contour, s, dist),
+                   approach_speed_mm_s=float(np.mean(v) * 1e3) if len(v) else None)
+        return out
+    i0 = int(contact[0])
+    after = dist[i0:] * 1e3
+    out["time_to_contact_s"] = float(t[i0])
+    out["approach_speed_mm_s"] = float(np.mean(v[: max(i0, 1)]) * 1e3) if len(v) else None
+    out["following_error_mm"] = {
+        "rms": float(np.sqrt(np.mean(after**2))),
+        "p95": float(np.percentile(after, 95)),
+        "max": float(np.max(after)),
+    }
+    T = float(t[-1] - t[i0])
+    out["following_time_s"] = T
+    out["mean_speed_mm_s"] = float(arc_progress(scene.contour, s[i0:]).sum() / T * 1e3) if T > 0 else None
+    out["coverage"] = coverage(scene.contour, s, dist)
+    return out

@@ -1,0 +1,61 @@
+"""Video frames: the two camera views side by side with the controller's state drawn on.
+
+Overlays per view: the measured tip (red ring), the selected set-point yd_i (cyan cross and a
+line from the tip), the falsified part of the contour's image (magenta), and a caption with
+the time, the true 3-D distance and the controller's status.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .scene import Scene
+
+__all__ = ["VideoComposer"]
+
+_CAPTION_H = 28  # [px] caption strip under the two views
+
+
+def _pt(p: np.ndarray) -> tuple[int, int]:
+    """Sub-pixel point → cv2 fixed-point (shift=4) coordinates."""
+    return int(round(p[0] * 16)), int(round(p[1] * 16))
+
+
+class VideoComposer:
+    """Builds one RGB frame per control step from the two camera images and the step."""
+
+    def __init__(self, scene: Scene) -> None:
+        self.scene = scene
+        W, H = scene.resolution
+        self.view_shape = (H, W)
+        self.shape = (H + _CAPTION_H, 2 * W)
+
+    def frame(self, images, tips, step, controller, t: float, distance_m: float) -> np.ndarray:
+        H, W = self.view_shape
+        out = np.zeros((*self.shape, 3), dtype=np.uint8)
+        for i, img in enumerate(images):
+            view = np.ascontiguousarray(img).copy()
+            if controller is not None:
+                for piece in controller.falsified_polylines(i):
+                    pts = np.round(np.asarray(piece) * 16).astype(np.int32).reshape(-1, 1, 2)
+                    cv2.polylines(view, [pts], False, (255, 0, 255), 2, cv2.LINE_AA, shift=4)
+            obs = tips[i]
+            if obs.visible:
+                cv2.circle(view, _pt(obs.center_px), 9 * 16, (255, 60, 60), 1, cv2.LINE_AA, shift=4)
+            if step is not None:
+                yd = np.asarray(step.yd[2 * i : 2 * i + 2])
+                if np.all(np.isfinite(yd)):
+                    c = _pt(yd)
+                    s = 5 * 16
+                    cv2.line(view, (c[0] - s, c[1]), (c[0] + s, c[1]), (0, 255, 255), 1, cv2.LINE_AA, shift=4)
+                    cv2.line(view, (c[0], c[1] - s), (c[0], c[1] + s), (0, 255, 255), 1, cv2.LINE_AA, shift=4)
+                    if obs.visible:
+                        cv2.line(view, _pt(obs.center_px), c, (0, 200, 255), 1, cv2.LINE_AA, shift=4)
+            cv2.putText(view, self.scene.rig.cameras[i].name, (8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                        (230, 230, 230), 1, cv2.LINE_AA)
+            out[:H, i * W : (i + 1) * W] = view
+        status = step.status.name.lower() if step is not None else "tip not visible"
+        text = f"{self.scene.name}   t = {t:6.2f} s   distance = {distance_m * 1e3:7.2f} mm   {status}"
+        cv2.putText(out, text, (8, H + 19), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (240, 240, 240), 1, cv2.LINE_AA)
+        return out
