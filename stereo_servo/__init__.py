@@ -1,11 +1,16 @@
 """stereo_servo: correspondence-free stereo visual servoing of a robot tool tip (W.-C. Chang).
 
-The public API is re-exported flat here.
+The public API is flat: ``import stereo_servo as ss; ss.run_episode(ss.load_scene("circle"))``.
+Names are imported on first use, so ``import stereo_servo.controller`` (numpy only) does not
+pull in MuJoCo, Pinocchio or OpenCV.
 """
 
 from __future__ import annotations
 
-from .camera import CameraSpec, StereoRig, look_at_rotation, rotation_about
+import importlib
+from typing import Any
+
+from . import _gl  # noqa: F401  (MUJOCO_GL=egl unless the user chose, before mujoco loads)
 from .errors import (
     ControllerError,
     IKError,
@@ -17,15 +22,39 @@ from .errors import (
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "CameraSpec",
-    "StereoRig",
-    "look_at_rotation",
-    "rotation_about",
-    "StereoServoError",
-    "SceneError",
-    "ModelError",
-    "VisionError",
-    "ControllerError",
-    "IKError",
-]
+_LAZY = {
+    # camera model and curves
+    "CameraSpec": "camera", "StereoRig": "camera", "look_at_rotation": "camera", "rotation_about": "camera",
+    "Contour": "contour", "Line": "contour", "Circle": "contour", "Ellipse": "contour", "Helix": "contour",
+    "Spline": "contour", "Polyline": "polyline", "NearestPoint": "polyline",
+    # controller and kinematic plant
+    "ControllerConfig": "controller", "StereoServoController": "controller", "ControlStep": "controller",
+    "Status": "controller", "simulate_kinematic": "plant",
+    # scenes, world, rendering, vision
+    "Scene": "scene", "load_scene": "scene", "list_scenes": "scene",
+    "World": "world", "build_world": "world", "export_xml": "world", "StereoRenderer": "render",
+    "VisionConfig": "vision", "segment_tip": "vision", "extract_contour": "vision", "capture_contours": "vision",
+    "TipTracker": "vision",
+    # arm
+    "load_pinocchio_arm": "robot", "DifferentialIK": "ik", "solve_tip_ik": "ik",
+    # episodes
+    "run_episode": "episode", "EpisodeResult": "episode", "EPISODE_STATUSES": "episode",
+    "episode_metrics": "metrics", "paper_figure": "figures", "read_video": "records",
+}
+
+__all__ = sorted(
+    [*_LAZY, "StereoServoError", "SceneError", "ModelError", "VisionError", "ControllerError", "IKError"]
+)
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'stereo_servo' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return __all__

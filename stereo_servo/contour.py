@@ -102,41 +102,24 @@ class Contour(ABC):
         Exact to the chord error of a ``spacing``-sampled polyline (≪ 1 µm at 0.2 mm)."""
         P = np.asarray(points, dtype=float)
         flat = P.reshape(-1, 3)
-        V = self._dense_cache(spacing)
-        A = V if self.closed else V[:-1]
-        B = np.roll(V, -1, axis=0) if self.closed else V[1:]
-        seg = B - A
-        seg_len2 = np.einsum("ij,ij->i", seg, seg)
-        s0 = self._dense_s(spacing)
-        best_d = np.full(len(flat), np.inf)
-        best_s = np.zeros(len(flat))
-        for i, p in enumerate(flat):
-            w = p - A
-            tt = np.clip(np.einsum("ij,ij->i", w, seg) / seg_len2, 0.0, 1.0)
-            d2 = np.einsum("ij,ij->i", w - tt[:, None] * seg, w - tt[:, None] * seg)
-            j = int(np.argmin(d2))
-            best_d[i] = np.sqrt(d2[j])
-            best_s[i] = s0[j] + tt[j] * np.sqrt(seg_len2[j])
-        return best_s.reshape(P.shape[:-1]), best_d.reshape(P.shape[:-1])
+        poly = self.polyline(spacing)
+        res = [poly.nearest(p) for p in flat]
+        s = np.array([r.s for r in res]).reshape(P.shape[:-1])
+        d = np.array([r.distance for r in res]).reshape(P.shape[:-1])
+        return s, d
 
     def distance(self, points: np.ndarray) -> np.ndarray:
         """3-D distance [m] from points (..., 3) to the curve."""
         return self.nearest(points)[1]
 
-    def _dense_cache(self, spacing: float) -> np.ndarray:
-        cache = self.__dict__.setdefault("_dense_by_spacing", {})
+    def polyline(self, spacing: float = 2e-4):
+        """The curve as a dense 3-D :class:`~stereo_servo.polyline.Polyline` (cached)."""
+        from .polyline import Polyline
+
+        cache = self.__dict__.setdefault("_polyline_by_spacing", {})
         if spacing not in cache:
-            cache[spacing] = self.dense(spacing)
+            cache[spacing] = Polyline(self.dense(spacing), closed=self.closed)
         return cache[spacing]
-
-    def _dense_s(self, spacing: float) -> np.ndarray:
-        V = self._dense_cache(spacing)
-        seg = np.diff(np.vstack([V, V[:1]]) if self.closed else V, axis=0)
-        return np.concatenate([[0.0], np.cumsum(np.linalg.norm(seg, axis=1))])[: len(seg)]
-
-    def bounding_points(self, spacing: float = 2e-3) -> np.ndarray:
-        """A sampling coarse enough for quick field-of-view and reach checks."""
-        return self.dense(spacing)
 
 
 class Line(Contour):

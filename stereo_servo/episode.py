@@ -48,12 +48,8 @@ EPISODE_STATUSES = (
     "error",  # any other exception (its message is in metrics["error"])
 )
 
-_TERMINAL = {
-    "COMPLETED": "completed",
-    "STUCK": "stuck",
-    "GHOST": "ghost",
-    "DEGENERATE": "degenerate",
-}
+#: Controller statuses that end an episode (the episode status has the same name).
+_ENDS_EPISODE = (Status.COMPLETED, Status.STUCK, Status.GHOST, Status.DEGENERATE)
 
 
 def controller_config(scene: Scene) -> ControllerConfig:
@@ -237,17 +233,17 @@ def run_episode(
             log.append(t=t, q=world.q, dq=world.dq, q_cmd=q_cmd, tip=tip, y=y, visible=visible, yd=yd, e=e, u=u,
                        distance=dist, status=(list(Status).index(cstat) if cstat is not None else -1))
             if writer is not None:
-                writer.add(composer.frame(images, obs, step if visible.all() else None, controller, t, dist))
+                writer.add(composer.frame(images, obs, step if visible.all() else None, polylines, t, dist))
             t5 = time.perf_counter()
             if bar is not None:
                 bar.update(1)
-                bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cstat.name.lower() if cstat else "tip_lost?"))
+                bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cstat.value if cstat else "tip not seen"))
 
             # End conditions, checked after logging this step.
             if status == "ik_failure":
                 break
-            if cstat is not None and cstat.name in _TERMINAL:
-                status = _TERMINAL[cstat.name]
+            if cstat in _ENDS_EPISODE:
+                status = cstat.value
                 break
             if lost_since is not None and t - lost_since >= ep["tip_lost_timeout_s"]:
                 status = "tip_lost"
@@ -301,7 +297,7 @@ def run_episode(
     result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(out / "log.npz", status_names=np.array([s.name.lower() for s in Status]), **arrays)
+        np.savez_compressed(out / "log.npz", status_names=np.array([s.value for s in Status]), **arrays)
         result.files["log"] = out / "log.npz"
         result.files["metrics"] = write_json(out / "metrics.json", metrics)
         if writer is not None and writer.frames:

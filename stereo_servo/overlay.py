@@ -31,14 +31,17 @@ class VideoComposer:
         self.view_shape = (H, W)
         self.shape = (H + _CAPTION_H, 2 * W)
 
-    def frame(self, images, tips, step, controller, t: float, distance_m: float) -> np.ndarray:
+    def frame(self, images, tips, step, contours, t: float, distance_m: float) -> np.ndarray:
+        """One frame: ``tips`` the two TipObservations, ``step`` the ControlStep (or None
+        while the tip is not seen), ``contours`` the controller's two image Polylines."""
         H, W = self.view_shape
         out = np.zeros((*self.shape, 3), dtype=np.uint8)
         for i, img in enumerate(images):
             view = np.ascontiguousarray(img).copy()
-            if controller is not None:
-                for piece in controller.falsified_polylines(i):
-                    pts = np.round(np.asarray(piece) * 16).astype(np.int32).reshape(-1, 1, 2)
+            if step is not None:
+                for lo, hi in step.falsified[i]:
+                    s = np.linspace(lo, hi, max(int(hi - lo) + 2, 2))
+                    pts = np.round(contours[i].point_at(s) * 16).astype(np.int32).reshape(-1, 1, 2)
                     cv2.polylines(view, [pts], False, (255, 0, 255), 2, cv2.LINE_AA, shift=4)
             obs = tips[i]
             if obs.visible:
