@@ -123,6 +123,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "physics_dt_s": ("float", 0.002, "physics step [s]"),
         "tip_lost_timeout_s": ("float", 0.5, "how long the tip may stay unseen before `tip_lost` [s]"),
         "seed": ("int", 0, "random seed (pixel noise)"),
+        "stop_at_completion": ("bool", True, "end the episode when the contour is completed (false: hold until duration_s)"),
     },
     "render": {
         "shadows": ("bool", False, "shadow-casting light (about 7× slower on CPU)"),
