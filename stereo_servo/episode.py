@@ -242,7 +242,9 @@ def run_episode(
             # End conditions, checked after logging this step.
             if status == "ik_failure":
                 break
-            if cstat in _ENDS_EPISODE and (cstat is not Status.COMPLETED or ep["stop_at_completion"]):
+            if cstat is Status.COMPLETED and not ep["stop_at_completion"]:
+                status = "completed"  # hold on the contour until duration_s
+            elif cstat in _ENDS_EPISODE:
                 status = cstat.value
                 break
             if lost_since is not None and t - lost_since >= ep["tip_lost_timeout_s"]:
