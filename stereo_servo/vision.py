@@ -639,6 +639,9 @@ def _bilinear(wp: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     )
 
 
+_BEND_ANGLES = tuple(a * sgn for a in (0.15, 0.3, 0.45, 0.6, 0.8) for sgn in (1.0, -1.0))
+
+
 class _Tracker:
     """Follows the tube's centreline through the soft mask, one ~1 px step at a time."""
 
@@ -692,6 +695,17 @@ class _Tracker:
                 t = np.array([cs * t[0] - sn * t[1], sn * t[0] + cs * t[1]])
             q = p + t
             delta, mass, width = self.profile(q, t)
+            if not coasting and mass >= 1.45 * ref_mass:
+                # too wide: a sharp bend seen obliquely, or a crossing. A bend has a direction
+                # near the current one across which the tube is one tube wide again.
+                for ang in _BEND_ANGLES:
+                    cs, sn = np.cos(ang), np.sin(ang)
+                    t2 = np.array([cs * t[0] - sn * t[1], sn * t[0] + cs * t[1]])
+                    q2 = p + t2
+                    d2, m2, _ = self.profile(q2, t2)
+                    if 0.6 * ref_mass <= m2 < 1.3 * ref_mass:
+                        t, q, delta, mass = t2, q2, d2, m2
+                        break
             if mass < 0.5 * ref_mass:
                 if coasting and coasting < 40:  # inside a crossing the bump can look odd
                     coasting += 1
@@ -713,7 +727,7 @@ class _Tracker:
                     break
             pts.append(q)
             if not coasting:
-                d = pts[-1] - pts[-5] if len(pts) >= 5 else q - p
+                d = pts[-1] - pts[-3] if len(pts) >= 3 else q - p
                 nd = np.linalg.norm(d)
                 if nd > 1e-9:
                     t_new = d / nd
