@@ -1,0 +1,103 @@
+"""Closed-loop episodes in MuJoCo: rendered images → vision → controller → IK → dynamic arm.
+
+For the line, the circle and the helix, with exact calibration and with the 20°-inwards
+cameras: the 3-D distance converges below 1 mm, stays below 1 mm (95th percentile) after
+contact, the circle is covered to ≥ 95%, joint limits hold and the status is ``completed``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereo_servo.episode import EPISODE_STATUSES, run_episode
+from stereo_servo.robot import load_pinocchio_arm
+from stereo_servo.scene import load_scene
+
+SCENES = ["line", "line_rotated", "circle", "circle_rotated", "helix", "helix_rotated"]
+
+
+@pytest.fixture(scope="module")
+def episodes():
+    """Each scene's episode, run once (video off) and shared by the assertions below."""
+    cache = {}
+
+    def get(name):
+        if name not in cache:
+            cache[name] = run_episode(name, video=False)
+        return cache[name]
+
+    return get
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_episode_reaches_and_follows_the_contour(episodes, name):
+    r = episodes(name)
+    m = r.metrics
+    assert m["status"] == "completed", (m["status"], m["error"])
+    assert m["time_to_contact_s"] is not None
+    log = r.log
+    i0 = int(np.argmax(log["distance"] < 1e-3))
+    assert m["following_error_mm"]["p95"] < 1.0, m["following_error_mm"]
+    assert log["distance"][-1] < 1e-3
+    # The approach runs at almost constant v_max (50 mm/s) until it gets close.
+    v = np.linalg.norm(np.diff(log["tip"], axis=0), axis=1) / np.diff(log["t"])
+    far = log["distance"][1:] > 0.02
+    far[: int(0.5 * 30)] = False  # the arm accelerates during the first half second
+    assert np.median(v[far]) > 0.040, np.median(v[far])
+    # Following: it moves along the contour rather than hovering.
+    assert m["mean_speed_mm_s"] > 10.0, m["mean_speed_mm_s"]
+    assert i0 > 0
+
+
+@pytest.mark.parametrize("name", ["circle", "circle_rotated"])
+def test_the_circle_is_covered(episodes, name):
+    assert episodes(name).metrics["coverage"] >= 0.95
+
+
+@pytest.mark.parametrize("name", ["line", "line_rotated"])
+def test_the_line_is_traversed_end_to_end(episodes, name):
+    assert episodes(name).metrics["coverage"] >= 0.95
+
+
+@pytest.mark.parametrize("name", SCENES)
+def test_joint_limits_and_commands_stay_valid(episodes, name):
+    r = episodes(name)
+    arm = load_pinocchio_arm()
+    q, dq, u = r.log["q"], r.log["dq"], r.log["u"]
+    assert np.all(np.isfinite(u)) and np.all(np.isfinite(q))
+    assert np.all(q >= arm.lower - 1e-9) and np.all(q <= arm.upper + 1e-9)
+    assert np.all(np.abs(dq) <= arm.velocity_limit)
+    assert np.all(np.linalg.norm(u, axis=1) <= 0.05 + 1e-9)  # the law's saturation at v_max
+
+
+def test_same_seed_gives_identical_episodes():
+    kw = dict(overrides=["episode.duration_s=1.5", "vision.noise_sigma=3", "episode.seed=7"], video=False)
+    a, b = run_episode("line", **kw), run_episode("line", **kw)
+    for key in ("t", "q", "tip", "y", "u", "distance"):
+        np.testing.assert_array_equal(a.log[key], b.log[key])
+    drop = {"wall_s", "realtime_factor", "timing_ms"}
+    assert {k: v for k, v in a.metrics.items() if k not in drop} == {k: v for k, v in b.metrics.items() if k not in drop}
+    c = run_episode("line", overrides=["episode.duration_s=1.5", "vision.noise_sigma=3", "episode.seed=8"], video=False)
+    assert not np.array_equal(a.log["y"], c.log["y"])  # the seed does reach the pixel noise
+
+
+def test_statuses_are_documented():
+    assert {"completed", "timeout", "tip_lost", "ik_failure", "interrupted", "error"} <= set(EPISODE_STATUSES)
+
+
+def test_a_short_episode_times_out_and_writes_everything(tmp_path, monkeypatch):
+    monkeypatch.delenv("STEREO_SERVO_NO_VIDEO", raising=False)  # this test checks the video
+    r = run_episode("circle", overrides=["episode.duration_s=1.0"], out_dir=tmp_path, video=True)
+    assert r.status == "timeout"
+    for f in ("metrics.json", "log.npz", "figure.png", "video.mp4"):
+        assert (tmp_path / f).is_file(), f
+    from stereo_servo.records import read_video
+
+    frames, fps = read_video(tmp_path / "video.mp4")
+    assert len(frames) == r.metrics["steps"] and fps == 30.0
+    assert frames.shape[1] % 2 == 0 and frames.shape[2] % 2 == 0
+    log = np.load(tmp_path / "log.npz")
+    for key in ("t", "q", "dq", "tip", "y", "yd", "e", "u", "distance", "status"):
+        assert len(log[key]) == r.metrics["steps"], key
+    assert r.metrics["settings"]["episode"]["duration_s"] == 1.0

@@ -1,0 +1,121 @@
+"""Failing episodes end with an explicit status, stop the arm safely and keep their logs."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import stereo_servo.episode as episode_mod
+from stereo_servo.cli import main as cli_main
+from stereo_servo.render import StereoRenderer
+
+
+def patched_renderer(monkeypatch, edit):
+    """Make the episode's renderer pass every frame pair through ``edit(k, images)``."""
+
+    class Edited(StereoRenderer):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.k = 0
+
+        def render(self):
+            images = edit(self.k, tuple(im.copy() for im in super().render()))
+            self.k += 1
+            return images
+
+    monkeypatch.setattr(episode_mod, "StereoRenderer", Edited)
+
+
+def paint_out(img, channel_hi, others_lo):
+    r, g, b = (img[..., i].astype(int) for i in range(3))
+    chans = (r, g, b)
+    mask = (chans[channel_hi] > 150) & np.all([chans[i] < others_lo for i in range(3) if i != channel_hi], axis=0)
+    img[mask] = 40  # dark grey background
+    return img
+
+
+def test_tip_hidden_for_too_long_ends_tip_lost_with_the_arm_stopped(monkeypatch, tmp_path):
+    hide_from = 15  # frames: the tip vanishes from the left image at t = 0.5 s
+
+    def edit(k, images):
+        if k >= hide_from:
+            images = (paint_out(images[0], 0, 100), images[1])
+        return images
+
+    patched_renderer(monkeypatch, edit)
+    r = episode_mod.run_episode("line", overrides=["episode.tip_lost_timeout_s=0.3"], out_dir=tmp_path, video=False)
+    assert r.status == "tip_lost"
+    t = r.log["t"]
+    assert t[-1] == pytest.approx(hide_from / 30 + 0.3, abs=1 / 30 + 1e-9)
+    lost = ~r.log["visible"][:, 0]
+    assert lost[hide_from:].all() and not lost[:hide_from].any()
+    np.testing.assert_array_equal(r.log["u"][lost], 0.0)  # no command while the tip is unseen
+    q_cmd = r.log["q_cmd"]
+    assert np.abs(q_cmd[hide_from + 1 :] - q_cmd[hide_from + 1]).max() < 1e-12  # targets frozen
+    assert json.loads((tmp_path / "metrics.json").read_text())["status"] == "tip_lost"
+    assert (tmp_path / "log.npz").is_file()
+
+
+def test_tip_back_in_time_resumes(monkeypatch):
+    def edit(k, images):
+        if 15 <= k < 20:  # hidden for 5 frames = 0.17 s < 0.5 s timeout
+            images = (paint_out(images[0], 0, 100), images[1])
+        return images
+
+    patched_renderer(monkeypatch, edit)
+    r = episode_mod.run_episode("line", overrides=["episode.duration_s=1.5"], video=False)
+    assert r.status == "timeout"  # ran its full (short) length instead of ending tip_lost
+    assert r.log["visible"][25:].all()
+
+
+def test_ctrl_c_ends_interrupted_and_keeps_the_log(monkeypatch, tmp_path):
+    monkeypatch.delenv("STEREO_SERVO_NO_VIDEO", raising=False)
+
+    def edit(k, images):
+        if k == 12:
+            raise KeyboardInterrupt
+        return images
+
+    patched_renderer(monkeypatch, edit)
+    r = episode_mod.run_episode("circle", out_dir=tmp_path, video=True)
+    assert r.status == "interrupted"
+    assert r.metrics["steps"] == 12
+    from stereo_servo.records import read_video
+
+    frames, _ = read_video(tmp_path / "video.mp4")
+    assert len(frames) == 12
+    assert len(np.load(tmp_path / "log.npz")["t"]) == 12
+
+
+def test_no_contour_at_t0_is_an_error_naming_the_camera(monkeypatch, tmp_path):
+    patched_renderer(monkeypatch, lambda k, images: (images[0], paint_out(images[1], 1, 120)))
+    r = episode_mod.run_episode("line", out_dir=tmp_path, video=False)
+    assert r.status == "error"
+    assert "camera 'right'" in r.metrics["error"] and "no contour" in r.metrics["error"]
+    assert json.loads((tmp_path / "metrics.json").read_text())["status"] == "error"
+
+
+def test_cli_run_list_render_export(tmp_path, capsys):
+    assert cli_main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "circle_rotated" in out and "helix" in out
+    code = cli_main(["run", "line", "-o", str(tmp_path / "run"), "--no-video", "--set", "episode.duration_s=1"])
+    out = capsys.readouterr().out
+    assert code == 1 and "status: timeout" in out  # not completed in 1 s: exit status 1
+    assert (tmp_path / "run" / "metrics.json").is_file() and (tmp_path / "run" / "figure.png").is_file()
+    assert cli_main(["render", "circle", "-o", str(tmp_path / "png")]) == 0
+    assert sorted(p.name for p in (tmp_path / "png").iterdir()) == ["circle_left.png", "circle_right.png"]
+    assert cli_main(["export", "helix", "-o", str(tmp_path / "world.xml")]) == 0
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_path(str(tmp_path / "world.xml"))  # opens on its own
+    assert model.ncam == 2 and model.nu == 6
+
+
+def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
+    assert cli_main(["run", "line", "--set", "controller.kk=3"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "controller.kk" in err and "did you mean 'k'" in err
+    assert "Traceback" not in err
