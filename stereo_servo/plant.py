@@ -1,0 +1,162 @@
+"""Kinematic plant ṙ = u (paper §2) closed around the controller, for tests and figures.
+
+The *true* rig G measures the tip, y = G(r) (eq. 1); the controller sees only the *model*
+rig G_q and the contour's two images. The image contours are the true projections of the dense
+3-D contour, resampled independently per image (their own spacing, start vertex and direction),
+so nothing links the two parametrisations. The command is held over each sample (zero-order
+hold): r_{k+1} = r_k + u_k dt.
+
+Pure numpy; no MuJoCo, no images.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import StereoRig
+from .controller import ControllerConfig, Status, StereoServoController
+from .polyline import Polyline
+
+__all__ = ["PlantRun", "image_contours", "simulate"]
+
+
+def image_contours(
+    rig: StereoRig,
+    dense_points: np.ndarray,
+    closed: bool,
+    *,
+    spacing_px: tuple[float, float] = (0.8, 1.3),
+    start_shift: tuple[float, float] = (0.0, 0.0),
+    reverse: tuple[bool, bool] = (False, False),
+) -> tuple[Polyline, Polyline]:
+    """The contour's image in each camera of ``rig`` as independent polylines [px].
+
+    ``dense_points`` (n, 3) is a dense ordered sampling of the 3-D contour. Each image is
+    resampled to about ``spacing_px[i]`` px between vertices; a closed image starts
+    ``start_shift[i]`` (fraction of its length) further along; ``reverse[i]`` flips its order.
+    """
+    out = []
+    for i, cam in enumerate(rig.cameras):
+        P = Polyline(cam.project(dense_points), closed=closed).resampled(spacing=spacing_px[i])
+        V = P.vertices
+        if closed and start_shift[i]:
+            V = P.point_at(P.s + start_shift[i] * P.length)
+        if reverse[i]:
+            V = V[::-1]
+        out.append(Polyline(V, closed=closed))
+    return out[0], out[1]
+
+
+@dataclass(frozen=True)
+class PlantRun:
+    """Per-step records of a kinematic-plant episode (n steps).
+
+    Attributes:
+        t: (n,) [s]; r: (n, 3) true tip [m]; y: (n, 4) measured pixels; yd: (n, 4) set-points;
+        e: (n, 4) [px]; u: (n, 3) [m/s]; distance: (n,) 3-D distance of r to the contour [m];
+        s_contour: (n,) arc length on the 3-D contour of the nearest point to r [m];
+        status: (n,) Status values (strings); contours: the two image polylines;
+        contour_3d: the dense 3-D contour polyline; final_status: the last status.
+    """
+
+    t: np.ndarray
+    r: np.ndarray
+    y: np.ndarray
+    yd: np.ndarray
+    e: np.ndarray
+    u: np.ndarray
+    distance: np.ndarray
+    s_contour: np.ndarray
+    status: np.ndarray
+    contours: tuple[Polyline, Polyline]
+    contour_3d: Polyline
+    final_status: Status
+
+    @property
+    def speed(self) -> np.ndarray:
+        """Tip speed ‖u‖ [m/s], (n,)."""
+        return np.linalg.norm(self.u, axis=1)
+
+    def contact_index(self, tol: float = 1e-3) -> int | None:
+        """First step with 3-D distance below ``tol`` [m] (None if never)."""
+        idx = np.flatnonzero(self.distance < tol)
+        return int(idx[0]) if len(idx) else None
+
+    def coverage(self, tol: float = 1e-3, bin_m: float = 5e-4) -> float:
+        """Fraction of the 3-D contour's arc length visited within ``tol`` [m] (bins of
+        ``bin_m``; a bin counts when a sample within ``tol`` projects into it, and the path
+        between consecutive such samples is taken as continuous)."""
+        L = self.contour_3d.length
+        nb = max(int(np.ceil(L / bin_m)), 1)
+        hit = np.zeros(nb, dtype=bool)
+        near = self.distance < tol
+        s = self.s_contour
+        idx = np.flatnonzero(near)
+        for k0, k1 in zip(idx[:-1], idx[1:]):
+            if k1 != k0 + 1:
+                continue
+            a, b = s[k0], s[k1]
+            if self.contour_3d.closed and abs(b - a) > L / 2:
+                a, b = (a, b + L) if b < a else (a + L, b)
+            lo, hi = sorted((a, b))
+            j = np.arange(int(lo // bin_m), int(hi // bin_m) + 1) % nb if self.contour_3d.closed else \
+                np.arange(int(lo // bin_m), min(int(hi // bin_m), nb - 1) + 1)
+            hit[j] = True
+        for k in idx:
+            hit[min(int(s[k] // bin_m), nb - 1)] = True
+        return float(hit.mean())
+
+
+def simulate(
+    true_rig: StereoRig,
+    model_rig: StereoRig,
+    contour,
+    r0: np.ndarray,
+    *,
+    config: ControllerConfig | None = None,
+    duration_s: float = 30.0,
+    rate_hz: float = 30.0,
+    contours: tuple[Polyline, Polyline] | None = None,
+    spacing_px: tuple[float, float] = (0.8, 1.3),
+    start_shift: tuple[float, float] = (0.0, 0.37),
+    reverse: tuple[bool, bool] = (False, False),
+    stop_on_terminal: bool = True,
+    stop_on_stuck: bool = True,
+) -> PlantRun:
+    """Run the controller on the plant ṙ = u from ``r0`` [m].
+
+    ``contour`` is a :mod:`stereo_servo.contour` curve (anything with ``closed`` and
+    ``dense(spacing)``). ``contours`` overrides the generated image polylines.
+    """
+    closed = bool(contour.closed)
+    dense = np.asarray(contour.dense(2e-4))
+    c3 = Polyline(dense, closed=closed)
+    if contours is None:
+        contours = image_contours(
+            true_rig, contour.dense(5e-4), closed, spacing_px=spacing_px, start_shift=start_shift, reverse=reverse
+        )
+    ctrl = StereoServoController(model_rig, contours, config)
+    dt = 1.0 / rate_hz
+    n = int(round(duration_s * rate_hz)) + 1
+    r = np.asarray(r0, dtype=float).copy()
+    rec = {k: [] for k in ("t", "r", "y", "yd", "e", "u", "d", "s", "status")}
+    status = Status.APPROACHING
+    for k in range(n):
+        t = k * dt
+        y = true_rig.project(r)
+        st = ctrl.step(y, t)
+        near = c3.nearest(r)
+        for key, val in (("t", t), ("r", r.copy()), ("y", y), ("yd", st.yd), ("e", st.e), ("u", st.u),
+                         ("d", near.distance), ("s", near.s), ("status", st.status.value)):
+            rec[key].append(val)
+        status = st.status
+        if (stop_on_terminal and status.terminal) or (stop_on_stuck and status is Status.STUCK):
+            break
+        r = r + st.u * dt
+    return PlantRun(
+        t=np.array(rec["t"]), r=np.array(rec["r"]), y=np.array(rec["y"]), yd=np.array(rec["yd"]),
+        e=np.array(rec["e"]), u=np.array(rec["u"]), distance=np.array(rec["d"]), s_contour=np.array(rec["s"]),
+        status=np.array(rec["status"]), contours=contours, contour_3d=c3, final_status=status,
+    )
