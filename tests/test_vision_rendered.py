@@ -20,17 +20,16 @@ from stereo_servo.world import build_world
 
 from test_vision import evaluate
 
-SCENES = ["line", "line_rotated", "circle", "circle_rotated", "helix"]
+from stereo_servo.robot import SCENES_DIR
+
+SCENES = sorted(p.stem for p in SCENES_DIR.glob("*.toml"))  # every shipped scene
 
 
 def _geom_mask(seg: np.ndarray, ids) -> np.ndarray:
     return np.isin(seg[..., 0], np.atleast_1d(ids)) & (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM))
 
 
-@pytest.mark.parametrize(
-    "name",
-    [pytest.param(n, marks=pytest.mark.xfail(reason="helix: sharp hairpin turns split the left view, 1.4 px at the apex", strict=False)) if n == "helix" else n for n in SCENES],
-)
+@pytest.mark.parametrize("name", SCENES)
 def test_contour_and_masks_on_rendered_scene(name):
     scene = load_scene(name)
     world = build_world(scene)
