@@ -29,7 +29,7 @@ _LAZY = {
     "Spline": "contour", "Polyline": "polyline", "NearestPoint": "polyline",
     # controller and kinematic plant
     "ControllerConfig": "controller", "StereoServoController": "controller", "ControlStep": "controller",
-    "Status": "controller", "simulate_kinematic": "plant",
+    "Status": "controller", "simulate": "plant", "image_contours": "plant",
     # scenes, world, rendering, vision
     "Scene": "scene", "load_scene": "scene", "list_scenes": "scene",
     "World": "world", "build_world": "world", "export_xml": "world", "StereoRenderer": "render",
