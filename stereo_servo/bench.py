@@ -1,0 +1,708 @@
+"""The benchmark: per-step cost against the rendering floor, controller scaling, memory.
+
+One run, one scene, one resolution (issue 6):
+
+- ``render2_ms``: two bare offscreen renders of the scene (the same :class:`StereoRenderer`,
+  nothing else), the median over ``frames`` frames: the floor no control step can go below.
+- ``step_ms`` / ``step_video_ms``: the full closed-loop step of :func:`run_episode` (physics
+  substeps, two renders, segmentation, controller with falsifier, IK, logging), the median over
+  ``frames`` control steps, video off / on, and the split of each into physics, render,
+  vision, control, IK and log (log includes the video frame composition and encoding).
+  ``overhead_ratio = step_ms / render2_ms``; ``realtime_factor`` = simulated seconds per wall
+  second at the scene's control rate, ``(1 / rate) / step_ms``.
+- controller step and nearest-point cost against the number of vertices per image contour
+  (the scene's contour projected into both cameras and resampled to 500 … 20,000 vertices),
+  driven in closed loop on the kinematic plant ṙ = u, with the fitted growth exponent.
+- peak resident memory of a 10-s and a 60-s episode with video on, each in its own
+  subprocess (``VmHWM`` of the Python process; the ffmpeg encoder's peak separately).
+
+Per-step times come from the real :func:`run_episode` code path: while it runs, its
+collaborators (renderer, trackers, controller, IK, video writer, ``mujoco.mj_step``) are
+replaced in :mod:`stereo_servo.episode`'s namespace by thin subclasses that only record
+timestamps; consecutive render starts delimit a step, and the marks split it exactly like the
+episode's own ``timing_ms`` (whose per-step *means* are reported alongside as a check). Not
+thread-safe: run one benchmark per process.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from . import _gl  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
+
+import numpy as np
+
+from .records import write_json
+
+__all__ = [
+    "run_bench",
+    "machine_info",
+    "measure_render2",
+    "measure_steps",
+    "controller_scaling",
+    "peak_memory",
+    "fit_exponent",
+    "format_table",
+    "PHASES",
+    "TARGETS",
+]
+
+#: The parts of a control step, in the order they run (as in the episode's ``timing_ms``).
+PHASES = ("render", "vision", "control", "ik", "log", "physics")
+
+#: Issue 6's targets on the reference machine (2 cores, CPU rendering, 640×480).
+TARGETS = {
+    "overhead_ratio_max": 1.2,  # step_ms / render2_ms, video off
+    "video_overhead_max": 0.30,  # step_video_ms / step_ms - 1
+    "controller_ms_at_5000_max": 0.5,  # [ms] controller step at 5,000 vertices per image
+    "controller_exponent_max": 1.0,  # growth no worse than linear
+    "memory_growth_max": 0.10,  # peak RSS of 60 s vs 10 s, relative
+    "memory_peak_mib_max": 1024.0,  # [MiB]
+}
+
+DEFAULT_SIZES = (500, 1000, 2000, 5000, 10000, 20000)  # vertices per image
+
+
+# --- machine ------------------------------------------------------------------------------
+def machine_info() -> dict[str, Any]:
+    """CPU model, cores, load, library versions and the GL backend."""
+    import mujoco
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    mem_gib = None
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                mem_gib = round(int(line.split()[1]) / 2**20, 2)
+    except OSError:
+        pass
+    info: dict[str, Any] = {
+        "cpu": cpu,
+        "cores": os.cpu_count(),
+        "memory_gib": mem_gib,
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+        "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
+        "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+    }
+    for mod in ("cv2", "pinocchio"):
+        try:
+            info[mod] = __import__(mod).__version__
+        except Exception:  # noqa: BLE001 - optional detail
+            pass
+    return info
+
+
+def _gl_renderer_string() -> str | None:
+    """The OpenGL renderer (e.g. llvmpipe: CPU rendering), if a context can say."""
+    try:
+        from OpenGL import GL
+
+        s = GL.glGetString(GL.GL_RENDERER)  # needs the renderer's context current
+        return s.decode() if s else None
+    except Exception:  # noqa: BLE001 - optional detail
+        return None
+
+
+# --- statistics -----------------------------------------------------------------------------
+def _ms(x: Sequence[float] | np.ndarray) -> float:
+    return float(1e3 * np.median(np.asarray(x, dtype=float)))
+
+
+def fit_exponent(n: Sequence[float], t: Sequence[float]) -> float:
+    """Least-squares slope of log t against log n: t ∝ n^p."""
+    p = np.polyfit(np.log(np.asarray(n, float)), np.log(np.asarray(t, float)), 1)
+    return float(p[0])
+
+
+# --- the rendering floor --------------------------------------------------------------------
+def measure_render2(scene, frames: int = 200, warmup: int = 5) -> dict[str, Any]:
+    """Two bare offscreen renders of ``scene`` (a :class:`Scene`), per frame [s] and median."""
+    from .render import StereoRenderer
+    from .world import build_world
+
+    world = build_world(scene)
+    times = []
+    with StereoRenderer(world) as r:
+        for _ in range(warmup):
+            r.render()
+        gl = _gl_renderer_string()
+        for _ in range(frames):
+            t0 = time.perf_counter()
+            r.render()
+            times.append(time.perf_counter() - t0)
+    return {**_render_summary(times), "gl_renderer": gl, "samples_s": np.asarray(times)}
+
+
+def _render_summary(times: Sequence[float] | np.ndarray) -> dict[str, float]:
+    return {
+        "render2_ms": _ms(times),
+        "render2_p10_ms": float(1e3 * np.percentile(times, 10)),
+        "render2_p90_ms": float(1e3 * np.percentile(times, 90)),
+    }
+
+
+# --- per-step instrumentation of run_episode --------------------------------------------------
+class _Marks:
+    """Timestamps (tag, perf_counter) in the order the episode produced them."""
+
+    def __init__(self) -> None:
+        self.events: list[tuple[str, float]] = []
+        self.add = self.events.append
+
+    def per_step(self) -> dict[str, np.ndarray]:
+        """Per-step durations [s] of each phase (steps that ran a full cycle through physics)."""
+        ev = self.events
+        starts = [i for i, (tag, _) in enumerate(ev) if tag == "R0"]
+        rows = []
+        for a, b in zip(starts[:-1], starts[1:]):
+            t_end = ev[b][1]
+            first: dict[str, float] = {}
+            last: dict[str, float] = {}
+            for tag, tt in ev[a:b]:
+                first.setdefault(tag, tt)
+                last[tag] = tt
+            t0 = ev[a][1]
+            # Phase boundaries, each falling back to the previous one when a phase did not run
+            # (e.g. no controller or IK call while the tip is not seen).
+            b_vis = first.get("V0", last.get("R1", t0))  # render ends where vision starts (noise included)
+            b_ctrl = last.get("V1", b_vis)
+            b_ik = first.get("I0", last.get("C1", b_ctrl))
+            b_log = last.get("I1", b_ik)
+            b_phys = first.get("P0", t_end)
+            rows.append((b_vis - t0, b_ctrl - b_vis, b_ik - b_ctrl, b_log - b_ik, b_phys - b_log, t_end - b_phys))
+        arr = np.asarray(rows, dtype=float).reshape(-1, len(PHASES))
+        out = {k: arr[:, i] for i, k in enumerate(PHASES)}
+        out["step"] = arr.sum(axis=1)
+        return out
+
+
+@contextmanager
+def _instrumented_episode(marks: _Marks):
+    """Replace :mod:`stereo_servo.episode`'s collaborators by timestamping subclasses."""
+    import mujoco
+
+    from . import episode
+
+    add = marks.add
+    clock = time.perf_counter
+
+    class Renderer(episode.StereoRenderer):
+        def render(self):
+            add(("R0", clock()))
+            out = super().render()
+            add(("R1", clock()))
+            return out
+
+    class Tracker(episode.TipTracker):
+        def update(self, image):
+            add(("V0", clock()))
+            out = super().update(image)
+            add(("V1", clock()))
+            return out
+
+    real_capture = episode.capture_contours
+
+    def capture(*a, **k):
+        add(("V0", clock()))
+        return real_capture(*a, **k)
+
+    class Controller(episode.StereoServoController):
+        def step(self, y, t):
+            out = super().step(y, t)
+            add(("C1", clock()))
+            return out
+
+    class IK(episode.DifferentialIK):
+        def solve(self, *a, **k):
+            add(("I0", clock()))
+            try:
+                return super().solve(*a, **k)
+            finally:
+                add(("I1", clock()))
+
+    real_step = mujoco.mj_step
+
+    class _Mujoco:
+        """``mujoco`` with a timestamping ``mj_step``."""
+
+        def __getattr__(self, name: str) -> Any:
+            return getattr(mujoco, name)
+
+        @staticmethod
+        def mj_step(m, d, *a):
+            add(("P0", clock()))
+            real_step(m, d, *a)
+
+    saved = {n: getattr(episode, n) for n in
+             ("StereoRenderer", "TipTracker", "capture_contours", "StereoServoController", "DifferentialIK", "mujoco")}
+    try:
+        episode.StereoRenderer = Renderer
+        episode.TipTracker = Tracker
+        episode.capture_contours = capture
+        episode.StereoServoController = Controller
+        episode.DifferentialIK = IK
+        episode.mujoco = _Mujoco()
+        yield
+    finally:
+        for n, v in saved.items():
+            setattr(episode, n, v)
+
+
+@contextmanager
+def _video_env(on: bool):
+    """``STEREO_SERVO_NO_VIDEO`` set (video off) or cleared (video on) for the duration."""
+    old = os.environ.get("STEREO_SERVO_NO_VIDEO")
+    if on:
+        os.environ.pop("STEREO_SERVO_NO_VIDEO", None)
+    else:
+        os.environ["STEREO_SERVO_NO_VIDEO"] = "1"
+    try:
+        yield
+    finally:
+        if old is None:
+            os.environ.pop("STEREO_SERVO_NO_VIDEO", None)
+        else:
+            os.environ["STEREO_SERVO_NO_VIDEO"] = old
+
+
+def _hold_overrides(overrides: Sequence[str], seconds: float) -> list[str]:
+    """Overrides that keep an episode running (held on the contour once completed) ≥ seconds."""
+    return [*overrides, "episode.stop_at_completion=false", f"episode.duration_s={seconds:g}"]
+
+
+def measure_steps(
+    scene: str | Path,
+    *,
+    frames: int = 200,
+    video: bool = False,
+    overrides: Sequence[str] = (),
+    warmup: int = 3,
+    max_episodes: int = 20,
+) -> dict[str, Any]:
+    """Per-step times of real :func:`run_episode` runs, video on or off: medians of the step
+    and of each phase [ms] over ``frames`` timed control steps.
+
+    Each episode's first ``warmup`` steps (GL warm-up, contour capture, controller set-up) and
+    its last one (no physics) are not timed. An episode that ends early (the controller stuck,
+    say) is followed by another until ``frames`` steps are timed (at most ``max_episodes``).
+    """
+    from .episode import run_episode
+    from .scene import load_scene
+
+    rate = load_scene(scene, list(overrides)).settings["episode"]["control_rate_hz"]
+    n_steps = frames + warmup + 1
+    sc = load_scene(scene, _hold_overrides(overrides, (n_steps + 1) / rate))
+    per: dict[str, list[np.ndarray]] = {k: [] for k in (*PHASES, "step")}
+    timed = 0
+    episodes = []
+    video_bytes = 0
+    while timed < frames and len(episodes) < max_episodes:
+        marks = _Marks()
+        with tempfile.TemporaryDirectory(prefix="stereo_servo_bench_") as tmp, _video_env(video), \
+                _instrumented_episode(marks):
+            res = run_episode(sc, out_dir=tmp if video else None, video=video, figure=False,
+                              max_steps=frames - timed + warmup)
+            mp4 = Path(tmp) / "video.mp4"
+            video_bytes += mp4.stat().st_size if video and mp4.exists() else 0
+        if res.status == "error":
+            raise RuntimeError(f"benchmark episode failed: {res.metrics.get('error')}\n{res.metrics.get('traceback')}")
+        steps = {k: v[warmup:] for k, v in marks.per_step().items()}
+        n = len(steps["step"])
+        episodes.append({"status": res.status, "steps": res.metrics["steps"], "timed_steps": n,
+                         "timing_mean_ms": res.metrics["timing_ms"], "realtime_factor": res.metrics["realtime_factor"]})
+        if n == 0 and res.metrics["steps"] <= warmup + 1:
+            raise RuntimeError(f"benchmark episode ended after {res.metrics['steps']} steps ({res.status}): nothing timed")
+        for k, v in steps.items():
+            per[k].append(v)
+        timed += n
+    cat = {k: np.concatenate(v) for k, v in per.items()}
+    return {
+        **_step_summary(cat),
+        "episodes": episodes,
+        "control_rate_hz": rate,
+        "physics_substeps": max(1, int(round(1.0 / rate / sc.settings["episode"]["physics_dt_s"]))),
+        "video_bytes": video_bytes,
+        "samples_s": cat,
+    }
+
+
+def _step_summary(per: dict[str, np.ndarray]) -> dict[str, Any]:
+    split = {k: _ms(per[k]) for k in PHASES}
+    return {
+        "step_ms": _ms(per["step"]),
+        "step_p10_ms": float(1e3 * np.percentile(per["step"], 10)),
+        "step_p90_ms": float(1e3 * np.percentile(per["step"], 90)),
+        "split_ms": split,
+        "split_sum_ms": float(sum(split.values())),
+        "timed_steps": int(len(per["step"])),
+    }
+
+
+# --- controller and nearest-point cost against contour length ---------------------------------
+def _initial_tip(scene) -> np.ndarray:
+    tip = scene.settings["arm"].get("initial_tip_m")
+    if tip is not None:
+        return np.asarray(tip, float)
+    from .robot import load_pinocchio_arm
+
+    return np.asarray(load_pinocchio_arm().tip_position(scene.initial_q), float)
+
+
+def _closed_loop_times(ctrl, rig, r0: np.ndarray, steps: int, dt: float) -> tuple[list[float], dict[str, int]]:
+    """Per-step times [s] of ``ctrl`` on the kinematic plant ṙ = u measured through ``rig``."""
+    r = np.asarray(r0, float).copy()
+    times: list[float] = []
+    statuses: dict[str, int] = {}
+    for k in range(steps):
+        y = rig.project(r)
+        t0 = time.perf_counter()
+        st = ctrl.step(y, k * dt)
+        times.append(time.perf_counter() - t0)
+        statuses[st.status.value] = statuses.get(st.status.value, 0) + 1
+        r = r + np.asarray(st.u) * dt
+    return times, statuses
+
+
+def controller_scaling(
+    scene,
+    sizes: Sequence[int] = DEFAULT_SIZES,
+    *,
+    steps: int = 300,
+    approach_steps: int = 60,
+    queries: int = 300,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """Controller step [ms] and ``Polyline.nearest`` [µs] against vertices per image.
+
+    ``scene`` is a :class:`Scene`. For each size N the scene's contour is projected through the
+    true rig into both images and each image resampled to N vertices (independent starts).
+    The controller then runs in closed loop on the kinematic plant ṙ = u, the same motion for
+    every N: *following*, ``steps`` steps from 5 mm off the contour (towards the cameras), so
+    nearly all of them follow; *approach*, ``approach_steps`` steps from the scene's start tip
+    (global nearest points and ghost avoidance). Nearest-point queries are ``queries`` random
+    points in the image contour's bounding box grown by 20 px.
+    """
+    from .controller import StereoServoController
+    from .episode import controller_config
+    from .plant import image_contours
+
+    closed = bool(scene.contour.closed)
+    base = image_contours(scene.rig, scene.contour.dense(2e-4), closed, start_shift=(0.0, 0.37))
+    cfg = controller_config(scene)
+    dt = 1.0 / scene.settings["episode"]["control_rate_hz"]
+    p0 = np.asarray(scene.contour.point(0.25 * scene.contour.length), float)
+    towards = np.mean([c.position for c in scene.rig.cameras], axis=0) - p0
+    r_follow = p0 + 5e-3 * towards / np.linalg.norm(towards)
+    r_approach = _initial_tip(scene)
+    rng = np.random.default_rng(seed)
+    warm = tuple(p.resampled(n=int(sizes[0])) for p in base)  # untimed: first-call costs
+    _closed_loop_times(StereoServoController(scene.model_rig, warm, cfg), scene.rig, r_follow, min(steps, 60), dt)
+    rows = []
+    for n in sizes:
+        polys = tuple(p.resampled(n=int(n)) for p in base)
+        ft, fs = _closed_loop_times(StereoServoController(scene.model_rig, polys, cfg), scene.rig, r_follow, steps, dt)
+        at, as_ = _closed_loop_times(StereoServoController(scene.model_rig, polys, cfg), scene.rig, r_approach,
+                                     approach_steps, dt)
+        P = polys[0]
+        lo, hi = P.vertices.min(axis=0) - 20.0, P.vertices.max(axis=0) + 20.0
+        pts = rng.uniform(lo, hi, size=(queries, 2))
+        P.nearest(pts[0])  # build the index outside the timing
+        qt = []
+        for p in pts:
+            t0 = time.perf_counter()
+            P.nearest(p)
+            qt.append(time.perf_counter() - t0)
+        rows.append({
+            "vertices": int(len(P)),
+            "controller_step_ms": _ms(ft),
+            "controller_step_p90_ms": float(1e3 * np.percentile(ft, 90)),
+            "controller_approach_ms": _ms(at),
+            "nearest_us": 1e3 * _ms(qt),
+            "statuses": fs,
+            "approach_statuses": as_,
+        })
+    ns = [r["vertices"] for r in rows]
+
+    def exponent(key: str) -> float | None:
+        return fit_exponent(ns, [r[key] for r in rows]) if len(rows) > 1 else None
+
+    def at_5000(key: str) -> float:
+        vals = [r[key] for r in rows]
+        return float(np.exp(np.interp(np.log(5000.0), np.log(ns), np.log(vals))))
+
+    return {
+        "sizes": rows,
+        "steps": steps,
+        "approach_steps": approach_steps,
+        "controller_exponent": exponent("controller_step_ms"),
+        "controller_approach_exponent": exponent("controller_approach_ms"),
+        "nearest_exponent": exponent("nearest_us"),
+        "controller_step_ms_at_5000": at_5000("controller_step_ms"),
+        "controller_approach_ms_at_5000": at_5000("controller_approach_ms"),
+    }
+
+
+# --- memory -------------------------------------------------------------------------------------
+_CHILD = r"""
+import json, os, resource, sys, tempfile
+os.environ.pop("STEREO_SERVO_NO_VIDEO", None)
+from stereo_servo import episode
+from stereo_servo.episode import run_episode
+scene, overrides, full = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3] == "1"
+if full:  # no controller status ends the episode: it runs (and streams video) for duration_s
+    episode._ENDS_EPISODE = ()
+with tempfile.TemporaryDirectory(prefix="stereo_servo_mem_") as tmp:
+    res = run_episode(scene, overrides=overrides, out_dir=tmp, video=True, figure=False)
+    size = os.path.getsize(os.path.join(tmp, "video.mp4")) if os.path.exists(os.path.join(tmp, "video.mp4")) else 0
+from stereo_servo.controller import Status
+idx = int(res.log["status"][-1]) if len(res.log["status"]) else None
+last = None if idx is None else (list(Status)[idx].value if idx >= 0 else "tip not seen")
+hwm = rss = None
+for line in open("/proc/self/status"):
+    if line.startswith("VmHWM:"):
+        hwm = int(line.split()[1])
+    if line.startswith("VmRSS:"):
+        rss = int(line.split()[1])
+print("BENCH_JSON " + json.dumps({
+    "peak_rss_mib": (hwm if hwm is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 1024,
+    "final_rss_mib": rss / 1024 if rss is not None else None,
+    "encoder_peak_rss_mib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
+    "steps": res.metrics["steps"], "simulated_s": (res.metrics["steps"] - 1) / res.metrics["control_rate_hz"],
+    "status": res.status, "last_controller_status": last,
+    "wall_s": res.metrics["wall_s"], "control_rate_hz": res.metrics["control_rate_hz"],
+    "video_bytes": size, "error": res.metrics.get("error"),
+}))
+"""
+
+
+def peak_memory(
+    scene: str | Path,
+    duration_s: float,
+    *,
+    overrides: Sequence[str] = (),
+    full_length: bool = True,
+    timeout_s: float = 1800,
+) -> dict:
+    """Peak resident memory of one ``duration_s`` episode with video on, in a subprocess.
+
+    With ``full_length`` no controller status (stuck, ghost, …) ends the episode early, and a
+    completed contour is held (``episode.stop_at_completion=false``): the episode streams
+    ``duration_s`` of video whatever the controller does, which is what the comparison of a
+    short and a long episode needs. (It ends early only on a lost tip, an IK failure or an error;
+    ``simulated_s`` says how long it ran.)
+    """
+    ov = _hold_overrides(overrides, duration_s)
+    p = subprocess.run([sys.executable, "-c", _CHILD, str(scene), json.dumps(ov), "1" if full_length else "0"],
+                       capture_output=True, text=True, timeout=timeout_s)
+    for line in p.stdout.splitlines():
+        if line.startswith("BENCH_JSON "):
+            out = json.loads(line[len("BENCH_JSON "):])
+            out["duration_s"] = duration_s
+            out["full_length"] = bool(out["simulated_s"] >= duration_s - 1.0 / out["control_rate_hz"] - 1e-9) if out["steps"] else False
+            # Upper bound of the episode's footprint: Python process and encoder peaks added.
+            out["total_peak_mib"] = out["peak_rss_mib"] + out["encoder_peak_rss_mib"]
+            return out
+    raise RuntimeError(f"memory episode ({duration_s} s) failed (exit {p.returncode}):\n{p.stderr[-3000:]}")
+
+
+# --- the whole benchmark ------------------------------------------------------------------------
+def run_bench(
+    scene: str | Path = "circle",
+    *,
+    output: str | Path | None = "bench.json",
+    frames: int = 200,
+    overrides: Sequence[str] = (),
+    sizes: Sequence[int] = DEFAULT_SIZES,
+    controller_steps: int = 300,
+    approach_steps: int = 60,
+    rounds: int = 4,
+    memory_durations: tuple[float, float] = (10.0, 60.0),
+    quiet: bool = False,
+    log: Callable[[str], Any] | None = None,
+) -> dict[str, Any]:
+    """Run the benchmark on ``scene`` and write the JSON to ``output`` (``None``: don't write).
+
+    Args:
+        frames: timed frames for ``render2_ms`` and timed control steps for each of
+            ``step_ms`` and ``step_video_ms``.
+        rounds: the frames are taken in this many interleaved rounds of renders, steps
+            without video and steps with video, pooled (fair comparisons on a busy machine).
+        overrides: scene overrides (``"rig.resolution=[320,240]"`` …), applied everywhere.
+        sizes: vertices per image contour for the controller scaling.
+        controller_steps, approach_steps: closed-loop steps per size on the kinematic plant,
+            following and approaching (see :func:`controller_scaling`).
+        memory_durations: (short, long) episode lengths [s] for the peak-memory comparison.
+        quiet: don't print the table.
+    """
+    from .scene import load_scene
+
+    say = log if log is not None else (lambda s: None if quiet else print(s, file=sys.stderr, flush=True))
+    t_start = time.perf_counter()
+    overrides = list(overrides)
+    sc = load_scene(scene, overrides)
+    info = machine_info()
+    # Interleaved rounds (renders, steps without video, steps with video), pooled: load that
+    # drifts during the run weighs on the three alike.
+    rounds = max(1, min(rounds, frames // 5))
+    chunk = [frames // rounds + (1 if i < frames % rounds else 0) for i in range(rounds)]
+    r_s: list[np.ndarray] = []
+    off_runs: list[dict[str, Any]] = []
+    on_runs: list[dict[str, Any]] = []
+    for i, n in enumerate(chunk):
+        say(f"bench {sc.name} at {sc.resolution[0]}×{sc.resolution[1]}, round {i + 1}/{rounds}: "
+            f"{n} renders, {n} steps without and {n} with video …")
+        rend = measure_render2(sc, frames=n)
+        info["gl_renderer"] = rend["gl_renderer"]
+        r_s.append(rend["samples_s"])
+        off_runs.append(measure_steps(scene, frames=n, video=False, overrides=overrides))
+        on_runs.append(measure_steps(scene, frames=n, video=True, overrides=overrides))
+    rend = _render_summary(np.concatenate(r_s))
+
+    def pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
+        cat = {k: np.concatenate([r["samples_s"][k] for r in runs]) for k in runs[0]["samples_s"]}
+        return {**runs[0], **_step_summary(cat), "episodes": [e for r in runs for e in r["episodes"]],
+                "video_bytes": sum(r["video_bytes"] for r in runs)}
+
+    off, on = pooled(off_runs), pooled(on_runs)
+    say("controller scaling …")
+    scal = controller_scaling(sc, sizes, steps=controller_steps, approach_steps=approach_steps)
+    say(f"peak memory of {memory_durations[0]:g}-s and {memory_durations[1]:g}-s episodes (video on) …")
+    mem_short = peak_memory(scene, memory_durations[0], overrides=overrides)
+    mem_long = peak_memory(scene, memory_durations[1], overrides=overrides)
+
+    dt_c = 1.0 / off["control_rate_hz"]
+    result: dict[str, Any] = {
+        "scene": sc.name,
+        "resolution": list(sc.resolution),
+        "overrides": overrides,
+        "frames": frames,
+        "rounds": rounds,
+        "control_rate_hz": off["control_rate_hz"],
+        "physics_substeps": off["physics_substeps"],
+        **rend,
+        "step_ms": off["step_ms"],
+        "step_p10_ms": off["step_p10_ms"],
+        "step_p90_ms": off["step_p90_ms"],
+        "step_video_ms": on["step_ms"],
+        "step_video_p90_ms": on["step_p90_ms"],
+        "timed_steps": off["timed_steps"],
+        "timed_steps_video": on["timed_steps"],
+        "split_ms": off["split_ms"],
+        "split_sum_ms": off["split_sum_ms"],
+        "split_video_ms": on["split_ms"],
+        "split_video_sum_ms": on["split_sum_ms"],
+        "overhead_ratio": off["step_ms"] / rend["render2_ms"],
+        "video_overhead": on["step_ms"] / off["step_ms"] - 1.0,
+        "realtime_factor": dt_c / (1e-3 * off["step_ms"]),
+        "realtime_factor_video": dt_c / (1e-3 * on["step_ms"]),
+        "episodes": {"video_off": off["episodes"], "video_on": on["episodes"], "video_bytes": on["video_bytes"]},
+        "controller_scaling": scal,
+        "memory": {"short": mem_short, "long": mem_long,
+                   "growth": mem_long["peak_rss_mib"] / mem_short["peak_rss_mib"] - 1.0},
+        "machine": info,
+    }
+    result["machine"]["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    result["bench_wall_s"] = time.perf_counter() - t_start
+    result["targets"] = _check_targets(result)
+    if output is not None:
+        write_json(output, result)
+    if not quiet:
+        print(format_table(result))
+        if output is not None:
+            print(f"wrote {output}")
+    return result
+
+
+def _check_targets(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    T = TARGETS
+    mem = r["memory"]
+    peak = max(mem["short"]["total_peak_mib"], mem["long"]["total_peak_mib"])
+    cs = r["controller_scaling"]
+    ce = [e for e in (cs["controller_exponent"], cs["controller_approach_exponent"]) if e is not None] or [0.0]
+    rows = {
+        "overhead_ratio": (r["overhead_ratio"], f"≤ {T['overhead_ratio_max']}", r["overhead_ratio"] <= T["overhead_ratio_max"]),
+        "video_overhead": (r["video_overhead"], f"≤ {T['video_overhead_max']:.0%}", r["video_overhead"] <= T["video_overhead_max"]),
+        "controller_follow_ms_at_5000": (cs["controller_step_ms_at_5000"], f"≤ {T['controller_ms_at_5000_max']} ms",
+                                         cs["controller_step_ms_at_5000"] <= T["controller_ms_at_5000_max"]),
+        "controller_approach_ms_at_5000": (cs["controller_approach_ms_at_5000"],
+                                           f"≤ {T['controller_ms_at_5000_max']} ms",
+                                           cs["controller_approach_ms_at_5000"] <= T["controller_ms_at_5000_max"]),
+        "controller_exponent": (max(ce), f"≤ {T['controller_exponent_max']}", max(ce) <= T["controller_exponent_max"]),
+        "memory_growth": (mem["growth"], f"≤ {T['memory_growth_max']:.0%}",
+                          mem["growth"] <= T["memory_growth_max"] and mem["short"]["full_length"]
+                          and mem["long"]["full_length"]),
+        "memory_peak_mib": (peak, f"< {T['memory_peak_mib_max']:.0f} MiB", peak < T["memory_peak_mib_max"]),
+    }
+    return {k: {"value": v, "target": t, "met": bool(ok)} for k, (v, t, ok) in rows.items()}
+
+
+def format_table(r: dict[str, Any]) -> str:
+    """The benchmark as a readable plain-text table."""
+    m = r["machine"]
+    lines = [
+        f"stereo-servo bench: scene {r['scene']}, {r['resolution'][0]}×{r['resolution'][1]}, "
+        f"{r['control_rate_hz']:g} Hz control, {r['physics_substeps']} physics substeps, {r['frames']} frames",
+        f"machine: {m['cpu']}, {m['cores']} cores, MuJoCo {m['mujoco']}, numpy {m['numpy']}, "
+        f"MUJOCO_GL={m['MUJOCO_GL']}" + (f" ({m['gl_renderer']})" if m.get("gl_renderer") else "")
+        + f", load {m['load_average'][0]:.2f} → {m['load_average_end'][0]:.2f}",
+        "",
+        f"{'':24}{'video off':>12}{'video on':>12}",
+        f"{'render2_ms (floor)':24}{r['render2_ms']:12.2f}",
+        f"{'step_ms (median)':24}{r['step_ms']:12.2f}{r['step_video_ms']:12.2f}",
+    ]
+    for k in PHASES:
+        lines.append(f"{'  ' + k:24}{r['split_ms'][k]:12.2f}{r['split_video_ms'][k]:12.2f}")
+    lines += [
+        f"{'  sum of parts':24}{r['split_sum_ms']:12.2f}{r['split_video_sum_ms']:12.2f}",
+        f"{'overhead_ratio':24}{r['overhead_ratio']:12.3f}{r['step_video_ms'] / r['render2_ms']:12.3f}",
+        f"{'realtime_factor':24}{r['realtime_factor']:12.2f}{r['realtime_factor_video']:12.2f}",
+        f"{'video adds':24}{'':12}{r['video_overhead']:12.1%}",
+        "",
+        f"{'vertices/image':>16}{'follow ms':>11}{'p90 ms':>9}{'approach ms':>13}{'nearest µs':>12}",
+    ]
+    cs = r["controller_scaling"]
+    for row in cs["sizes"]:
+        lines.append(f"{row['vertices']:16d}{row['controller_step_ms']:11.3f}{row['controller_step_p90_ms']:9.3f}"
+                     f"{row['controller_approach_ms']:13.3f}{row['nearest_us']:12.1f}")
+
+    def num(x: float | None) -> float:
+        return x if x is not None else float("nan")
+
+    lines.append(f"{'growth exponent':>16}{num(cs['controller_exponent']):11.2f}{'':9}"
+                 f"{num(cs['controller_approach_exponent']):13.2f}{num(cs['nearest_exponent']):12.2f}")
+    mem = r["memory"]
+    lines += [
+        "",
+        f"{'peak RSS (video on)':24}{'python MiB':>12}{'ffmpeg MiB':>12}{'sum MiB':>10}{'steps':>8}{'sim s':>8}",
+    ]
+    for key in ("short", "long"):
+        e = mem[key]
+        lines.append(f"{'  ' + format(e['duration_s'], 'g') + '-s episode':24}{e['peak_rss_mib']:12.1f}"
+                     f"{e['encoder_peak_rss_mib']:12.1f}{e['total_peak_mib']:10.1f}{e['steps']:8d}"
+                     f"{e['simulated_s']:8.2f}" + ("" if e["full_length"] else "  (ended early)"))
+    lines.append(f"{'  growth long vs short':24}{mem['growth']:12.1%}")
+    lines += ["", "targets:"]
+    for k, v in r["targets"].items():
+        val = v["value"]
+        lines.append(f"  {k:32}{val:10.3f}  {v['target']:<14}{'met' if v['met'] else 'MISSED'}")
+    return "\n".join(lines)

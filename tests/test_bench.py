@@ -1,0 +1,99 @@
+"""The benchmark's code path on a tiny configuration: keys, positive and consistent figures.
+
+No timing assertions: only the JSON's shape and its internal consistency.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from stereo_servo import bench, episode
+from stereo_servo.bench import PHASES, _Marks, fit_exponent, run_bench
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "bench.json"
+    r = run_bench("circle", output=out, frames=8, sizes=(300, 600), controller_steps=20, approach_steps=10,
+                  memory_durations=(0.3, 0.6), quiet=True)
+    return r, out
+
+
+def test_json_written_with_all_keys(tiny):
+    r, out = tiny
+    data = json.loads(out.read_text())
+    for key in ("scene", "resolution", "frames", "control_rate_hz", "physics_substeps", "render2_ms", "step_ms",
+                "step_video_ms", "split_ms", "split_video_ms", "overhead_ratio", "video_overhead",
+                "realtime_factor", "realtime_factor_video", "controller_scaling", "memory", "machine", "targets"):
+        assert key in data, key
+    assert set(data["split_ms"]) == set(PHASES) == set(data["split_video_ms"])
+    for key in ("cpu", "cores", "mujoco", "numpy", "MUJOCO_GL"):
+        assert data["machine"][key], key
+    assert data["scene"] == "circle" and data["resolution"] == [640, 480]
+    assert set(data["targets"]) == {"overhead_ratio", "video_overhead", "controller_follow_ms_at_5000",
+                                    "controller_approach_ms_at_5000", "controller_exponent", "memory_growth",
+                                    "memory_peak_mib"}
+    assert all(isinstance(t["met"], bool) for t in data["targets"].values())
+
+
+def test_figures_positive_and_consistent(tiny):
+    r, _ = tiny
+    for key in ("render2_ms", "step_ms", "step_video_ms", "overhead_ratio", "realtime_factor"):
+        assert r[key] > 0, key
+    for split, step in (("split_ms", "step_ms"), ("split_video_ms", "step_video_ms")):
+        parts = r[split]
+        assert all(v >= 0 for v in parts.values()), parts
+        assert parts["render"] > 0 and parts["physics"] > 0
+        assert sum(parts.values()) == pytest.approx(r[step], rel=0.10)
+    assert r["overhead_ratio"] == pytest.approx(r["step_ms"] / r["render2_ms"])
+    assert r["realtime_factor"] == pytest.approx(1.0 / (r["control_rate_hz"] * 1e-3 * r["step_ms"]))
+    cs = r["controller_scaling"]
+    assert [row["vertices"] for row in cs["sizes"]] == [300, 600]
+    for row in cs["sizes"]:
+        assert row["controller_step_ms"] > 0 and row["controller_approach_ms"] > 0 and row["nearest_us"] > 0
+    assert np.isfinite(cs["controller_exponent"]) and np.isfinite(cs["nearest_exponent"])
+    mem = r["memory"]
+    for key in ("short", "long"):
+        assert mem[key]["peak_rss_mib"] > 0 and mem[key]["steps"] > 1
+        assert mem[key]["status"] != "error", mem[key].get("error")
+    assert mem["long"]["steps"] > mem["short"]["steps"]
+
+
+def test_episode_module_restored(tiny):
+    """The instrumentation leaves the episode module as it found it."""
+    from stereo_servo.render import StereoRenderer
+
+    assert episode.StereoRenderer is StereoRenderer
+    assert episode.mujoco.__name__ == "mujoco"
+
+
+def test_marks_partition_each_step():
+    m = _Marks()
+    t = 0.0
+    for _ in range(3):  # R0 R1 V0 V1 V0 V1 C1 I0 I1 P0 P0 → phases 1, 2, 3, 4, 5, 6 (time units)
+        for tag, dt in (("R0", 0), ("R1", 1), ("V0", 0), ("V1", 1), ("V0", 0), ("V1", 1), ("C1", 2), ("I0", 1),
+                        ("I1", 4), ("P0", 5), ("P0", 3)):
+            t += dt
+            m.add((tag, t))
+        t += 3
+    m.add(("R0", t + 0.0))
+    per = m.per_step()
+    assert len(per["step"]) == 3
+    np.testing.assert_allclose([per[k][0] for k in PHASES], [1, 2, 3, 4, 5, 6])
+    np.testing.assert_allclose(per["step"], 21)
+
+
+def test_fit_exponent():
+    n = np.array([500, 1000, 5000, 20000])
+    assert fit_exponent(n, 3e-6 * n) == pytest.approx(1.0)
+    assert fit_exponent(n, 2e-3 * np.sqrt(n)) == pytest.approx(0.5)
+
+
+def test_targets_table_mentions_every_target(tiny):
+    r, _ = tiny
+    table = bench.format_table(r)
+    for key in r["targets"]:
+        assert key in table
