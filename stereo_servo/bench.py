@@ -26,6 +26,7 @@ thread-safe: run one benchmark per process.
 
 from __future__ import annotations
 
+import inspect
 import json
 import os
 import platform
@@ -103,6 +104,7 @@ def machine_info() -> dict[str, Any]:
         "numpy": np.__version__,
         "MUJOCO_GL": os.environ.get("MUJOCO_GL"),
         "load_average": list(os.getloadavg()) if hasattr(os, "getloadavg") else None,
+        "git": _git_state(),
     }
     for mod in ("cv2", "pinocchio"):
         try:
@@ -110,6 +112,20 @@ def machine_info() -> dict[str, Any]:
         except Exception:  # noqa: BLE001 - optional detail
             pass
     return info
+
+
+def _git_state() -> dict[str, Any] | None:
+    """The checkout's commit and modified files (a benchmark of a dirty tree says so)."""
+    root = Path(__file__).resolve().parent.parent
+    try:
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
+        status = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                                capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if commit.returncode != 0:
+        return None
+    return {"commit": commit.stdout.strip(), "modified": [ln[3:] for ln in status.stdout.splitlines() if ln.strip()]}
 
 
 def _gl_renderer_string() -> str | None:
@@ -136,13 +152,18 @@ def fit_exponent(n: Sequence[float], t: Sequence[float]) -> float:
 
 # --- the rendering floor --------------------------------------------------------------------
 def measure_render2(scene, frames: int = 200, warmup: int = 5) -> dict[str, Any]:
-    """Two bare offscreen renders of ``scene`` (a :class:`Scene`), per frame [s] and median."""
+    """Two bare offscreen renders of ``scene`` (a :class:`Scene`), per frame [s] and median,
+    with the episode's renderer settings (``render.samples`` where the renderer takes it)."""
     from .render import StereoRenderer
     from .world import build_world
 
     world = build_world(scene)
     times = []
-    with StereoRenderer(world) as r:
+    kwargs: dict[str, Any] = {}
+    samples = scene.settings.get("render", {}).get("samples")
+    if samples is not None and "samples" in inspect.signature(StereoRenderer).parameters:
+        kwargs["samples"] = samples  # the episode's per-frame anti-aliasing
+    with StereoRenderer(world, **kwargs) as r:
         for _ in range(warmup):
             r.render()
         gl = _gl_renderer_string()
@@ -535,7 +556,7 @@ def run_bench(
     sizes: Sequence[int] = DEFAULT_SIZES,
     controller_steps: int = 300,
     approach_steps: int = 60,
-    rounds: int = 4,
+    rounds: int = 2,
     memory_durations: tuple[float, float] = (10.0, 60.0),
     quiet: bool = False,
     log: Callable[[str], Any] | None = None,
