@@ -106,7 +106,8 @@ class ControllerConfig:
         degeneracy_span_px: image arc length of the chords used for that estimate [px], > 0.
         contact_px: the approach (eq. 3, 4: positioning) hands over to following (eq. 5-7)
             once the tip is this close to the contour in both images [px], in (0, ε]; None
-            means ε / 4. Falsifying from the very first ε-contact would mark as visited the
+            means ε / 4 but at least 0.35 px (above the sub-pixel noise of measured images)
+            and at most ε. Falsifying from the very first ε-contact would mark as visited the
             part of the contour the tip passes while its depth is still settling.
         stuck_time_s: no progress for this long means STUCK [s], > 0.
         avoid_ghosts: during the approach, prefer the nearest pair of image points whose
@@ -116,6 +117,17 @@ class ControllerConfig:
             other still has more than this fraction of its length ahead means a GHOST, in (0, 1].
         rule: ``"frontier"`` (this module's rule) or ``"naive"`` (each image independently
             takes its nearest unvisited point; kept to show that it deadlocks).
+        open_approach: for an open contour, ``"end"`` approaches the nearer end pair (the
+            images' end points correspond by the whole-curve assumption, so the tip reaches a
+            true point of C and then follows it in one pass); ``"nearest"`` is eq. (4)'s nearest
+            point, after which the tip follows to the nearer end and travels back to the other
+            frontier.
+        tangent_weight: γ in (0, 1]: while following, the law weights each image's error
+            component along the contour's image by γ and the component across it by 1
+            (u = −η̂ Q J_q' W e, Q = (J_q' W J_q)^-1). The along-curve components only carry the
+            lead that drives the tip forwards; they are also the ones a non-corresponding
+            pair of set-points (unequal leads) puts into J_q's depth direction. γ = 1 is the
+            paper's law exactly.
         max_condition: largest condition number of J_q' J_q accepted, > 1.
     """
 
@@ -125,11 +137,14 @@ class ControllerConfig:
     window_px: float = 30.0  # [px]
     min_epipolar_angle_deg: float = 5.0  # [deg]
     degeneracy_span_px: float = 40.0  # [px]
-    contact_px: float | None = None  # [px]; None: ε / 4
+    contact_px: float | None = None  # [px]; None: ε / 4, at least 0.35 px (at most ε)
     stuck_time_s: float = 2.0  # [s]
     avoid_ghosts: bool = True
     ghost_end_fraction: float = 0.2
     rule: Literal["frontier", "naive"] = "frontier"
+    open_approach: Literal["end", "nearest"] = "end"
+    tangent_weight: float = 0.1
+    rate_span_m: float = 0.004  # [m]
     max_condition: float = 1e10
 
     def __post_init__(self) -> None:
@@ -154,6 +169,9 @@ class ControllerConfig:
         need("min_epipolar_angle_deg", 0 <= self.min_epipolar_angle_deg < 90, "[0, 90) degrees")
         need("ghost_end_fraction", 0 < self.ghost_end_fraction <= 1, "(0, 1]")
         need("rule", self.rule in ("frontier", "naive"), "'frontier' or 'naive'")
+        need("open_approach", self.open_approach in ("end", "nearest"), "'end' or 'nearest'")
+        need("tangent_weight", isinstance(self.tangent_weight, (int, float)) and 0 < self.tangent_weight <= 1,
+             "a number in (0, 1]")
         need("max_condition", self.max_condition > 1, "a number > 1")
 
     @classmethod
@@ -197,18 +215,24 @@ def encoded_error(y: np.ndarray, yd: np.ndarray) -> np.ndarray:
 
 
 # --- eq. (10) ----------------------------------------------------------------------------
-def saturated_law(e: np.ndarray, Jq: np.ndarray, k: float, v_max: float, max_condition: float = 1e10) -> np.ndarray:
+def saturated_law(
+    e: np.ndarray, Jq: np.ndarray, k: float, v_max: float, max_condition: float = 1e10, W: np.ndarray | None = None
+) -> np.ndarray:
     """Eq. (10): u = -η̂ Q J_q' e with Q = (J_q' J_q)^-1 and
     η̂ = v_max / max(‖Q J_q' e‖, v_max / k), so ‖u‖ ≤ v_max and u = -k Q J_q' e near e = 0.
 
-    ``Jq`` is J_q evaluated at G_q^-1(y) (4×3, px/m). Raises :class:`ControllerError` when
-    J_q' J_q is singular (the tip on the baseline, or a camera looking along its ray).
+    ``Jq`` is J_q evaluated at G_q^-1(y) (4×3, px/m). With a weight ``W`` (4×4, symmetric
+    positive semi-definite) the law is u = -η̂ Q J_q' W e with Q = (J_q' W J_q)^-1 (see
+    ``ControllerConfig.tangent_weight``); ``W = None`` is the paper's law. Raises
+    :class:`ControllerError` when J_q' W J_q is singular (the tip on the baseline, or a camera
+    looking along its ray).
     """
-    A = Jq.T @ Jq
+    JW = Jq.T if W is None else Jq.T @ W
+    A = JW @ Jq
     cond = np.linalg.cond(A)
     if not np.isfinite(cond) or cond > max_condition:
         raise ControllerError(f"J_q'J_q is singular (condition number {cond:.3g}): cannot invert it")
-    w = np.linalg.solve(A, Jq.T @ e)  # Q J_q' e [m]
+    w = np.linalg.solve(A, JW @ e)  # Q J_q' e [m]
     n = float(np.linalg.norm(w))
     eta = v_max / max(n, v_max / k)
     u = -eta * w
@@ -434,6 +458,7 @@ class StereoServoController:
         self._sd = np.zeros(2)
         self._terminal_yd: np.ndarray | None = None
         self._feet = None
+        self._track: list[np.ndarray] = []
         self._grown = 0.0
         self.contact_epipolar_angle_deg: float | None = None
 
@@ -524,8 +549,27 @@ class StereoServoController:
                 out.append(npnt)
         return out
 
+    def _end_pair(self, y: np.ndarray) -> tuple[NearestPoint, NearestPoint]:
+        """An open contour's nearer end, as a set-point pair: the two images' curves
+        correspond as a whole, end to end (``self.orientation``), so their end points are a
+        true correspondence, the one pair the paper's assumption gives without any matching."""
+        c1, c2 = self.contours
+        pairs = []
+        for end1 in (0, 1):
+            end2 = end1 if self.orientation > 0 else 1 - end1
+            pair = []
+            for c, end, yi in ((c1, end1, y[:2]), (c2, end2, y[2:])):
+                j = 0 if end == 0 else len(c.vertices) - 1
+                p = c.vertices[j]
+                pair.append(NearestPoint(p.copy(), float(np.linalg.norm(yi - p)), min(j, c.n_segments - 1),
+                                         0.0 if end == 0 else c.length))
+            pairs.append(tuple(pair))
+        return min(pairs, key=lambda ab: ab[0].distance ** 2 + ab[1].distance ** 2)
+
     def _approach_setpoints(self, y: np.ndarray) -> tuple[NearestPoint, NearestPoint]:
         c1, c2 = self.contours
+        if not self.closed and self.config.open_approach == "end":
+            return self._end_pair(y)
         n1, n2 = c1.nearest(y[:2]), c2.nearest(y[2:])
         if not self.config.avoid_ghosts:
             return n1, n2
@@ -539,6 +583,21 @@ class StereoServoController:
             if self._consistent(a, b):
                 return a, b
         return n1, n2
+
+    def _approach_feet(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint) -> tuple[NearestPoint, NearestPoint]:
+        """Where the tip is on each image curve near the approached set-points. For eq. (4)'s
+        nearest points that is the set-points themselves; for an end pair it is the nearest
+        point within a few ε of the end: the two images locate a tube's ends only to a
+        fraction of a pixel along it, so an end pair is a correspondence only to that
+        accuracy, and contact is the tip on both curves at the ends."""
+        if self.closed or self.config.open_approach != "end":
+            return n1, n2
+        reach = 4.0 * self.config.epsilon_px
+        out = []
+        for c, n, yi in zip(self.contours, (n1, n2), (y[:2], y[2:])):
+            lo, hi = (0.0, reach) if n.s <= 0.0 else (c.length - reach, c.length)
+            out.append(c.nearest_in_range(yi, lo, hi))
+        return out[0], out[1]
 
     def _consistent(self, a: NearestPoint, b: NearestPoint) -> bool:
         agree, _ = self._pair_geometry(a.point, self._oriented_tangent(0, a.s), b.point, self._oriented_tangent(1, b.s))
@@ -567,10 +626,12 @@ class StereoServoController:
         eps = self.config.epsilon_px
         if self._phase is Status.APPROACHING:
             n1, n2 = self._approach_setpoints(y)
-            # Falsifier (eq. 6) on the pair the tip has reached, if any.
-            r_c = self.config.contact_px if self.config.contact_px is not None else 0.25 * eps
-            if n1.distance < r_c and n2.distance < r_c:
-                status = self._contact(y, n1, n2, t)
+            f1, f2 = self._approach_feet(y, n1, n2)
+            # Falsifier (eq. 6) on the pair the tip has reached, if any: the tip on both image
+            # curves, at the approached pair.
+            r_c = self.config.contact_px if self.config.contact_px is not None else min(eps, max(0.25 * eps, 0.35))
+            if f1.distance < r_c and f2.distance < r_c:
+                status = self._contact(y, f1, f2, t)
                 if status.terminal:
                     yd = np.concatenate([n1.point, n2.point])
                     self._terminal_yd = yd
@@ -593,6 +654,7 @@ class StereoServoController:
 
         # Following: falsify what the tip reaches (eq. 6), then select y_d (eq. 7).
         self._falsify_local(y, t)
+        self._track.append(r_model)
         sel = self._select(y)
         if isinstance(sel, Status):
             self._phase = sel
@@ -601,7 +663,15 @@ class StereoServoController:
             return self._result(t, y, yd, np.zeros(3), sel, r_model)
         yd = sel
         e = encoded_error(y, yd)
-        u = saturated_law(e, Jq, self.config.k, self.config.v_max, self.config.max_condition)
+        W = None
+        g = self.config.tangent_weight
+        if g != 1.0:
+            W = np.zeros((4, 4))
+            for i, c in enumerate(self.contours):
+                t_i = c.tangent_at(self._sd[i])
+                n_i = np.array([-t_i[1], t_i[0]])
+                W[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.outer(n_i, n_i) + g * np.outer(t_i, t_i)
+        u = saturated_law(e, Jq, self.config.k, self.config.v_max, self.config.max_condition, W)
         status = Status.FOLLOWING
         err = float(np.linalg.norm(e))
         if err < self._best_err - eps:  # closing in on a distant frontier is progress too
@@ -618,6 +688,11 @@ class StereoServoController:
         i1 = self.contours[0].interval_within(y[:2], eps, n1.s)
         i2 = self.contours[1].interval_within(y[2:], eps, n2.s)
         assert i1 is not None and i2 is not None
+        if not self.closed and self.config.open_approach == "end":
+            # Reached at an end pair: the chain starts at the ends (the few ε between the
+            # foot and the end are where the images' end points are uncertain).
+            i1 = (0.0, i1[1]) if n1.s < 0.5 * self.contours[0].length else (i1[0], self.contours[0].length)
+            i2 = (0.0, i2[1]) if n2.s < 0.5 * self.contours[1].length else (i2[0], self.contours[1].length)
         agree, _ = self._pair_geometry(
             n1.point, self._oriented_tangent(0, n1.s), n2.point, self._oriented_tangent(1, n2.s)
         )
@@ -644,11 +719,16 @@ class StereoServoController:
                 T = -T
             self._heading = 1 if float(T @ self._last_u) >= 0 else -1
         else:
-            # Toward the nearer end first (fractions of each image's length, oriented).
             f1 = n1.s / self.contours[0].length
             f2 = n2.s / self.contours[1].length
             f2 = f2 if self.orientation > 0 else 1.0 - f2
-            self._heading = 1 if 0.5 * (f1 + f2) >= 0.5 else -1
+            if self.config.open_approach == "end":
+                # From the end reached, towards the other one: one pass, no turn.
+                self._heading = 1 if 0.5 * (f1 + f2) < 0.5 else -1
+                self._turned = True
+            else:
+                # Toward the nearer end first, then back to the other frontier.
+                self._heading = 1 if 0.5 * (f1 + f2) >= 0.5 else -1
         return self._phase
 
     def _dirs(self) -> tuple[int, int]:
@@ -744,17 +824,47 @@ class StereoServoController:
         else:
             return Status.COMPLETED
         yd = np.empty(4)
+        windows = []
         for i, c in enumerate(self.contours):
             a, b = chain[i]
-            yi = y[2 * i : 2 * i + 2]
             if dirs[i] > 0:
                 lo, hi = b, (min(b + W, a + c.length) if c.closed else min(b + W, c.length))
             else:
                 lo, hi = (max(a - W, b - c.length) if c.closed else max(a - W, 0.0)), a
-            npnt = c.nearest_in_range(yi, lo, hi)
+            npnt = c.nearest_in_range(y[2 * i : 2 * i + 2], lo, hi)
             yd[2 * i : 2 * i + 2] = npnt.point
             self._sd[i] = npnt.s
+            windows.append((lo, hi))
+        rho = self._image_rates()
+        if rho is not None and self._feet is not None:
+            feet_s = [self._feet[i][1] for i in range(2)]
+            front = [windows[i][0] if dirs[i] > 0 else windows[i][1] for i in range(2)]
+            need = [max(dirs[i] * (front[i] - feet_s[i]), 0.0) for i in range(2)]
+            L = max(need[0] / rho[0], need[1] / rho[1])
+            for i, c in enumerate(self.contours):
+                lo, hi = windows[i]
+                s_i = min(max(feet_s[i] + dirs[i] * L * rho[i], lo), hi)
+                yd[2 * i : 2 * i + 2] = c.point_at(s_i)
+                self._sd[i] = float(s_i % c.length) if c.closed else float(s_i)
         return yd
+
+    def _image_rates(self) -> tuple[float, float] | None:
+        """(ρ_1, ρ_2): image arc length per metre along the contour at the tip, from the
+        direction the tip has been moving in (G_q's estimate over the last ``rate_span_m``)
+        mapped through J_q; None until the tip has followed that far."""
+        span = self.config.rate_span_m
+        if span <= 0 or len(self._track) < 2:
+            return None
+        r = self._track[-1]
+        for p in reversed(self._track[:-1]):
+            d = r - p
+            n = float(np.linalg.norm(d))
+            if n >= span:
+                J = self.rig.jacobian(r)
+                T = d / n
+                r1, r2 = float(np.linalg.norm(J[:2] @ T)), float(np.linalg.norm(J[2:] @ T))
+                return (r1, r2) if min(r1, r2) > 1e-9 else None
+        return None
 
     def _select_naive(self, y: np.ndarray) -> np.ndarray | Status:
         """The naive reading (for comparison): each image independently takes its nearest

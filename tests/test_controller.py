@@ -110,8 +110,7 @@ def test_lines_at_several_orientations_from_both_sides(angle, r0):
     assert run.coverage() >= 0.98
 
 
-@pytest.mark.xfail(reason="following error 1-4 mm on lines 20-45° from the epipolar plane: depth drift while following, open")
-@pytest.mark.parametrize("angle", [20.0, 45.0])
+@pytest.mark.parametrize("angle", [15.0, 20.0, 45.0])
 def test_lines_closer_to_the_epipolar_plane(angle):
     run = simulate(rig(), rig(), line_at(angle), [0.6, 0.12, 0.2], duration_s=30)
     assert run.final_status is Status.COMPLETED
@@ -119,9 +118,11 @@ def test_lines_closer_to_the_epipolar_plane(angle):
 
 
 def test_naive_rule_deadlocks_where_frontier_rule_does_not():
+    # Contact in the middle of the line (eq. 4's nearest point): unvisited contour on both sides.
     start = [0.6, 0.12, 0.2]
-    naive = simulate(rig(), rig(), line_at(45), start, config=ControllerConfig(rule="naive"), duration_s=30)
-    ours = simulate(rig(), rig(), line_at(45), start, duration_s=30)
+    mid = dict(open_approach="nearest")
+    naive = simulate(rig(), rig(), line_at(45), start, config=ControllerConfig(rule="naive", **mid), duration_s=30)
+    ours = simulate(rig(), rig(), line_at(45), start, config=ControllerConfig(**mid), duration_s=30)
     assert naive.final_status is Status.STUCK
     assert naive.coverage(tol=3e-3) < 0.2
     assert ours.final_status is Status.COMPLETED
@@ -209,3 +210,73 @@ def test_step_result_is_complete_and_finite():
     assert st.u.shape == (3,) and st.e.shape == (4,) and st.yd.shape == (4,)
     assert np.all(np.isfinite(st.u)) and np.linalg.norm(st.u) <= 0.05 + 1e-12
     assert st.falsified == ((), ())
+
+
+# --- the shipped scenes' geometry on the plant ------------------------------------------------
+def scene_run(name: str, **kw):
+    from stereo_servo.episode import controller_config
+    from stereo_servo.robot import load_pinocchio_arm
+    from stereo_servo.scene import load_scene
+
+    scene = load_scene(name)
+    r0 = kw.pop("r0", None)
+    r0 = load_pinocchio_arm().tip_position(scene.initial_q) if r0 is None else np.asarray(r0)
+    return scene, simulate(scene.rig, scene.model_rig, scene.contour, r0, config=controller_config(scene),
+                           duration_s=scene.settings["episode"]["duration_s"], **kw)
+
+
+@pytest.mark.parametrize("name", ["helix", "helix_rotated"])
+def test_helix_is_followed_over_its_whole_length_without_jumping_loops(name):
+    scene, run = scene_run(name)
+    assert run.final_status is Status.COMPLETED
+    m = tracking(run)
+    assert np.percentile(run.distance[m], 95) < 1e-3 and run.distance[m].max() < 1.5e-3
+    assert run.coverage() >= 0.97
+    # Monotone progress along the curve: no jump to another loop (the images cross themselves).
+    ci = run.contact_index()
+    ds = np.diff(run.s_contour[ci:])
+    assert np.all(np.abs(ds) < 5e-3)  # < 5 mm per 33 ms step: never a jump between loops
+    assert along_speed(run, m) >= 15e-3
+
+
+@pytest.mark.parametrize("name", ["circle", "circle_rotated"])
+def test_shipped_circles_on_the_plant(name):
+    scene, run = scene_run(name)
+    assert run.final_status is Status.COMPLETED
+    m = tracking(run)
+    assert np.percentile(run.distance[m], 95) < 1e-3
+    assert run.coverage(tol=1.5e-3) >= 0.95
+    assert along_speed(run, m) >= 15e-3
+
+
+@pytest.mark.parametrize("r0", [[0.46, 0.12, 0.42], [0.46, -0.13, 0.38], [0.44, 0.10, 0.30], [0.55, -0.12, 0.45]])
+def test_circle_approach_from_several_starts_reaches_the_circle_or_says_ghost(r0):
+    """From outside the circle's images the approach reaches the circle itself; the status
+    never claims completion while the tip sits on a ghost."""
+    scene, run = scene_run("circle", r0=r0)
+    assert run.final_status in (Status.COMPLETED, Status.GHOST)
+    if run.final_status is Status.COMPLETED:
+        assert run.coverage(tol=1.5e-3) >= 0.95
+    else:
+        assert run.distance[-1] > 5e-3
+
+
+def test_singular_model_jacobian_is_an_error_not_a_nan():
+    J = np.zeros((4, 3))
+    J[:, 0] = 1.0  # rank 1: J_q' J_q singular
+    with pytest.raises(ControllerError, match="singular"):
+        saturated_law(np.ones(4), J, 20.0, 0.05)
+    # A point on the baseline lies in both cameras' focal planes: no Jacobian at all.
+    from stereo_servo.errors import ModelError
+
+    R = rig()
+    c1, c2 = (c.position for c in R.cameras)
+    with pytest.raises(ModelError, match="not in front"):
+        R.jacobian(0.5 * (c1 + c2))
+
+
+def test_tangent_weight_one_is_the_papers_law():
+    R = rig()
+    J = R.jacobian(CENTER)
+    e = np.array([0.3, -0.2, 0.4, 0.1])
+    np.testing.assert_allclose(saturated_law(e, J, 20.0, 0.05, W=np.eye(4)), saturated_law(e, J, 20.0, 0.05))
