@@ -52,10 +52,27 @@ EPISODE_STATUSES = (
 _ENDS_EPISODE = (Status.COMPLETED, Status.STUCK, Status.GHOST, Status.DEGENERATE)
 
 
+def _noisy(images, sigma: float, rng: np.random.Generator):
+    """Add Gaussian pixel noise of ``sigma`` grey levels (none when 0)."""
+    if sigma <= 0:
+        return images
+    return tuple(np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8) for img in images)
+
+
 def controller_config(scene: Scene) -> ControllerConfig:
     """The controller's settings from the scene (mm → m, ε mm → px)."""
     c = scene.settings["controller"]
-    return ControllerConfig(k=c["k"], v_max=c["v_max_mm_s"] * 1e-3, epsilon_px=scene.epsilon_px)
+    return ControllerConfig(
+        k=c["k"],
+        v_max=c["v_max_mm_s"] * 1e-3,
+        epsilon_px=scene.epsilon_px,
+        tangent_weight=c["tangent_weight"],
+        open_approach=c["open_approach"],
+        window_px=c["window_px"],
+        stuck_time_s=c["stuck_time_s"],
+        min_epipolar_angle_deg=c["min_epipolar_angle_deg"],
+        avoid_ghosts=c["avoid_ghosts"],
+    )
 
 
 @dataclass
@@ -174,7 +191,8 @@ def run_episode(
         bar = tqdm(total=n_steps, desc=scene.name, unit="step", leave=False)
 
     timing = {"physics": 0.0, "render": 0.0, "vision": 0.0, "control": 0.0, "ik": 0.0, "log": 0.0}
-    renderer = StereoRenderer(world)
+    rset = scene.settings["render"]
+    renderer = StereoRenderer(world, samples=rset["samples"])
     try:
         if video:
             from .overlay import VideoComposer
@@ -184,14 +202,14 @@ def run_episode(
         for k in range(n_steps + 1):
             t = k * dt_c
             t0 = time.perf_counter()
-            images = renderer.render()
-            if sigma > 0:
-                images = tuple(
-                    np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8) for img in images
-                )
+            images = _noisy(renderer.render(), sigma, rng)
             t1 = time.perf_counter()
             if controller is None:  # t = 0: capture the contours (M(0)) before the tip moves
-                contours = capture_contours({c.name: img for c, img in zip(scene.rig.cameras, images)},
+                still = images
+                if rset["capture_samples"] != rset["samples"]:
+                    with StereoRenderer(world, samples=rset["capture_samples"]) as capture:
+                        still = _noisy(capture.render(), sigma, rng)
+                contours = capture_contours({c.name: img for c, img in zip(scene.rig.cameras, still)},
                                             DEFAULT_VISION_CONFIG, closed_hint=scene.contour.closed)
                 polylines = []
                 for c in scene.rig.cameras:

@@ -19,9 +19,15 @@ class StereoRenderer:
     Use as a context manager, or call :meth:`close`; one GL context per thread.
     """
 
-    def __init__(self, world: World, *, segmentation: bool = False) -> None:
+    def __init__(self, world: World, *, segmentation: bool = False, samples: int | None = None) -> None:
+        """``samples``: multisample anti-aliasing of the offscreen buffer (0 = none, crisp
+        edges; 4 ≈ a real sensor's pixel-area integration); default: the model's setting."""
         self.world = world
         W, H = world.scene.resolution
+        quality = world.model.vis.quality
+        saved = int(quality.offsamples)
+        if samples is not None:
+            quality.offsamples = int(samples)  # read when the GL context is created
         try:
             self._renderer = mujoco.Renderer(world.model, height=H, width=W)
         except Exception as exc:  # GL context creation failed: say what to do
@@ -30,6 +36,9 @@ class StereoRenderer:
                 f"{__import__('os').environ.get('MUJOCO_GL')!r}: {exc}. On a headless machine "
                 "install libegl1 and libgl1-mesa-dri and use MUJOCO_GL=egl (set it before mujoco is imported)."
             ) from exc
+        finally:
+            quality.offsamples = saved
+        self.samples = int(samples) if samples is not None else saved
         if segmentation:
             self._renderer.enable_segmentation_rendering()
         self.cameras = tuple(c.name for c in world.scene.rig.cameras)

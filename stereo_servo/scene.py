@@ -113,6 +113,12 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "k": ("float", 20.0, "gain k of the saturated law (eq. 10) [1/s]"),
         "v_max_mm_s": ("float", 50.0, "maximum tip speed v_max [mm/s]"),
         "epsilon_mm": ("float", 0.02, "falsifier radius ε on the image plane [mm] (converted to px by the pixel size)"),
+        "tangent_weight": ("float", 0.1, "weight γ ∈ (0, 1] of the along-contour error components in the law (1: the paper's law)"),
+        "open_approach": ("str", "end", "open contours: approach the nearer end pair (`end`) or eq. 4's nearest point (`nearest`)"),
+        "window_px": ("float", 30.0, "length of the local set-point search window beyond the falsified chain [px]"),
+        "stuck_time_s": ("float", 2.0, "no progress for this long ends the episode `stuck` [s]"),
+        "min_epipolar_angle_deg": ("float", 5.0, "contact with the contour closer than this to an epipolar plane ends `degenerate` [deg]"),
+        "avoid_ghosts": ("bool", True, "approach: prefer the nearest pair whose orientations agree (whole-curve correspondence)"),
     },
     "vision": {
         "noise_sigma": ("float", 0.0, "Gaussian pixel noise added to rendered images [grey levels]"),
@@ -126,6 +132,8 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "stop_at_completion": ("bool", True, "end the episode when the contour is completed (false: hold until duration_s)"),
     },
     "render": {
+        "samples": ("int", 0, "multisample anti-aliasing of every frame (0: crisp edges; 4: like a sensor's pixel-area integration, about 3× slower on CPU)"),
+        "capture_samples": ("int", 4, "anti-aliasing of the one t = 0 frame the contours are captured from"),
         "shadows": ("bool", False, "shadow-casting light (about 7× slower on CPU)"),
         "floor": ("bool", True, "draw a floor"),
     },
@@ -404,9 +412,15 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
 
     # value checks
     c, e = settings["controller"], settings["episode"]
-    for key in ("k", "v_max_mm_s", "epsilon_mm"):
+    for key in ("k", "v_max_mm_s", "epsilon_mm", "window_px", "stuck_time_s"):
         if c[key] <= 0:
             raise _err(path, f"controller.{key}", f"must be > 0, got {c[key]}")
+    if not 0 < c["tangent_weight"] <= 1:
+        raise _err(path, "controller.tangent_weight", f"must be in (0, 1], got {c['tangent_weight']}")
+    if c["open_approach"] not in ("end", "nearest"):
+        raise _err(path, "controller.open_approach", f"must be 'end' or 'nearest', got {c['open_approach']!r}")
+    if not 0 <= c["min_epipolar_angle_deg"] < 90:
+        raise _err(path, "controller.min_epipolar_angle_deg", f"must be in [0, 90), got {c['min_epipolar_angle_deg']}")
     for key in ("duration_s", "control_rate_hz", "physics_dt_s"):
         if e[key] <= 0:
             raise _err(path, f"episode.{key}", f"must be > 0, got {e[key]}")
@@ -414,6 +428,9 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         raise _err(path, "episode.tip_lost_timeout_s", "must be ≥ 0")
     if e["physics_dt_s"] > 1.0 / e["control_rate_hz"]:
         raise _err(path, "episode.physics_dt_s", "must not exceed the control period 1/control_rate_hz")
+    for key in ("samples", "capture_samples"):
+        if settings["render"][key] not in (0, 1, 2, 4, 8, 16):
+            raise _err(path, f"render.{key}", f"must be one of 0, 1, 2, 4, 8, 16, got {settings['render'][key]}")
     if settings["vision"]["noise_sigma"] < 0:
         raise _err(path, "vision.noise_sigma", "must be ≥ 0")
     if settings["contour"]["tube_radius_m"] <= 0:
@@ -455,6 +472,9 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         contour=contour,
         settings=settings,
     )
+    if settings["controller"]["window_px"] < 2 * scene.epsilon_px:
+        raise _err(path, "controller.window_px", f"must be at least 2 ε = {2 * scene.epsilon_px:.3g} px, "
+                   f"got {settings['controller']['window_px']}")
     _check_view(path, scene, settings["rig"]["margin_px"])
     _resolve_arm(path, scene, check_reach)
     return scene

@@ -151,7 +151,7 @@ class VisionConfig:
     tip_min_outline_points: int = 10
     contour_min_area_px: int = 20
     contour_min_piece_length_px: float = 6.0
-    contour_fit_half_window_px: float = 5.0
+    contour_fit_half_window_px: float = 12.0  # [px] long fits average out the crisp tube's pixel steps
     vertex_spacing_px: float = 1.0
 
     def __post_init__(self) -> None:
