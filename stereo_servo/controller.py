@@ -128,6 +128,13 @@ class ControllerConfig:
             lead that drives the tip forwards; they are also the ones a non-corresponding
             pair of set-points (unequal leads) puts into J_q's depth direction. γ = 1 is the
             paper's law exactly.
+        rate_span_m: while following, the two set-points lead their feet by amounts in the
+            ratio of the images' arc-length rates ρ_i = |J_q,i T| along the direction T the tip
+            has moved over this distance (G_q's estimates of the tip, a quadratic fit) [m],
+            ≥ 0; 0 (the default) leads both by their frontiers alone. Corresponding leads
+            triangulate onto the contour: with perfect measurements (the kinematic plant) 12 mm
+            halves the error of the 20°-miscalibrated circle; with measured images the noise
+            in G_q's depth estimates makes it worse, hence off by default.
         max_condition: largest condition number of J_q' J_q accepted, > 1.
     """
 
@@ -144,7 +151,7 @@ class ControllerConfig:
     rule: Literal["frontier", "naive"] = "frontier"
     open_approach: Literal["end", "nearest"] = "end"
     tangent_weight: float = 0.1
-    rate_span_m: float = 0.004  # [m]
+    rate_span_m: float = 0.0  # [m]
     max_condition: float = 1e10
 
     def __post_init__(self) -> None:
@@ -170,6 +177,8 @@ class ControllerConfig:
         need("ghost_end_fraction", 0 < self.ghost_end_fraction <= 1, "(0, 1]")
         need("rule", self.rule in ("frontier", "naive"), "'frontier' or 'naive'")
         need("open_approach", self.open_approach in ("end", "nearest"), "'end' or 'nearest'")
+        need("rate_span_m", isinstance(self.rate_span_m, (int, float)) and math.isfinite(self.rate_span_m)
+             and self.rate_span_m >= 0, "a finite number ≥ 0")
         need("tangent_weight", isinstance(self.tangent_weight, (int, float)) and 0 < self.tangent_weight <= 1,
              "a number in (0, 1]")
         need("max_condition", self.max_condition > 1, "a number > 1")
@@ -650,11 +659,15 @@ class StereoServoController:
                 if t - self._t_progress > self.config.stuck_time_s:
                     status = Status.STUCK
                 self._last_u = u
+                self._last_t = t
                 return self._result(t, y, yd, u, status, r_model)
 
         # Following: falsify what the tip reaches (eq. 6), then select y_d (eq. 7).
         self._falsify_local(y, t)
-        self._track.append(r_model)
+        if self.config.rate_span_m > 0:
+            self._track.append(r_model)
+            if len(self._track) > 600:
+                del self._track[:300]
         sel = self._select(y)
         if isinstance(sel, Status):
             self._phase = sel
@@ -680,6 +693,7 @@ class StereoServoController:
         if t - self._t_progress > self.config.stuck_time_s and float(np.max(np.abs(e))) > 0.5 * eps:
             status = Status.STUCK
         self._last_u = u
+        self._last_t = t
         return self._result(t, y, yd, u, status, r_model)
 
     def _contact(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint, t: float) -> Status:
@@ -749,7 +763,10 @@ class StereoServoController:
         feet = []
         for i, c in enumerate(self.contours):
             a, b = chain[i]
-            foot = c.nearest_in_range(y[2 * i : 2 * i + 2], a - W, b + W)
+            # The tip is near the frontier it is heading for: search there only, so the cost
+            # does not grow with how much of the contour has been followed.
+            lo, hi = (b - W, b + W) if self._dirs()[i] > 0 else (a - W, a + W)
+            foot = c.nearest_in_range(y[2 * i : 2 * i + 2], lo, hi)
             feet.append((foot, self._unwrap(i, foot.s, b if self._dirs()[i] > 0 else a)))
         self._feet = feet
         ivs = []
@@ -850,21 +867,34 @@ class StereoServoController:
 
     def _image_rates(self) -> tuple[float, float] | None:
         """(ρ_1, ρ_2): image arc length per metre along the contour at the tip, from the
-        direction the tip has been moving in (G_q's estimate over the last ``rate_span_m``)
-        mapped through J_q; None until the tip has followed that far."""
+        direction the tip is moving in, mapped through J_q; None until the tip has followed
+        ``rate_span_m`` (or when that is 0).
+
+        The direction is the derivative, at the latest sample, of a least-squares quadratic
+        fit in time to G_q's estimates of the tip over the last ``rate_span_m`` of travel."""
         span = self.config.rate_span_m
-        if span <= 0 or len(self._track) < 2:
+        track = self._track
+        if span <= 0 or len(track) < 5:
             return None
-        r = self._track[-1]
-        for p in reversed(self._track[:-1]):
-            d = r - p
-            n = float(np.linalg.norm(d))
-            if n >= span:
-                J = self.rig.jacobian(r)
-                T = d / n
-                r1, r2 = float(np.linalg.norm(J[:2] @ T)), float(np.linalg.norm(J[2:] @ T))
-                return (r1, r2) if min(r1, r2) > 1e-9 else None
-        return None
+        r = track[-1]
+        n = 0
+        for p in reversed(track[:-1]):
+            n += 1
+            if float(np.linalg.norm(r - p)) >= span:
+                break
+        else:
+            return None
+        if n < 4:
+            return None
+        tau = np.arange(-n, 1, dtype=float)
+        coef, *_ = np.linalg.lstsq(np.vander(tau, 3), np.asarray(track[-(n + 1):]), rcond=None)
+        d = coef[1]  # derivative at τ = 0
+        nd = float(np.linalg.norm(d))
+        if nd < 1e-12:
+            return None
+        J = self.rig.jacobian(r)
+        r1, r2 = float(np.linalg.norm(J[:2] @ d)) / nd, float(np.linalg.norm(J[2:] @ d)) / nd
+        return (r1, r2) if min(r1, r2) > 1e-9 else None
 
     def _select_naive(self, y: np.ndarray) -> np.ndarray | Status:
         """The naive reading (for comparison): each image independently takes its nearest

@@ -33,7 +33,10 @@ from .scene import Scene, load_scene
 from .vision import DEFAULT_VISION_CONFIG, TipTracker, capture_contours
 from .world import World, build_world
 
-__all__ = ["EpisodeResult", "run_episode", "EPISODE_STATUSES", "controller_config"]
+__all__ = ["EpisodeResult", "run_episode", "EPISODE_STATUSES", "PHASES", "controller_config"]
+
+#: The phases of a control step, in order (columns of the log's ``step_time_s``).
+PHASES = ("render", "vision", "control", "ik", "log", "physics")
 
 #: Every way an episode can end.
 EPISODE_STATUSES = (
@@ -176,7 +179,10 @@ def run_episode(
     dq_cmd = np.zeros(6)
 
     log = _Log(n_steps + 1)
+    # Per-step wall time of each phase [s]: render, vision, control, ik, log, physics.
+    step_times = np.full((n_steps + 1, len(PHASES)), np.nan)
     trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
+
     status = "timeout"
     error_msg: str | None = None
     error_trace: str | None = None
@@ -190,7 +196,6 @@ def run_episode(
 
         bar = tqdm(total=n_steps, desc=scene.name, unit="step", leave=False)
 
-    timing = {"physics": 0.0, "render": 0.0, "vision": 0.0, "control": 0.0, "ik": 0.0, "log": 0.0}
     rset = scene.settings["render"]
     renderer = StereoRenderer(world, samples=rset["samples"])
     try:
@@ -279,9 +284,7 @@ def run_episode(
                 mujoco.mj_step(m, d)
             q_cmd = q_next
             t6 = time.perf_counter()
-            for key, dtm in zip(("render", "vision", "control", "ik", "log", "physics"),
-                                (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)):
-                timing[key] += dtm
+            step_times[k] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
             if np.any(d.warning.number):
                 bad = [mujoco.mjtWarning(i).name for i in np.flatnonzero(d.warning.number)]
                 raise StereoServoError(f"MuJoCo warnings during the episode at t = {t:.3f} s: {bad}")
@@ -301,6 +304,7 @@ def run_episode(
 
     arrays = log.arrays()
     steps = int(len(arrays["t"]))
+    arrays["step_time_s"] = step_times[:steps]
     wall = time.perf_counter() - wall0
     metrics = episode_metrics(scene, arrays, status=status)
     metrics.update(
@@ -309,7 +313,8 @@ def run_episode(
         control_rate_hz=rate,
         physics_substeps=n_sub,
         realtime_factor=(steps * dt_c / wall) if wall > 0 else None,
-        timing_ms={k: 1e3 * v / max(steps - 1, 1) for k, v in timing.items()},
+        timing_ms={k: (float(np.nanmedian(step_times[:steps, i])) * 1e3 if np.isfinite(step_times[:steps, i]).any() else None)
+                   for i, k in enumerate(PHASES)},
         error=error_msg,
         traceback=error_trace,
         settings=scene.settings,

@@ -247,9 +247,8 @@ class Polyline:
         if wrap:
             jb += M
         jb = max(jb, ja)
-        segs = self._arange[ja : jb + 1]
-        if wrap:
-            segs = segs % M
+        # A window that does not wrap is a contiguous slice: views, no copies of its segments.
+        segs = self._arange[ja : jb + 1] % M if wrap else slice(ja, jb + 1)
         w = p - self._a[segs]
         d = self._d[segs]
         t = np.einsum("ij,ij->i", w, d) / self._len2[segs]
@@ -264,7 +263,7 @@ class Polyline:
         w -= t[:, None] * d
         d2 = np.einsum("ij,ij->i", w, w)
         i = int(d2.argmin())
-        return self._result(int(segs[i]), float(t[i]), float(d2[i]))
+        return self._result(int(segs[i]) if wrap else ja + i, float(t[i]), float(d2[i]))
 
     def interval_within(self, point: np.ndarray, radius: float, s0: float) -> tuple[float, float] | None:
         """The arc-length interval (lo, hi) around ``s0`` on which the curve stays within

@@ -132,7 +132,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "stop_at_completion": ("bool", True, "end the episode when the contour is completed (false: hold until duration_s)"),
     },
     "render": {
-        "samples": ("int", 0, "multisample anti-aliasing of every frame (0: crisp edges; 4: like a sensor's pixel-area integration, about 3× slower on CPU)"),
+        "samples": ("int", 4, "multisample anti-aliasing of every frame (4: like a sensor's pixel-area integration, halves the vision's errors; 0: crisp edges, about 2× faster on CPU)"),
         "capture_samples": ("int", 4, "anti-aliasing of the one t = 0 frame the contours are captured from"),
         "shadows": ("bool", False, "shadow-casting light (about 7× slower on CPU)"),
         "floor": ("bool", True, "draw a floor"),

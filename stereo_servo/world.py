@@ -1,7 +1,7 @@
 """Assemble the MuJoCo world of a scene with MjSpec.
 
 robot file (``models/ur5.xml``, meshes from the installed package) + the two cameras of the
-true rig + the contour as a chain of thin emissive capsules + a floor + one light without
+true rig + the contour as a thin emissive tube mesh + a floor + one light without
 shadows (unless the scene asks for them) + offscreen-buffer and anti-aliasing settings.
 """
 
@@ -21,7 +21,7 @@ from .scene import Scene
 
 __all__ = ["World", "build_world", "build_spec", "export_xml", "camera_quat", "TUBE_SEGMENT_M", "CONTOUR_RGB"]
 
-TUBE_SEGMENT_M = 4e-3  # [m] length of one capsule of the rendered contour tube
+TUBE_SEGMENT_M = 2e-3  # [m] spacing of the rings of the rendered contour tube
 CONTOUR_RGB = (0.1, 0.9, 0.1)  # saturated green, emissive: the vision pipeline's contour colour
 
 
@@ -94,24 +94,54 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
     return spec
 
 
+TUBE_SIDES = 12  # polygon sides of the tube's cross-section
+
+
+def tube_mesh(points: np.ndarray, radius: float, closed: bool, sides: int = TUBE_SIDES) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (n·sides (+2), 3) and triangles (m, 3) of a tube of ``radius`` swept along the
+    ordered ``points`` (a polygon cross-section carried by parallel transport, so the tube does
+    not twist; flat caps on an open curve)."""
+    P = np.asarray(points, float)
+    n = len(P)
+    T = (np.roll(P, -1, 0) - np.roll(P, 1, 0)) if closed else np.gradient(P, axis=0)
+    T /= np.linalg.norm(T, axis=1, keepdims=True)
+    N = np.empty_like(P)
+    ref = np.eye(3)[int(np.argmin(np.abs(T[0])))]
+    N[0] = np.cross(T[0], ref)
+    N[0] /= np.linalg.norm(N[0])
+    for i in range(1, n):
+        v = N[i - 1] - (N[i - 1] @ T[i]) * T[i]
+        N[i] = v / np.linalg.norm(v)
+    B = np.cross(T, N)
+    th = 2.0 * np.pi * np.arange(sides) / sides
+    ring = np.cos(th)[None, :, None] * N[:, None, :] + np.sin(th)[None, :, None] * B[:, None, :]
+    V = (P[:, None, :] + radius * ring).reshape(-1, 3)
+    i = np.arange(n if closed else n - 1)[:, None]
+    k = np.arange(sides)[None, :]
+    a0, a1 = i * sides + k, i * sides + (k + 1) % sides
+    b0, b1 = ((i + 1) % n) * sides + k, ((i + 1) % n) * sides + (k + 1) % sides
+    F = np.concatenate([np.stack([a0, b0, b1], -1).reshape(-1, 3), np.stack([a0, b1, a1], -1).reshape(-1, 3)])
+    if not closed:
+        c0, c1 = len(V), len(V) + 1
+        V = np.vstack([V, P[0], P[-1]])
+        k = np.arange(sides)
+        caps0 = np.stack([np.full(sides, c0), (k + 1) % sides, k], -1)
+        caps1 = np.stack([np.full(sides, c1), (n - 1) * sides + k, (n - 1) * sides + (k + 1) % sides], -1)
+        F = np.concatenate([F, caps0, caps1])
+    return V, F
+
+
 def _add_tube(spec: mujoco.MjSpec, scene: Scene) -> None:
+    """The contour as one emissive tube mesh (one geom: ~3× cheaper to render on the CPU than
+    a chain of ~100 capsules at MuJoCo's default tessellation)."""
     c = scene.settings["contour"]
     mat = spec.add_material(name="contour", rgba=[*CONTOUR_RGB, 1.0], emission=1.0, specular=0.0, shininess=0.0)
+    V, F = tube_mesh(scene.contour.dense(TUBE_SEGMENT_M), c["tube_radius_m"], scene.contour.closed)
+    mesh = spec.add_mesh(name="contour_tube", uservert=V.ravel().tolist(), userface=F.ravel().tolist())
+    mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_SHELL
     body = spec.worldbody.add_body(name="contour")
-    pts = scene.contour.dense(TUBE_SEGMENT_M)
-    if scene.contour.closed:
-        pts = np.vstack([pts, pts[:1]])
-    for i in range(len(pts) - 1):
-        body.add_geom(
-            name=f"contour_{i}",
-            type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-            fromto=np.concatenate([pts[i], pts[i + 1]]),
-            size=[c["tube_radius_m"], 0, 0],
-            material=mat.name,
-            contype=0,
-            conaffinity=0,
-            group=1,
-        )
+    body.add_geom(name="contour_tube", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh.name, material=mat.name,
+                  contype=0, conaffinity=0, group=1)
 
 
 @dataclass
@@ -165,7 +195,7 @@ def build_world(scene: Scene) -> World:
     data = mujoco.MjData(model)
     joints = [model.joint(n) for n in JOINT_NAMES]
     geoms = np.array(
-        [i for i in range(model.ngeom) if (model.geom(i).name or "").startswith("contour_")], dtype=int
+        [i for i in range(model.ngeom) if (model.geom(i).name or "").startswith("contour")], dtype=int
     )
     world = World(
         scene=scene,

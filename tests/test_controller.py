@@ -19,6 +19,14 @@ from stereo_servo.plant import image_contours, simulate
 from stereo_servo.polyline import Polyline
 
 RATE = 30.0  # [Hz]
+#: The shipped scenes' ε = 0.01 mm (0.73 px): at their 0.95 m working distance the same 3-D
+#: falsifier radius (~0.8 mm) as the paper's 0.02 mm at its ~0.5 m. PAPER is ε = 0.02 mm.
+CFG = ControllerConfig(epsilon_px=0.7273)
+PAPER = ControllerConfig()
+#: With leads matched to the images' arc-length rates along the tip's motion (rate_span_m): on
+#: the plant's perfect measurements it halves the 20°-model error; rendered images' noise
+#: makes it worse there, so it is off by default.
+CFG_RATE = ControllerConfig(epsilon_px=0.7273, rate_span_m=0.012)
 
 
 def rig(rot_deg: float = 0.0, z: float = 0.35) -> StereoRig:
@@ -42,7 +50,7 @@ def line_at(angle_deg: float, half: float = 0.1) -> Line:
     return Line(CENTER - d, CENTER + d)
 
 
-def tracking(run, eps=1.4545):
+def tracking(run, eps=CFG.epsilon_px):
     """Steps while following with the set-point just ahead (not the return jump of an open
     curve to its other frontier), from 0.5 s after contact."""
     ci = run.contact_index()
@@ -60,12 +68,13 @@ def along_speed(run, mask):
 
 @pytest.fixture(scope="module")
 def line_runs():
-    return {rot: simulate(rig(rot), rig(0), line_at(70), [0.7, -0.1, 0.45], duration_s=30) for rot in (0.0, 20.0)}
+    return {rot: simulate(rig(rot), rig(0), line_at(70), [0.7, -0.1, 0.45], config=CFG, duration_s=40) for rot in (0.0, 20.0)}
 
 
 @pytest.fixture(scope="module")
 def circle_runs():
-    return {rot: simulate(rig(rot), rig(0), CIRCLE, [0.7, -0.15, 0.2], duration_s=40) for rot in (0.0, 20.0)}
+    return {rot: simulate(rig(rot), rig(0), CIRCLE, [0.7, -0.15, 0.2], config=CFG if rot == 0 else CFG_RATE,
+                          duration_s=60) for rot in (0.0, 20.0)}
 
 
 @pytest.mark.parametrize("rot", [0.0, 20.0])
@@ -90,20 +99,16 @@ def test_circle_is_covered_within_1mm(circle_runs, rot):
     assert run.final_status is Status.COMPLETED
     m = tracking(run)
     assert along_speed(run, m) >= 15e-3
+    assert np.percentile(run.distance[m], 95) < 1e-3
+    assert run.coverage() >= (0.99 if rot == 0.0 else 0.95)
     if rot == 0.0:
         assert run.distance[m].max() < 1e-3
-        assert run.coverage() >= 0.99
-    else:
-        # Known shortfall (see the report): with the 20° model error the following error peaks
-        # at ~1.2 mm where the circle's tangent runs along the epipolar direction.
-        assert np.percentile(run.distance[m], 95) < 1.5e-3
-        assert run.coverage(tol=1.5e-3) >= 0.85
 
 
 @pytest.mark.parametrize("angle", [70.0, 90.0])
 @pytest.mark.parametrize("r0", [[0.7, -0.1, 0.45], [0.6, 0.12, 0.2]])
 def test_lines_at_several_orientations_from_both_sides(angle, r0):
-    run = simulate(rig(), rig(), line_at(angle), r0, duration_s=30)
+    run = simulate(rig(), rig(), line_at(angle), r0, config=CFG, duration_s=40)
     assert run.final_status is Status.COMPLETED
     m = tracking(run)
     assert run.distance[m].max() < 1e-3
@@ -112,7 +117,7 @@ def test_lines_at_several_orientations_from_both_sides(angle, r0):
 
 @pytest.mark.parametrize("angle", [15.0, 20.0, 45.0])
 def test_lines_closer_to_the_epipolar_plane(angle):
-    run = simulate(rig(), rig(), line_at(angle), [0.6, 0.12, 0.2], duration_s=30)
+    run = simulate(rig(), rig(), line_at(angle), [0.6, 0.12, 0.2], config=CFG, duration_s=40)
     assert run.final_status is Status.COMPLETED
     assert run.distance[tracking(run)].max() < 1e-3
 
@@ -151,7 +156,7 @@ def test_ghost_is_reported_when_avoidance_is_off():
 )
 def test_no_hidden_correspondence(circle_runs, variant):
     base = circle_runs[0.0]
-    run = simulate(rig(), rig(), CIRCLE, [0.7, -0.15, 0.2], duration_s=40, **variant)
+    run = simulate(rig(), rig(), CIRCLE, [0.7, -0.15, 0.2], config=CFG, duration_s=60, **variant)
     assert run.final_status is Status.COMPLETED
     assert run.coverage() >= 0.985
     m = tracking(run)
@@ -161,7 +166,7 @@ def test_no_hidden_correspondence(circle_runs, variant):
 
 def test_line_with_one_image_reversed():
     c1, c2 = image_contours(rig(), line_at(70).dense(5e-4), False, spacing_px=(0.7, 1.9), reverse=(True, False))
-    run = simulate(rig(), rig(), line_at(70), [0.7, -0.1, 0.45], contours=(c1, c2), duration_s=30)
+    run = simulate(rig(), rig(), line_at(70), [0.7, -0.1, 0.45], contours=(c1, c2), config=CFG, duration_s=40)
     assert run.final_status is Status.COMPLETED and run.coverage() >= 0.98
 
 
@@ -223,6 +228,19 @@ def scene_run(name: str, **kw):
     r0 = load_pinocchio_arm().tip_position(scene.initial_q) if r0 is None else np.asarray(r0)
     return scene, simulate(scene.rig, scene.model_rig, scene.contour, r0, config=controller_config(scene),
                            duration_s=scene.settings["episode"]["duration_s"], **kw)
+
+
+@pytest.mark.parametrize("eps", ["paper", "scenes"])
+@pytest.mark.parametrize("shape", ["line", "circle"])
+def test_papers_epsilon_exact_calibration(shape, eps):
+    """The paper's own ε = 0.02 mm (1.45 px) with exact calibration: < 1 mm at ≥ 15 mm/s."""
+    cfg = PAPER if eps == "paper" else CFG
+    contour, r0 = (line_at(70), [0.7, -0.1, 0.45]) if shape == "line" else (CIRCLE, [0.7, -0.15, 0.2])
+    run = simulate(rig(), rig(), contour, r0, config=cfg, duration_s=60)
+    assert run.final_status is Status.COMPLETED
+    m = tracking(run, cfg.epsilon_px)
+    assert np.percentile(run.distance[m], 95) < 1e-3 and along_speed(run, m) >= 15e-3
+    assert run.coverage() >= 0.99
 
 
 @pytest.mark.parametrize("name", ["helix", "helix_rotated"])
