@@ -7,12 +7,14 @@ distance to the contour against time [mm].
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Sequence
 
 import matplotlib
 
-matplotlib.use("Agg")  # headless; notebooks still display the returned Figure
+if "ipykernel" not in sys.modules:
+    matplotlib.use("Agg")  # headless scripts and the CLI; a notebook keeps its inline backend
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -84,7 +86,7 @@ def paper_figure(
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110)
-        plt.close(fig)
+    plt.close(fig)  # not left open in pyplot's registry; the returned Figure still displays
     return fig
 
 

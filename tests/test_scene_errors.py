@@ -72,7 +72,7 @@ def test_contour_out_of_reach(tmp_path):
 
 
 def test_bad_values(tmp_path):
-    expect(tmp_path, BASE + "\n[controller]\nv_max_mm_s = -5\n", r"controller\.v_max_mm_s", r"> 0")
+    expect(tmp_path, BASE.replace("epsilon_mm = 0.01", "epsilon_mm = 0.01\nv_max_mm_s = -5"), r"controller\.v_max_mm_s", r"> 0")
     expect(tmp_path, BASE.replace("[arm]\n", "[arm]\ninitial_q_rad = [0, 0, 0, 0, 0, 0]\n"),
            r"arm", r"exactly one of initial_tip_m or initial_q_rad")
     expect(tmp_path, "rig = 3\n", r"rig", r"expected a table")
