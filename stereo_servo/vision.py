@@ -144,7 +144,7 @@ class VisionConfig:
     contour: HSVRange = HSVRange(hue=(45, 75))
     chroma_weight: tuple[float, float] = (30.0, 150.0)
     tip_min_area_px: int = 4
-    tip_roi_half_px: int = 24
+    tip_roi_half_px: int = 16
     coarse_stride: int = 4
     tip_fit_tol_px: float = 0.7
     tip_min_arc_deg: float = 150.0
