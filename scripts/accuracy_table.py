@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
 
+from stereo_servo.bench import machine_info
 from stereo_servo.episode import run_episode
 from stereo_servo.records import to_jsonable
 from stereo_servo.robot import REPO_ROOT
@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(to_jsonable({
         "command": "python scripts/accuracy_table.py " + " ".join(sys.argv[1:] if argv is None else argv),
-        "machine": {"cpu": platform.processor() or platform.machine(), "python": platform.python_version()},
+        "machine": machine_info(),
         "overrides": args.set, "results": results, "table": "\n".join(lines), "total_wall_s": time.time() - t0,
     }), indent=2) + "\n")
     print(f"wrote {args.output}")

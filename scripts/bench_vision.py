@@ -1,10 +1,13 @@
 """Benchmark of the vision pipeline on a rendered 640×480 stereo pair of a shipped scene.
 
     python scripts/bench_vision.py [SCENE]
+    python scripts/bench_vision.py --accuracy      # accuracy table over every shipped scene
 
 Prints: tip segmentation of both frames per control step (tracked ROI, and a cold
 whole-frame search), the t = 0 contour extraction, and a nearest-point query on a
-5,000-vertex polyline.
+5,000-vertex polyline. With --accuracy: per scene, the contour polyline's vertex error against
+the true projection (p95, max) and its coverage, and the tip centre's error over 40 arm poses
+around the start (median, p95, max), both cameras pooled, at the scene's render settings.
 """
 from __future__ import annotations
 
@@ -31,7 +34,44 @@ def per_call(fn, n: int) -> float:
     return (time.perf_counter() - t) / n
 
 
+def accuracy() -> None:
+    from stereo_servo.robot import SCENES_DIR
+    from stereo_servo.vision import capture_contours
+
+    print("| scene | contour p95 [px] | contour max [px] | coverage | tip median [px] | tip p95 [px] | tip max [px] |")
+    print("|---|---|---|---|---|---|---|")
+    rng = np.random.default_rng(0)
+    for path in sorted(SCENES_DIR.glob("*.toml")):
+        scene = load_scene(path)
+        world = build_world(scene)
+        with StereoRenderer(world) as r:
+            images = r.render()
+            obs = capture_contours({c.name: im for c, im in zip(scene.rig.cameras, images)},
+                                   closed_hint=scene.contour.closed)
+            verr, cover = [], []
+            for cam in scene.rig.cameras:
+                truth = Polyline(cam.project(scene.contour.dense(2e-4)), closed=scene.contour.closed)
+                pieces = obs[cam.name].pieces
+                verr += [truth.nearest(v).distance for p in pieces for v in p.vertices]
+                found = [p.polyline() for p in pieces]
+                pts = truth.resampled(spacing=0.5).vertices
+                cover.append(np.mean([min(f.nearest(q).distance for f in found) <= 1.0 for q in pts]))
+            terr = []
+            for _ in range(40):
+                world.set_q(scene.initial_q + rng.normal(0.0, 0.02, 6))
+                for cam, img in zip(scene.rig.cameras, r.render()):
+                    o = segment_tip(img)
+                    if o.visible and not o.partial:
+                        terr.append(float(np.linalg.norm(o.center_px - cam.project(world.tip_position))))
+        v, t = np.array(verr), np.array(terr)
+        print(f"| {path.stem} | {np.percentile(v, 95):.3f} | {v.max():.3f} | {100 * min(cover):.1f}% | "
+              f"{np.median(t):.3f} | {np.percentile(t, 95):.3f} | {t.max():.3f} |", flush=True)
+
+
 def main() -> None:
+    if "--accuracy" in sys.argv:
+        accuracy()
+        return
     name = sys.argv[1] if len(sys.argv) > 1 else "circle"
     scene = load_scene(name)
     world = build_world(scene)

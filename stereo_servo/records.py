@@ -52,7 +52,8 @@ class VideoWriter:
             pix_fmt_in="rgb24",
             pix_fmt_out="yuv420p",
             quality=None,
-            output_params=["-crf", "20", "-preset", "veryfast"],
+            # ultrafast + zerolatency + one thread: the encoder competes least with the CPU renderer.
+            output_params=["-crf", "20", "-preset", "ultrafast", "-tune", "zerolatency", "-threads", "1"],
             macro_block_size=1,
         )
         self._gen.send(None)  # start ffmpeg

@@ -47,7 +47,7 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
     W, H = scene.resolution
     spec.visual.global_.offwidth = max(640, W)
     spec.visual.global_.offheight = max(480, H)
-    spec.visual.quality.offsamples = 0  # crisp colour edges for segmentation
+    spec.visual.quality.offsamples = scene.settings["render"]["samples"]  # multisample anti-aliasing
     spec.visual.quality.shadowsize = 4096
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
     spec.visual.headlight.diffuse = [0.35, 0.35, 0.35]

@@ -33,17 +33,28 @@ def _geom_mask(seg: np.ndarray, ids) -> np.ndarray:
 def test_contour_and_masks_on_rendered_scene(name):
     scene = load_scene(name)
     world = build_world(scene)
-    with StereoRenderer(world) as r:
+    with StereoRenderer(world) as r:  # the scene's setting: 4× multisample anti-aliasing
         images = r.render()
+    with StereoRenderer(world, samples=0) as r:  # crisp: one colour per pixel, as segmentation
+        crisp = r.render()
     with StereoRenderer(world, segmentation=True) as r:
         segs = r.render()
     pts = scene.contour.dense(2e-4)
     if scene.contour.closed:
         pts = np.vstack([pts, pts[:1]])
-    for cam, img, seg in zip(scene.rig.cameras, images, segs):
+    band = np.ones((3, 3), np.uint8)
+    for cam, img, sharp, seg in zip(scene.rig.cameras, images, crisp, segs):
         truth = _geom_mask(seg, world.contour_geoms)
-        assert (colour_mask(img, DEFAULT_VISION_CONFIG.contour) == truth).all(), cam.name
-        assert (colour_mask(img, DEFAULT_VISION_CONFIG.tip) == _geom_mask(seg, world.tip_geom)).all(), cam.name
+        tip_truth = _geom_mask(seg, world.tip_geom)
+        # Crisp frames: the colour masks are the segmentation, pixel for pixel.
+        assert (colour_mask(sharp, DEFAULT_VISION_CONFIG.contour) == truth).all(), cam.name
+        assert (colour_mask(sharp, DEFAULT_VISION_CONFIG.tip) == tip_truth).all(), cam.name
+        # Anti-aliased frames: they differ only on the one-pixel boundary band.
+        for colour, gt in ((DEFAULT_VISION_CONFIG.contour, truth), (DEFAULT_VISION_CONFIG.tip, tip_truth)):
+            g = gt.astype(np.uint8)
+            boundary = (cv2.dilate(g, band) > 0) & ~(cv2.erode(g, band) > 0)
+            diff = colour_mask(img, colour) != gt
+            assert not (diff & ~boundary).any(), cam.name
         uv = cam.project(pts)
         near = cv2.dilate(truth.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
         iu = np.clip(np.round(uv).astype(int), 0, [img.shape[1] - 1, img.shape[0] - 1])
