@@ -13,6 +13,7 @@ geometry: the line and the circle, with exact calibration and with both true cam
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -65,7 +66,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "figures")
     ap.add_argument("--scenes", nargs="+", default=list(CASES), choices=list(CASES))
+    ap.add_argument("--json", type=Path, default=REPO_ROOT / "docs" / "bench" / "paper.json")
     args = ap.parse_args(argv)
+    summaries = []
     print(f"{'scene':<16}{'status':<11}{'contact s':>10}{'approach':>10}{'p95 mm':>8}{'max mm':>8}{'mm/s':>7}{'cover':>7}")
     for name in args.scenes:
         scene, run, s = run_case(name)
@@ -84,12 +87,15 @@ def main(argv: list[str] | None = None) -> int:
             title=title,
             path=args.output / CASES[name],
         )
+        summaries.append(s)
         if s["contact_s"] is None:
             print(f"{name:<16}{s['status']:<11}{'—':>10}")
         else:
             print(f"{name:<16}{s['status']:<11}{s['contact_s']:>10.2f}{s['approach_mm_s']:>10.1f}{s['p95_mm']:>8.3f}"
                   f"{s['max_mm']:>8.3f}{s['speed_mm_s']:>7.1f}{100 * s['coverage']:>6.1f}%")
-    print(f"figures in {args.output}")
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps({"command": "python scripts/reproduce_paper.py", "results": summaries}, indent=2) + "\n")
+    print(f"figures in {args.output}, table in {args.json}")
     return 0
 
 

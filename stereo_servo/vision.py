@@ -799,6 +799,29 @@ def _trim(v: np.ndarray, amount: float) -> np.ndarray:
     return np.vstack([a, v[keep], b])
 
 
+def _away_from(v: np.ndarray, closed: bool, clearance: np.ndarray | None, min_px: float):
+    """Split a polyline into the runs of vertices at least ``min_px`` from an occluder
+    (``clearance``: distance-to-occluder image); yields (vertices, closed)."""
+    if clearance is None:
+        yield v, closed
+        return
+    H, W = clearance.shape
+    iu = np.clip(np.round(v).astype(int), 0, [W - 1, H - 1])
+    ok = clearance[iu[:, 1], iu[:, 0]] >= min_px
+    if ok.all():
+        yield v, closed
+        return
+    idx = np.flatnonzero(ok)
+    if len(idx) == 0:
+        return
+    runs = np.split(idx, np.flatnonzero(np.diff(idx) > 1) + 1)
+    if closed and len(runs) > 1 and runs[0][0] == 0 and runs[-1][-1] == len(v) - 1:
+        runs = [np.concatenate([runs[-1], runs[0]])] + runs[1:-1]  # joined across the seam
+    for run in runs:
+        if len(run) >= 2:
+            yield v[run], False
+
+
 def _fill_gaps(v: np.ndarray, ok: np.ndarray, closed: bool) -> np.ndarray:
     """Replace unrefined vertices by a cubic through the refined ones around them."""
     n = len(v)
@@ -965,6 +988,10 @@ def extract_contour(
     H, W = img.shape[:2]
     hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)
     mask = config.contour.mask(hsv)
+    tip_mask = config.tip.mask(hsv)
+    # Distance from the tip sphere's pixels: next to it the tube's pixels mix with the sphere's
+    # (and its edge hides the tube's), so the centreline there is not measured.
+    tip_clear = cv2.distanceTransform((tip_mask == 0).astype(np.uint8), cv2.DIST_L2, 3) if tip_mask.any() else None
     n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
     keep_ids = np.nonzero(stats[1:, cv2.CC_STAT_AREA] >= config.contour_min_area_px)[0] + 1
     if keep_ids.size == 0:
@@ -1039,10 +1066,10 @@ def extract_contour(
         if len(p) < 2:
             continue
         v = _resample(p, c, config.vertex_spacing_px)
-        piece = ContourPiece(vertices=v, closed=c)
-        if piece.length < config.contour_min_piece_length_px:
-            continue
-        pieces.append(piece)
+        for run, run_closed in _away_from(v, c, tip_clear, 3.0 * width):
+            piece = ContourPiece(vertices=run, closed=run_closed)
+            if piece.length >= config.contour_min_piece_length_px:
+                pieces.append(piece)
     pieces.sort(key=lambda pc: -pc.length)
     return ContourObservation(
         pieces=tuple(pieces), width_px=width, mask_area_px=area, touches_border=touches, camera=camera

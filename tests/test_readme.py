@@ -14,3 +14,12 @@ def test_readme_scene_blocks_match_the_schema_and_scenes():
     text = (REPO_ROOT / "README.md").read_text()
     for marker, body in {"scene-list": mod.scene_list(), "scene-reference": mod.reference_table()}.items():
         assert mod.replace_block(text, marker, body) == text, f"README block {marker!r} is stale: run scripts/scene_reference.py --write"
+
+
+def test_readme_result_tables_match_the_recorded_benchmarks():
+    spec = importlib.util.spec_from_file_location("readme_results", REPO_ROOT / "scripts" / "readme_results.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    text = (REPO_ROOT / "README.md").read_text()
+    for marker, fn in mod.BLOCKS.items():
+        assert mod.replace_block(text, marker, fn()) == text, f"README block {marker!r} is stale: run scripts/readme_results.py --write"

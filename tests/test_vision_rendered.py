@@ -86,3 +86,31 @@ def test_tip_centre_on_rendered_poses(name):
     errors = np.array(errors)
     assert len(errors) >= 0.8 * 2 * len(targets)
     assert np.median(errors) <= 0.2 and errors.max() <= 0.5, errors.round(3)
+
+
+@pytest.mark.parametrize("name", ["circle", "helix_rotated"])
+def test_tip_on_the_contour_with_pixel_noise(name):
+    """The tip sitting on the contour (the tube passes through the sphere) in rendered frames
+    with Gaussian noise σ = 3 grey levels: the tip is still measured within 0.5 px, and the
+    contour extracted from such a frame still lies on the true curve where it is visible."""
+    scene = load_scene(name)
+    world = build_world(scene)
+    arm = load_pinocchio_arm()
+    rng = np.random.default_rng(3)
+    q = scene.initial_q
+    errors, vertex_err = [], []
+    with StereoRenderer(world) as r:
+        for s in np.linspace(0.1, 0.9, 5) * scene.contour.length:
+            q = solve_tip_ik(arm, scene.contour.point(s), tool_axis=scene.tool_axis, q0=q)
+            world.set_q(q)
+            for cam, img in zip(scene.rig.cameras, r.render()):
+                noisy = np.clip(img + rng.normal(0.0, 3.0, img.shape), 0, 255).astype(np.uint8)
+                obs = TipTracker(camera=cam.name).update(noisy)
+                assert obs.visible, (name, s, cam.name)
+                errors.append(np.linalg.norm(obs.center_px - cam.project(world.tip_position)))
+                contour = extract_contour(noisy, closed_hint=scene.contour.closed, camera=cam.name)
+                truth = cam.project(scene.contour.dense(2e-4))
+                d, _ = evaluate(contour, truth)
+                vertex_err.append(d)
+    assert max(errors) <= 0.5, np.round(errors, 3)
+    assert max(vertex_err) <= 0.5, np.round(vertex_err, 3)
