@@ -13,8 +13,12 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from stereo_servo.robot import REPO_ROOT
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from scene_reference import replace_block  # noqa: E402  (one README-block writer for both scripts)
 
 BENCH = REPO_ROOT / "docs" / "bench"
 
@@ -76,12 +80,6 @@ def vision_table() -> str:
 
 
 BLOCKS = {"paper-table": paper_table, "accuracy-table": accuracy_table, "bench-table": bench_table, "vision-table": vision_table}
-
-
-def replace_block(text: str, marker: str, body: str) -> str:
-    begin, end = f"<!-- {marker}:begin -->", f"<!-- {marker}:end -->"
-    a, b = text.index(begin) + len(begin), text.index(end)
-    return text[:a] + "\n" + body + "\n" + text[b:]
 
 
 def main(argv: list[str] | None = None) -> int:
