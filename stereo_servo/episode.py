@@ -194,7 +194,7 @@ def run_episode(
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=n_steps, desc=scene.name, unit="step", leave=False)
+        bar = tqdm(total=n_steps, desc=scene.name, unit="step", leave=False, disable=None)  # off without a TTY
 
     rset = scene.settings["render"]
     renderer = StereoRenderer(world, samples=rset["samples"])
