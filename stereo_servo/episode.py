@@ -188,7 +188,6 @@ def run_episode(
     error_trace: str | None = None
     writer = None
     controller = None
-    contours = None
     lost_since: float | None = None
     bar = None
     if progress:

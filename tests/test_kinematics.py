@@ -67,3 +67,16 @@ def test_robot_file_carries_urdf_limits_and_home_keyframe():
     _, R = arm.tip_pose(home)
     assert R[:, 2] @ np.array([1.0, 0.0, 0.0]) > 0.999  # tool points towards the cameras (+x)
     assert 0.3 < p[0] < 0.7 and p[2] > 0.2
+
+
+def test_robot_file_is_what_the_generator_writes(tmp_path):
+    """models/ur5.xml is generated, not edited: regenerating it gives the same file."""
+    import subprocess
+    import sys
+
+    from stereo_servo.robot import REPO_ROOT, ROBOT_XML
+
+    out = tmp_path / "ur5.xml"
+    subprocess.run([sys.executable, str(REPO_ROOT / "scripts" / "make_ur5_model.py"), "-o", str(out)], check=True,
+                   capture_output=True)
+    assert out.read_text() == ROBOT_XML.read_text(), "re-run scripts/make_ur5_model.py"
