@@ -19,3 +19,21 @@ SCENE_FILES = sorted(SCENES_DIR.glob("*.toml"))
 @pytest.fixture(scope="session")
 def scene_files() -> list[Path]:
     return SCENE_FILES
+
+
+def tip_poses_across_view(scene, world):
+    """Move the arm (teleport) so the tip visits a 2×3×2 grid of points spread over the
+    shipped scenes' workspace, in both cameras' views; yields after each pose is set."""
+    import numpy as np
+
+    from stereo_servo.ik import solve_tip_ik
+    from stereo_servo.robot import load_pinocchio_arm
+
+    arm = load_pinocchio_arm()
+    q = scene.initial_q
+    for x in (0.45, 0.55):
+        for y in (-0.08, 0.0, 0.08):
+            for z in (0.30, 0.45):
+                q = solve_tip_ik(arm, np.array([x, y, z]), tool_axis=scene.tool_axis, q0=q)
+                world.set_q(q)
+                yield

@@ -6,9 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereo_servo.ik import solve_tip_ik
+from conftest import tip_poses_across_view
 from stereo_servo.render import StereoRenderer
-from stereo_servo.robot import load_pinocchio_arm
 from stereo_servo.scene import load_scene
 from stereo_servo.world import build_world
 
@@ -22,19 +21,9 @@ def centroid(mask: np.ndarray) -> np.ndarray:
 def test_projected_tip_matches_rendered_centroid(name):
     scene = load_scene(name)
     world = build_world(scene)
-    arm = load_pinocchio_arm()
-    targets = [
-        np.array([x, y, z])
-        for x in (0.45, 0.55)
-        for y in (-0.08, 0.0, 0.08)
-        for z in (0.30, 0.45)
-    ]
     errors = []
-    q = scene.initial_q
     with StereoRenderer(world) as r:
-        for target in targets:
-            q = solve_tip_ik(arm, target, tool_axis=scene.tool_axis, q0=q)
-            world.set_q(q)
+        for _ in tip_poses_across_view(scene, world):
             for cam, img in zip(scene.rig.cameras, r.render()):
                 mask = (img[..., 0] > 180) & (img[..., 1] < 90) & (img[..., 2] < 90)
                 assert mask.sum() > 30

@@ -18,6 +18,7 @@ from stereo_servo.scene import load_scene
 from stereo_servo.vision import DEFAULT_VISION_CONFIG, TipTracker, colour_mask, extract_contour
 from stereo_servo.world import build_world
 
+from conftest import tip_poses_across_view
 from test_vision import evaluate
 
 from stereo_servo.robot import SCENES_DIR
@@ -68,15 +69,11 @@ def test_contour_and_masks_on_rendered_scene(name):
 def test_tip_centre_on_rendered_poses(name):
     scene = load_scene(name)
     world = build_world(scene)
-    arm = load_pinocchio_arm()
-    targets = [np.array([x, y, z]) for x in (0.45, 0.55) for y in (-0.08, 0.0, 0.08) for z in (0.30, 0.45)]
     trackers = [TipTracker(camera=c.name) for c in scene.rig.cameras]
-    errors = []
-    q = scene.initial_q
+    errors, poses = [], 0
     with StereoRenderer(world) as r:
-        for target in targets:
-            q = solve_tip_ik(arm, target, tool_axis=scene.tool_axis, q0=q)
-            world.set_q(q)
+        for _ in tip_poses_across_view(scene, world):
+            poses += 1
             for cam, img, tr in zip(scene.rig.cameras, r.render(), trackers):
                 obs = tr.update(img)
                 if obs.partial:
@@ -84,7 +81,7 @@ def test_tip_centre_on_rendered_poses(name):
                 assert obs.visible
                 errors.append(np.linalg.norm(obs.center_px - cam.project(world.tip_position)))
     errors = np.array(errors)
-    assert len(errors) >= 0.8 * 2 * len(targets)
+    assert len(errors) >= 0.8 * 2 * poses
     assert np.median(errors) <= 0.2 and errors.max() <= 0.5, errors.round(3)
 
 
