@@ -424,13 +424,14 @@ def _tip_in_roi(img, cfg: VisionConfig, x0: int, y0: int, x1: int, y1: int, radi
     pts = _crossings(w)
     # an algebraic fit decides whether the disk is whole; a partial one is then fitted properly
     fit = _robust_circle(pts, cfg.tip_fit_tol_px, refine=False) if len(pts) else None
-    if fit is not None and not _is_whole(fit, comps, touches_border, area, c_mom, x0, y0):
+    whole = fit is not None and _is_whole(fit, comps, touches_border, area, c_mom, x0, y0)
+    if fit is not None and not whole:
         fit = _robust_circle(pts, cfg.tip_fit_tol_px, radius=radius_hint)
+        whole = fit is not None and _is_whole(fit, comps, touches_border, area, c_mom, x0, y0)
     base = dict(area_px=area, found_pixels=True, touches_border=bool(touches_border), n_components=int(len(comps)))
     if fit is None:
         return TipObservation(center_px=None, partial=True, **base)
     c_fit, r_fit, inl = fit
-    whole = _is_whole(fit, comps, touches_border, area, c_mom, x0, y0)
     c_fit = c_fit + (x0, y0)
     if whole:
         return TipObservation(center_px=c_mom, radius_px=r_fit, visible=True, partial=False, method="moments", **base)
