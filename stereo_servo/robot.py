@@ -14,6 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import data as _data
+
 __all__ = [
     "REPO_ROOT",
     "MODELS_DIR",
@@ -29,10 +31,12 @@ __all__ = [
     "load_pinocchio_arm",
 ]
 
+#: The source checkout's root (README, scripts/, docs/): meaningful in a checkout only.
 REPO_ROOT = Path(__file__).resolve().parents[1]
-MODELS_DIR = REPO_ROOT / "models"
-SCENES_DIR = REPO_ROOT / "scenes"
-ROBOT_XML = MODELS_DIR / "ur5.xml"
+#: Shipped data, wherever the package is installed (aliases of :mod:`stereo_servo.data`).
+MODELS_DIR = _data.models_dir()
+SCENES_DIR = _data.scenes_dir()
+ROBOT_XML = _data.model_path("ur5.xml")
 
 JOINT_NAMES = (
     "shoulder_pan_joint",

@@ -25,7 +25,7 @@ import numpy as np
 from .camera import CameraSpec, StereoRig, look_at_rotation, rotation_about
 from .contour import CONTOUR_KINDS, Circle, Contour, Ellipse, Helix, Line, Spline
 from .errors import ModelError, SceneError
-from .robot import SCENES_DIR
+from .data import scene_files, scenes_dir
 
 __all__ = ["Scene", "load_scene", "list_scenes", "resolve_scene_path", "SCHEMA", "parse_override"]
 
@@ -525,21 +525,22 @@ def _resolve_arm(path: str, scene: Scene, check_reach: bool) -> None:
 
 
 def resolve_scene_path(source: str | Path) -> Path:
-    """A path to an existing file, or the name of a shipped scene in ``scenes/``."""
+    """A path to an existing file, or the name of a shipped scene (installed package data,
+    the repository's ``scenes/``)."""
     p = Path(source)
     if p.is_file():
         return p
-    shipped = SCENES_DIR / f"{source}.toml"
+    shipped = scenes_dir() / f"{source}.toml"
     if shipped.is_file():
         return shipped
-    names = [s.stem for s in sorted(SCENES_DIR.glob("*.toml"))]
+    names = [s.stem for s in scene_files()]
     raise SceneError(str(source), None, f"no such scene file; shipped scenes: {', '.join(names)}")
 
 
 def list_scenes() -> list[tuple[str, str]]:
     """(name, description) of every shipped scene."""
     out = []
-    for p in sorted(SCENES_DIR.glob("*.toml")):
+    for p in scene_files():
         raw = tomllib.loads(p.read_text())
         out.append((p.stem, str(raw.get("description", ""))))
     return out
