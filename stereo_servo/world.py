@@ -19,7 +19,8 @@ from .camera import MUJOCO_FROM_OPENCV, CameraSpec
 from .robot import JOINT_NAMES, ROBOT_XML, ur5_mesh_dir
 from .scene import Scene
 
-__all__ = ["World", "build_world", "build_spec", "export_xml", "camera_quat", "TUBE_SEGMENT_M", "CONTOUR_RGB"]
+__all__ = ["World", "build_world", "build_spec", "export_xml", "camera_quat", "camera_principal_pixel", "add_camera",
+           "TUBE_SEGMENT_M", "CONTOUR_RGB"]
 
 TUBE_SEGMENT_M = 2e-3  # [m] spacing of the rings of the rendered contour tube
 CONTOUR_RGB = (0.1, 0.9, 0.1)  # saturated green, emissive: the vision pipeline's contour colour
@@ -31,6 +32,29 @@ def camera_quat(cam: CameraSpec) -> np.ndarray:
     q = np.zeros(4)
     mujoco.mju_mat2Quat(q, R_mj.flatten())
     return q
+
+
+def camera_principal_pixel(cam: CameraSpec) -> np.ndarray:
+    """MuJoCo ``principalpixel`` of a camera whose principal point is ``cam.principal_offset``
+    = (du, dv) px from the image centre, u right and v down (camera.py's convention).
+
+    Since MuJoCo 3.6 (the fix of its swapped vertical frustum bounds) ``principalpixel`` =
+    (px, py) puts the principal point at (W/2 − px, H/2 − py) in (column, row): both signs
+    flip. Before 3.6 the row was H/2 + py (pyproject.toml's lower bound is above 3.6);
+    tests/test_principal_point.py checks the convention on the installed MuJoCo."""
+    du, dv = cam.principal_offset
+    return np.array([-du, -dv], dtype=float)
+
+
+def add_camera(body: mujoco.MjsBody, cam: CameraSpec) -> mujoco.MjsCamera:
+    """Add ``cam`` to ``body`` (a fixed MuJoCo camera) with its intrinsics: sensor size,
+    focal length, resolution and principal point."""
+    c = body.add_camera(name=cam.name, pos=cam.position, quat=camera_quat(cam))
+    c.sensor_size = np.array(cam.sensor_size, dtype=float)
+    c.focal_length = np.array([cam.focal_length, cam.focal_length], dtype=float)
+    c.resolution = np.array(cam.resolution, dtype=float)
+    c.principal_pixel = camera_principal_pixel(cam)
+    return c
 
 
 def robot_spec() -> mujoco.MjSpec:
@@ -81,10 +105,7 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
     )
 
     for cam in scene.rig.cameras:
-        c = wb.add_camera(name=cam.name, pos=cam.position, quat=camera_quat(cam))
-        c.sensor_size = np.array(cam.sensor_size, dtype=float)
-        c.focal_length = np.array([cam.focal_length, cam.focal_length], dtype=float)
-        c.resolution = np.array(cam.resolution, dtype=float)
+        add_camera(wb, cam)
 
     _add_tube(spec, scene)
 
