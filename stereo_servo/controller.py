@@ -36,6 +36,7 @@ import numpy as np
 
 from .camera import StereoRig
 from .errors import ControllerError, ModelError
+from .pairing import CorrespondenceTracker, EpipolarCoordinate, Pairing
 from .polyline import NearestPoint, Polyline
 
 __all__ = [
@@ -153,6 +154,8 @@ class ControllerConfig:
     tangent_weight: float = 0.1
     rate_span_m: float = 0.0  # [m]
     max_condition: float = 1e10
+    pairing: Literal["epipolar", "frontier"] = "epipolar"
+    min_conditioning: float = 0.2
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:
@@ -182,6 +185,9 @@ class ControllerConfig:
         need("tangent_weight", isinstance(self.tangent_weight, (int, float)) and 0 < self.tangent_weight <= 1,
              "a number in (0, 1]")
         need("max_condition", self.max_condition > 1, "a number > 1")
+        need("pairing", self.pairing in ("epipolar", "frontier"), "'epipolar' or 'frontier'")
+        need("min_conditioning", isinstance(self.min_conditioning, (int, float)) and 0 < self.min_conditioning < 1,
+             "a number in (0, 1)")
 
     @classmethod
     def for_camera(cls, pixel_size_m: float, epsilon_m: float = PAPER_EPSILON_M, **overrides) -> "ControllerConfig":
@@ -426,6 +432,7 @@ class StereoServoController:
         self.contours: tuple[Polyline, Polyline] = (polys[0], polys[1])
         self.closed = polys[0].closed
         self.orientation = self._whole_curve_orientation()
+        self.epipolar = EpipolarCoordinate(self.rig, self.contours)
         self.reset()
 
     # --- whole-curve correspondence ------------------------------------------------------
@@ -470,6 +477,8 @@ class StereoServoController:
         self._track: list[np.ndarray] = []
         self._grown = 0.0
         self.contact_epipolar_angle_deg: float | None = None
+        self.tracker: CorrespondenceTracker | None = None
+        self.pairing: Pairing | None = None
 
     # --- geometry under G_q --------------------------------------------------------------
     def _tangent_plane_normal(self, cam_index: int, p: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -628,6 +637,7 @@ class StereoServoController:
             raise ControllerError(f"the model G_q cannot be inverted at y = {y.tolist()}: {exc}") from exc
         if self._t_progress is None:
             self._t_progress = t
+        self._last_t_step = t
 
         if self._phase.terminal:
             return self._result(t, y, self._terminal_yd, np.zeros(3), self._phase, r_model)
@@ -743,6 +753,10 @@ class StereoServoController:
             else:
                 # Toward the nearer end first, then back to the other frontier.
                 self._heading = 1 if 0.5 * (f1 + f2) >= 0.5 else -1
+        if self.config.pairing == "epipolar":
+            self.tracker = CorrespondenceTracker(self.epipolar, min_conditioning=self.config.min_conditioning)
+            self.tracker.start(n1.s, n2.s, self._dirs())
+            self.tracker.observe_tip(y, n1.s)
         return self._phase
 
     def _dirs(self) -> tuple[int, int]:
@@ -852,6 +866,8 @@ class StereoServoController:
             yd[2 * i : 2 * i + 2] = npnt.point
             self._sd[i] = npnt.s
             windows.append((lo, hi))
+        if self.tracker is not None:
+            self._pair_setpoints(y, yd, windows, dirs)
         rho = self._image_rates()
         if rho is not None and self._feet is not None:
             feet_s = [self._feet[i][1] for i in range(2)]
@@ -864,6 +880,26 @@ class StereoServoController:
                 yd[2 * i : 2 * i + 2] = c.point_at(s_i)
                 self._sd[i] = float(s_i % c.length) if c.closed else float(s_i)
         return yd
+
+    def _pair_setpoints(self, y: np.ndarray, yd: np.ndarray, windows: list[tuple[float, float]],
+                        dirs: tuple[int, int]) -> None:
+        """Replace image 2's set-point by the partner of image 1's under the correspondence map
+        (:mod:`stereo_servo.pairing`), so the pair corresponds through epipolar tangencies."""
+        tr = self.tracker
+        assert tr is not None
+        if tr.dirs != dirs and self._feet is not None:  # an open contour turned back
+            tr.start(self._feet[0][1], self._feet[1][1], dirs)
+        if self._feet is not None:
+            tr.observe_tip(y, self._feet[0][1])
+        c1, c2 = self.contours
+        s1 = self._unwrap(0, self._sd[0], windows[0][0]) if c1.closed else float(self._sd[0])
+        pr = tr.partner(s1)
+        s2 = pr.s2
+        if not c2.closed:
+            s2 = min(max(s2, 0.0), c2.length)
+        self.pairing = pr
+        yd[2:] = c2.point_at(s2)
+        self._sd[1] = float(s2 % c2.length) if c2.closed else float(s2)
 
     def _image_rates(self) -> tuple[float, float] | None:
         """(ρ_1, ρ_2): image arc length per metre along the contour at the tip, from the

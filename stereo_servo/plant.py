@@ -124,12 +124,19 @@ def simulate(
     reverse: tuple[bool, bool] = (False, False),
     stop_on_terminal: bool = True,
     stop_on_stuck: bool = True,
+    noise_px: float = 0.0,
+    seed: int = 0,
 ) -> PlantRun:
     """Run the controller on the plant ṙ = u from ``r0`` [m].
 
     ``contour`` is a :mod:`stereo_servo.contour` curve (anything with ``closed`` and
-    ``dense(spacing)``). ``contours`` overrides the generated image polylines.
+    ``dense(spacing)``). ``contours`` overrides the generated image polylines. ``noise_px`` adds
+    white Gaussian noise of that standard deviation [px] to each measured tip coordinate
+    (``seed`` seeds it), a stand-in for the sub-pixel noise of segmentation.
     """
+    if not (noise_px >= 0 and np.isfinite(noise_px)):
+        raise ValueError(f"noise_px must be a finite number ≥ 0, got {noise_px}")
+    rng = np.random.default_rng(seed)
     closed = bool(contour.closed)
     dense = np.asarray(contour.dense(2e-4))
     c3 = Polyline(dense, closed=closed)
@@ -146,6 +153,8 @@ def simulate(
     for k in range(n):
         t = k * dt
         y = true_rig.project(r)
+        if noise_px > 0:
+            y = y + rng.normal(0.0, noise_px, 4)
         st = ctrl.step(y, t)
         near = c3.nearest(r)
         for key, val in (("t", t), ("r", r.copy()), ("y", y), ("yd", st.yd), ("e", st.e), ("u", st.u),

@@ -1,0 +1,365 @@
+"""Keeping the set-point pair corresponding: G_q's epipolar coordinate along the two image
+contours, and a correspondence map s_1 → s_2 that survives epipolar tangencies.
+
+Pure numpy. Why it is needed (issue 10): eq. (7) picks one set-point per image, and nothing in
+the images ties the two picks to one 3-D point. Where the contour crosses the epipolar planes
+steeply that does not matter: the two back-projected contour cones meet transversally, the
+normal part of e pins the tip onto the contour, and the pair's leads only set the speed. Near an
+*epipolar tangency* (the contour's tangent in an epipolar plane) the cones touch: a depth
+offset moves both tip images *along* the contour images, only the along-curve part of e can
+see it, and that part carries the leads. Leads that do not correspond (equal pixel leads, the
+frontier rule) then put the tip off the contour by ~2.5 mm per pixel of pairing error while
+both images show it on the contour's image, and the tip may slide onto a "ghost branch".
+
+The rule here, in three facts:
+
+1. **An epipolar coordinate.** Every pixel p of camera i lies on one epipolar plane of the model
+   rig G_q, the plane through the baseline and p's ray; its angle θ_i(p) about the baseline is
+   the same for both images of one 3-D point (exactly for G_q-consistent points). Along image
+   contour i it is a function θ_i(s_i), stored on a 1-px grid.
+2. **The tip measures G_q's local epipolar error for free.** The tip's two pixels always
+   correspond, on the contour or off it, so δ = θ_2(y_2) − θ_1(y_1) is the model's epipolar
+   error where the tip is (0 for an exact model). It is smooth over the image, so it is low-pass
+   filtered (noise) and used for set-points a few pixels away.
+3. **Matching where it is conditioned, interpolating where it is not.** Where both image
+   tangents cross the epipolar lines at a sine of at least ``min_conditioning``, the partner of
+   s_1 is the root of θ_2(s_2) = θ_1(s_1) + δ near the predicted s_2 whose slope has the same
+   sign in both images (a true pair moves across the epipolar planes the same way in both
+   images; the other root is the ghost branch). Inside an ill-conditioned zone (a tangency) the
+   partner is a cubic Hermite interpolation of the map between the last conditioned pair behind
+   and the first conditioned pair beyond the zone (matched past the image-2 tangency by the slope
+   sign), with slopes ds_2/ds_1 = θ_1'/θ_2' at both ends. The map is smooth and monotone, so an
+   interpolation over a short zone errs far less than the ill-conditioned matching would.
+
+Each answer carries how it was obtained (``matched``, ``interpolated``, ``extrapolated``) and an
+estimate of its uncertainty [px along image 2], so the controller can refuse to call a traversal
+``completed`` on evidence the images do not give.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import StereoRig
+from .polyline import Polyline
+
+__all__ = ["EpipolarCoordinate", "Pairing", "CorrespondenceTracker"]
+
+
+class EpipolarCoordinate:
+    """θ_i(s_i), dθ_i/ds_i and the conditioning along both image contours under G_q.
+
+    Args:
+        rig: the model rig G_q.
+        contours: the two image contours [px].
+        grid_px: spacing of the tables along each contour [px].
+        slope_span_px: half-width of the central difference for dθ/ds [px] (a few px: the
+            measured contours carry sub-pixel noise).
+    """
+
+    def __init__(self, rig: StereoRig, contours: tuple[Polyline, Polyline], *, grid_px: float = 1.0,
+                 slope_span_px: float = 3.0) -> None:
+        self.rig = rig
+        self.contours = contours
+        c1, c2 = rig.cameras
+        b = c2.position - c1.position
+        self._bh = b / np.linalg.norm(b)
+        k = c1.rotation[:, 2] + c2.rotation[:, 2]
+        e1 = np.cross(self._bh, k)
+        if np.linalg.norm(e1) < 1e-9:
+            e1 = np.cross(self._bh, c1.rotation[:, 1])
+        self._e1 = e1 / np.linalg.norm(e1)
+        self._e2 = np.cross(self._bh, self._e1)
+        self.h = float(grid_px)
+        self._tables = [self._table(i, slope_span_px) for i in range(2)]
+
+    # --- θ of pixels ----------------------------------------------------------------
+    def theta_pixels(self, i: int, pixels: np.ndarray) -> np.ndarray:
+        """θ [rad] of pixels (n, 2) of camera i."""
+        cam = self.rig.cameras[i]
+        p = np.atleast_2d(np.asarray(pixels, float))
+        d_cam = np.stack([(p[:, 0] - cam.cx) / cam.fx, (p[:, 1] - cam.cy) / cam.fy, np.ones(len(p))], axis=1)
+        d = d_cam @ cam.rotation.T
+        n = np.cross(self._bh, d)
+        return np.arctan2(n @ self._e2, n @ self._e1)
+
+    def theta_pixel(self, i: int, pixel: np.ndarray) -> float:
+        return float(self.theta_pixels(i, np.asarray(pixel, float).reshape(1, 2))[0])
+
+    def _table(self, i: int, span: float) -> dict[str, np.ndarray | float | bool]:
+        c = self.contours[i]
+        L = c.length
+        n = max(int(math.ceil(L / self.h)), 4)
+        h = L / n
+        s = np.arange(n + (0 if c.closed else 1)) * h
+        P = c.point_at(s)
+        th = self.theta_pixels(i, P)
+        # Slope along the curve: central difference over ±span (clipped at an open curve's ends).
+        sp = c.point_at(s + span) if c.closed else c.point_at(np.minimum(s + span, L))
+        sm = c.point_at(s - span) if c.closed else c.point_at(np.maximum(s - span, 0.0))
+        ds = np.full(len(s), 2.0 * span) if c.closed else (np.minimum(s + span, L) - np.maximum(s - span, 0.0))
+        slope = (self.theta_pixels(i, sp) - self.theta_pixels(i, sm)) / ds
+        # |∇θ| in the image: θ's change per pixel across the epipolar lines.
+        gx = self.theta_pixels(i, P + [0.5, 0.0]) - self.theta_pixels(i, P - [0.5, 0.0])
+        gy = self.theta_pixels(i, P + [0.0, 0.5]) - self.theta_pixels(i, P - [0.0, 0.5])
+        grad = np.hypot(gx, gy)
+        cond = np.clip(np.abs(slope) / np.maximum(grad, 1e-300), 0.0, 1.0)
+        return {"s": s, "h": h, "L": L, "closed": c.closed, "theta": th, "slope": slope, "grad": grad, "cond": cond}
+
+    # --- tables along the contours ---------------------------------------------------
+    def _interp(self, i: int, key: str, s: float | np.ndarray) -> np.ndarray:
+        T = self._tables[i]
+        v = T[key]
+        if T["closed"]:
+            return np.interp(np.mod(s, T["L"]), np.append(T["s"], T["L"]), np.append(v, v[0]))
+        return np.interp(s, T["s"], v)
+
+    def theta(self, i: int, s: float | np.ndarray) -> np.ndarray:
+        """θ_i at arc length(s) s of image contour i [rad]."""
+        return self._interp(i, "theta", s)
+
+    def slope(self, i: int, s: float | np.ndarray) -> np.ndarray:
+        """dθ_i/ds_i [rad/px]."""
+        return self._interp(i, "slope", s)
+
+    def conditioning(self, i: int, s: float | np.ndarray) -> np.ndarray:
+        """|sin| of the angle between image contour i and the epipolar line at s, in [0, 1]."""
+        return self._interp(i, "cond", s)
+
+    def grad(self, i: int, s: float | np.ndarray) -> np.ndarray:
+        """|∇θ_i| [rad/px] at s: converts θ differences to pixels across the epipolar lines."""
+        return self._interp(i, "grad", s)
+
+    def grid(self, i: int) -> float:
+        return float(self._tables[i]["h"])
+
+    def clip(self, i: int, s: float) -> float:
+        T = self._tables[i]
+        return s if T["closed"] else min(max(s, 0.0), T["L"])
+
+    def roots(self, i: int, target: float, lo: float, hi: float) -> list[tuple[float, float]]:
+        """Arc lengths s in [lo, hi] (unwrapped) where θ_i(s) = target, with the slope there."""
+        h = self.grid(i)
+        if not self._tables[i]["closed"]:
+            lo, hi = self.clip(i, lo), self.clip(i, hi)
+        if hi - lo < h:
+            return []
+        s = np.linspace(lo, hi, int(math.ceil((hi - lo) / h)) + 1)
+        f = self.theta(i, s) - target
+        k = np.flatnonzero((f[:-1] <= 0) != (f[1:] <= 0))
+        out = []
+        for j in k:
+            a, b = f[j], f[j + 1]
+            x = s[j] + (s[j + 1] - s[j]) * (a / (a - b)) if a != b else s[j]
+            out.append((float(x), float((b - a) / (s[j + 1] - s[j]))))
+        return out
+
+
+@dataclass(frozen=True)
+class Pairing:
+    """The partner of a set-point in image 1.
+
+    Attributes:
+        s2: arc length on image contour 2 (unwrapped like the caller's) [px].
+        mode: ``"matched"`` (epipolar root, well conditioned), ``"interpolated"`` (across a
+            tangency zone between conditioned pairs), ``"extrapolated"`` (no conditioned pair
+            ahead within reach: the map's last slope carried on).
+        conditioning: the smaller conditioning of the two images at the pair, in [0, 1].
+        uncertainty_px: estimated error of s2 [px].
+    """
+
+    s2: float
+    mode: str
+    conditioning: float
+    uncertainty_px: float
+
+
+class CorrespondenceTracker:
+    """The online correspondence map s_1 → s_2 while following (see the module docstring).
+
+    Args:
+        coord: the epipolar coordinate of the two image contours.
+        directions: the heading in each image (+1: increasing s), fixed for one pass.
+        min_conditioning: sine of the smallest angle between an image contour and the epipolar
+            lines at which θ-matching is trusted.
+        max_zone_px: how far ahead along image 1 a conditioned pair is looked for [px].
+        delta_span_px: the tip's δ is fitted by a straight line in s_1 over this much travel [px].
+        max_history: the most δ samples kept.
+        exit_factor: the pair beyond a zone that anchors the interpolation must be conditioned
+            at least ``exit_factor × min_conditioning`` in both images.
+        noise_px: the assumed error of the image contours across the epipolar lines [px]
+            (enters the uncertainty of a matched pair as noise / conditioning).
+    """
+
+    def __init__(self, coord: EpipolarCoordinate, *, min_conditioning: float = 0.2, max_zone_px: float = 200.0,
+                 delta_span_px: float = 30.0, noise_px: float = 0.05, max_history: int = 400,
+                 exit_factor: float = 2.0) -> None:
+        self.coord = coord
+        self.min_conditioning = float(min_conditioning)
+        self.max_zone_px = float(max_zone_px)
+        self.delta_span_px = float(delta_span_px)
+        self.max_history = int(max_history)
+        self.exit_factor = float(exit_factor)
+        self._hist: list[tuple[float, float]] = []
+        self.noise_px = float(noise_px)
+        self.dirs = (1, 1)
+        self.delta: float | None = None
+        self.anchor: tuple[float, float, float] | None = None  # (s1, s2, ds2/ds1 in progress units)
+        self.last: tuple[float, float] | None = None
+
+    def start(self, s1: float, s2: float, directions: tuple[int, int]) -> None:
+        """Begin a pass at the corresponding pair (s1, s2) (the tip's feet at contact)."""
+        self.dirs = (int(directions[0]), int(directions[1]))
+        self.last = (float(s1), float(s2))
+        m = self._slope_ratio(s1, s2)
+        self.anchor = (float(s1), float(s2), m if m is not None else self._length_ratio())
+        if m is None:
+            self.anchor = None
+            self._fallback_anchor = (float(s1), float(s2), self._length_ratio())
+        else:
+            self._fallback_anchor = self.anchor
+
+    def _length_ratio(self) -> float:
+        c1, c2 = self.coord.contours
+        return c2.length / c1.length
+
+    def observe_tip(self, y: np.ndarray, s1: float) -> float:
+        """Record the tip's epipolar error δ [rad] (its two pixels y (4,) correspond) at its
+        foot s1 on image contour 1; returns δ's local fit at s1."""
+        d = self.coord.theta_pixel(1, y[2:]) - self.coord.theta_pixel(0, y[:2])
+        self._hist.append((float(s1), float(d)))
+        if len(self._hist) > 4 * self.max_history:
+            del self._hist[: -self.max_history]
+        self.delta = self.delta_at(s1)
+        return self.delta
+
+    def delta_model(self) -> tuple[float, float, float]:
+        """(s_now, δ(s_now), dδ/ds_1): a quadratic fit in s_1 to the tip's δ over the last
+        ``delta_span_px`` of travel, evaluated at the newest sample (no time lag, noise
+        averaged). With few samples or too short a spread: their mean and no slope."""
+        if not self._hist:
+            return 0.0, 0.0, 0.0
+        h = self._hist[-self.max_history:]
+        s_now = h[-1][0]
+        S = np.array([p[0] for p in h]) - s_now
+        D = np.array([p[1] for p in h])
+        keep = np.abs(S) <= self.delta_span_px
+        S, D = S[keep], D[keep]
+        if len(S) < 8 or np.ptp(S) < 0.3 * self.delta_span_px:
+            return s_now, float(D[-min(len(D), 5):].mean()), 0.0
+        x = S / self.delta_span_px
+        A = np.stack([np.ones_like(x), x, x * x], axis=1)
+        (c0, c1, _), *_ = np.linalg.lstsq(A, D, rcond=None)
+        return s_now, float(c0), float(c1) / self.delta_span_px
+
+    def delta_at(self, s1: float) -> float:
+        """δ [rad] predicted at arc length s1 on image 1 (the local fit's tangent line)."""
+        s_now, d0, d1 = self.delta_model()
+        return d0 + d1 * (s1 - s_now)
+
+    # --- the map ------------------------------------------------------------------------
+    def _slope_ratio(self, s1: float, s2: float) -> float | None:
+        """ds_2/ds_1 in progress units (> 0 for a consistent pair) where both are conditioned."""
+        c = self.coord
+        if min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2))) < self.min_conditioning:
+            return None
+        # θ_2(φ(s_1)) = θ_1(s_1) + δ(s_1)  ⇒  φ' = (θ_1' + δ') / θ_2'.
+        m = (float(c.slope(0, s1)) + self.delta_model()[2]) / float(c.slope(1, s2)) * self.dirs[0] * self.dirs[1]
+        return m if m > 0 else None
+
+    def _match(self, s1: float, guess: float, reach: float) -> float | None:
+        """The conditioned root of θ_2 = θ_1(s1) + δ nearest ``guess`` within ``reach`` whose
+        slope agrees in sign with image 1's (in progress units)."""
+        c = self.coord
+        target = float(c.theta(0, s1)) + self.delta_at(s1)
+        sgn = math.copysign(1.0, float(c.slope(0, s1)) * self.dirs[0])
+        best = None
+        for s2, sl in c.roots(1, target, guess - reach, guess + reach):
+            if sl * self.dirs[1] * sgn <= 0 or float(c.conditioning(1, s2)) < self.min_conditioning:
+                continue
+            if best is None or abs(s2 - guess) < abs(best - guess):
+                best = s2
+        return best
+
+    def _exit_pair(self, s1: float) -> tuple[float, float, float] | None:
+        """The first conditioned pair at or ahead of s1 along image 1, matched in image 2 ahead
+        of the anchor (past the image-2 tangency, by the slope sign)."""
+        c = self.coord
+        d1, d2 = self.dirs
+        h = c.grid(0)
+        a1, a2, m = self.anchor if self.anchor is not None else self._fallback_anchor
+        n = int(self.max_zone_px / h)
+        steps = s1 + d1 * h * np.arange(1, n + 1)
+        if not c.contours[0].closed:
+            steps = steps[(steps >= 0) & (steps <= c.contours[0].length)]
+        cond = c.conditioning(0, steps)
+        exit_cond = self.exit_factor * self.min_conditioning  # well past the zone: a stable anchor
+        good = cond >= exit_cond
+        bad = np.flatnonzero(~good)
+        # Past the zone: after its first ill-conditioned sample ahead (or at s1 itself), a few
+        # consecutive conditioned samples (not a noisy spike).
+        first_bad = 0 if float(c.conditioning(0, s1)) < self.min_conditioning or not len(bad) else int(bad[0])
+        for j in np.flatnonzero(good[first_bad:]) + first_bad:
+            if j + 2 < len(cond) and np.all(good[j : j + 3]):
+                z1 = float(steps[j + 2])
+                target = float(c.theta(0, z1)) + self.delta_at(z1)
+                sgn = math.copysign(1.0, float(c.slope(0, z1)) * d1)
+                span = abs(z1 - a1) * max(m, 0.2) * 3.0 + 20.0
+                lo, hi = (a2, a2 + span) if d2 > 0 else (a2 - span, a2)
+                roots = [r for r, sl in c.roots(1, target, lo, hi)
+                         if sl * d2 * sgn > 0 and float(c.conditioning(1, r)) >= exit_cond
+                         and d2 * (r - a2) > 0]
+                if not roots:
+                    continue  # image 2 is still inside its zone there: look further ahead
+                s2 = min(roots, key=lambda r: d2 * (r - a2))
+                mz = self._slope_ratio(z1, s2)
+                return (z1, s2, mz if mz is not None else m)
+        return None
+
+    def partner(self, s1: float) -> Pairing:
+        """The partner on image 2 of the set-point at arc length s1 on image 1."""
+        c = self.coord
+        d1, d2 = self.dirs
+        assert self.last is not None
+        l1, l2 = self.last
+        base = self.anchor if self.anchor is not None else self._fallback_anchor
+        guess = l2 + d1 * d2 * base[2] * (s1 - l1)
+        s2 = None
+        if float(c.conditioning(0, s1)) >= self.min_conditioning:
+            s2 = self._match(s1, guess, reach=10.0 + 0.5 * abs(s1 - l1))
+        if s2 is not None:
+            m = self._slope_ratio(s1, s2)
+            if m is not None:
+                self.anchor = (s1, s2, m)
+                self.last = (s1, s2)
+                cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2)))
+                return Pairing(s2, "matched", cond, self.noise_px / cond)
+        # Ill-conditioned here: interpolate between the anchor behind and the exit ahead.
+        a1, a2, ma = base
+        ex = self._exit_pair(s1)
+        x = d1 * (s1 - a1)
+        cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, guess)))
+        if ex is None:
+            s2 = a2 + d2 * ma * x
+            self.last = (s1, s2)
+            return Pairing(s2, "extrapolated", cond, 0.05 * abs(x) + self.noise_px / self.min_conditioning)
+        z1, zc, mc = ex
+        X = d1 * (z1 - a1)
+        Y = d2 * (zc - a2)
+        if X <= 1e-9:
+            s2 = zc
+        else:
+            tt = min(max(x / X, 0.0), 1.0)
+            h00, h10 = 2 * tt**3 - 3 * tt**2 + 1, tt**3 - 2 * tt**2 + tt
+            h01, h11 = -2 * tt**3 + 3 * tt**2, tt**3 - tt**2
+            y = h00 * 0.0 + h10 * X * ma + h01 * Y + h11 * X * mc
+            s2 = a2 + d2 * y
+        self.last = (s1, s2)
+        # Uncertainty: how far the Hermite curve strays from the chord (a bound on the cubic's
+        # own error scale) plus the end points' matching noise.
+        chord = a2 + d2 * (Y * min(max(x / X, 0.0), 1.0) if X > 1e-9 else Y)
+        unc = 0.25 * abs(s2 - chord) + self.noise_px / self.min_conditioning
+        return Pairing(s2, "interpolated", cond, unc)
