@@ -76,6 +76,11 @@ class Status(str, Enum):
         inconsistent orientation (a false stereo match, off the contour); u = 0.
     DEGENERATE: at contact the contour lies (locally) in an epipolar plane: the two views
         cannot locate it; u = 0.
+    AMBIGUOUS: M(t) was exhausted, but over more than ``max_unverified_fraction`` of the
+        contour the images could not confirm the pairing of the two set-points (epipolar
+        tangency zones that the map crossed without a conditioned match, or whose exit showed
+        a pairing jump above ``max_exit_jump_mm``): the traversal may have left the contour
+        there, so it is not reported as ``completed``; u = 0.
     """
 
     APPROACHING = "approaching"
@@ -84,10 +89,17 @@ class Status(str, Enum):
     STUCK = "stuck"
     GHOST = "ghost"
     DEGENERATE = "degenerate"
+    AMBIGUOUS = "ambiguous"
 
     @property
     def terminal(self) -> bool:
-        return self in (Status.COMPLETED, Status.GHOST, Status.DEGENERATE)
+        """The controller's last word (u = 0 from here on)."""
+        return self in (Status.COMPLETED, Status.GHOST, Status.DEGENERATE, Status.AMBIGUOUS)
+
+    @property
+    def ends_episode(self) -> bool:
+        """An episode stops here: every terminal status, and STUCK."""
+        return self.terminal or self is Status.STUCK
 
 
 @dataclass(frozen=True)
@@ -137,6 +149,20 @@ class ControllerConfig:
             halves the error of the 20°-miscalibrated circle; with measured images the noise
             in G_q's depth estimates makes it worse, hence off by default.
         max_condition: largest condition number of J_q' J_q accepted, > 1.
+        pairing: how image 2's set-point is paired with image 1's while following.
+            ``"epipolar"`` (default): the partner under the correspondence map of
+            :mod:`stereo_servo.pairing` (G_q's epipolar coordinate corrected by the tip's own
+            epipolar error, interpolated across tangency zones), so the pair corresponds in
+            3-D through epipolar tangencies. ``"frontier"``: each image's own nearest point past
+            its frontier (equal pixel leads; exact only for contours symmetric about the
+            plane bisecting the baseline; kept for comparison).
+        min_conditioning: sine of the smallest angle between an image contour and the epipolar
+            lines at which the epipolar match is trusted, in (0, 1).
+        max_exit_jump_mm: a tangency zone counts as verified when the matched pairing on
+            leaving it lands within this of where the interpolation was heading (converted
+            with G_q's depth per pixel at the tip) [mm], > 0.
+        max_unverified_fraction: the largest fraction of image 1's contour followed through
+            unverified zones that still ends ``completed`` (beyond it: AMBIGUOUS), in [0, 1).
     """
 
     k: float = 20.0  # [1/s]
@@ -156,6 +182,8 @@ class ControllerConfig:
     max_condition: float = 1e10
     pairing: Literal["epipolar", "frontier"] = "epipolar"
     min_conditioning: float = 0.2
+    max_exit_jump_mm: float = 1.0  # [mm]
+    max_unverified_fraction: float = 0.05
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:
@@ -186,6 +214,10 @@ class ControllerConfig:
              "a number in (0, 1]")
         need("max_condition", self.max_condition > 1, "a number > 1")
         need("pairing", self.pairing in ("epipolar", "frontier"), "'epipolar' or 'frontier'")
+        need("max_exit_jump_mm", isinstance(self.max_exit_jump_mm, (int, float)) and self.max_exit_jump_mm > 0,
+             "a number > 0 [mm]")
+        need("max_unverified_fraction", isinstance(self.max_unverified_fraction, (int, float))
+             and 0 <= self.max_unverified_fraction < 1, "a number in [0, 1)")
         need("min_conditioning", isinstance(self.min_conditioning, (int, float)) and 0 < self.min_conditioning < 1,
              "a number in (0, 1)")
 
@@ -479,6 +511,7 @@ class StereoServoController:
         self.contact_epipolar_angle_deg: float | None = None
         self.tracker: CorrespondenceTracker | None = None
         self.pairing: Pairing | None = None
+        self.unverified_fraction: float | None = None
 
     # --- geometry under G_q --------------------------------------------------------------
     def _tangent_plane_normal(self, cam_index: int, p: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -589,6 +622,8 @@ class StereoServoController:
         if not self.closed and self.config.open_approach == "end":
             return self._end_pair(y)
         n1, n2 = c1.nearest(y[:2]), c2.nearest(y[2:])
+        if self.closed and self.config.pairing == "epipolar":
+            return self._epipolar_partner(y, n1, n2)
         if not self.config.avoid_ghosts:
             return n1, n2
         if self._consistent(n1, n2):
@@ -601,6 +636,35 @@ class StereoServoController:
             if self._consistent(a, b):
                 return a, b
         return n1, n2
+
+    def _epipolar_partner(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint) -> tuple[NearestPoint, NearestPoint]:
+        """Approach pair under G_q's epipolar coordinate (closed contours, ``pairing =
+        "epipolar"``): keep the better-conditioned image's nearest point and pair it with the
+        root of θ_other = θ_master ± δ (δ: the tip's own epipolar error) whose slope agrees with
+        the whole-curve orientation and that lies nearest the tip's image there. Eq. (4)'s two
+        independent nearest points can be a ghost pair (non-corresponding points on one
+        epipolar plane); this pair is, to G_q's accuracy corrected at the tip, a point of C."""
+        ec, mc = self.epipolar, self.config.min_conditioning
+        c = (float(ec.conditioning(0, n1.s)), float(ec.conditioning(1, n2.s)))
+        m = 0 if c[0] >= c[1] else 1
+        if c[m] < mc:
+            return n1, n2
+        o = 1 - m
+        nm = (n1, n2)[m]
+        delta = ec.theta_pixel(1, y[2:]) - ec.theta_pixel(0, y[:2])
+        target = float(ec.theta(m, nm.s)) + (delta if m == 0 else -delta)
+        sm = float(ec.slope(m, nm.s))
+        best = None
+        y_o = y[2 * o : 2 * o + 2]
+        for r, sl in ec.roots(o, target, 0.0, self.contours[o].length):
+            if sl * sm * self.orientation <= 0 or float(ec.conditioning(o, r)) < mc:
+                continue
+            npnt = self.contours[o].nearest_in_range(y_o, r, r)
+            if best is None or npnt.distance < best.distance:
+                best = npnt
+        if best is None:
+            return n1, n2
+        return (nm, best) if m == 0 else (best, nm)
 
     def _approach_feet(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint) -> tuple[NearestPoint, NearestPoint]:
         """Where the tip is on each image curve near the approached set-points. For eq. (4)'s
@@ -848,12 +912,12 @@ class StereoServoController:
                 if rem[i] <= 1e-9 and rem[1 - i] > self.config.ghost_end_fraction * self.contours[1 - i].length:
                     return Status.GHOST
             if self.closed or self._turned:
-                return Status.COMPLETED
+                return self._verdict(y)
             self._heading = -self._heading
             self._turned = True
             self._best_err = math.inf
         else:
-            return Status.COMPLETED
+            return self._verdict(y)
         yd = np.empty(4)
         windows = []
         for i, c in enumerate(self.contours):
@@ -880,6 +944,52 @@ class StereoServoController:
                 yd[2 * i : 2 * i + 2] = c.point_at(s_i)
                 self._sd[i] = float(s_i % c.length) if c.closed else float(s_i)
         return yd
+
+    def unverified_px(self, y: np.ndarray) -> float:
+        """Image-1 arc length [px] followed without the images confirming the pairing.
+
+        ``"epipolar"`` pairing: the tangency zones that were extrapolated, are still open, or
+        whose exit jump exceeds ``max_exit_jump_mm`` (G_q's depth per pixel of image-2 shift at
+        the tip y converts it). ``"frontier"`` pairing has no evidence at all where the contour
+        is ill-conditioned: all of image 1 below ``min_conditioning`` counts."""
+        c = self.config
+        if self.tracker is None:
+            cond = self.epipolar.conditioning(0, np.linspace(0.0, self.contours[0].length, 2000))
+            return float(np.mean(cond < c.min_conditioning) * self.contours[0].length)
+        mm_per_px = self._depth_per_px(y) * 1e3
+        total = 0.0
+        zones = list(self.tracker.zones)
+        oz = self.tracker.open_zone()
+        if oz is not None:
+            zones.append(oz)
+        for z in zones:
+            if z.extrapolated or not math.isfinite(z.exit_jump_px) or abs(z.exit_jump_px) * mm_per_px > c.max_exit_jump_mm:
+                total += z.length_px
+        return total
+
+    def _depth_per_px(self, y: np.ndarray) -> float:
+        """How far [m] G_q's triangulation moves when image 2's point shifts 1 px along its
+        epipolar line (image 1 fixed), at the tip's pixels y: the depth that a pairing error
+        of 1 px costs inside a tangency zone, where the contour runs along the epipolar lines."""
+        th = self.epipolar.theta_pixel
+        g = np.array([th(1, y[2:] + [0.5, 0.0]) - th(1, y[2:] - [0.5, 0.0]),
+                      th(1, y[2:] + [0.0, 0.5]) - th(1, y[2:] - [0.0, 0.5])])
+        if not np.linalg.norm(g) > 0:
+            return math.inf
+        t2 = np.array([-g[1], g[0]]) / np.linalg.norm(g)
+        try:
+            a = model_left_inverse(self.rig, y)
+            b = model_left_inverse(self.rig, np.concatenate([y[:2], y[2:] + t2]))
+        except ModelError:
+            return math.inf
+        return float(np.linalg.norm(b - a))
+
+    def _verdict(self, y: np.ndarray) -> Status:
+        """M(t) is exhausted: COMPLETED when the pairing was confirmed over enough of the
+        contour, AMBIGUOUS otherwise."""
+        frac = self.unverified_px(y) / self.contours[0].length
+        self.unverified_fraction = frac
+        return Status.COMPLETED if frac <= self.config.max_unverified_fraction else Status.AMBIGUOUS
 
     def _pair_setpoints(self, y: np.ndarray, yd: np.ndarray, windows: list[tuple[float, float]],
                         dirs: tuple[int, int]) -> None:

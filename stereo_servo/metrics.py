@@ -8,16 +8,23 @@ coverage (fraction of the contour's arc length visited within 1 mm).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .contour import Contour
-from .scene import Scene
 
-__all__ = ["episode_metrics", "coverage", "arc_progress", "CONTACT_M"]
+if TYPE_CHECKING:
+    from .scene import Scene
+
+__all__ = ["episode_metrics", "coverage", "arc_progress", "following_stats", "false_completion", "CONTACT_M",
+           "FALSE_COMPLETION_P95_MM", "FALSE_COMPLETION_COVERAGE"]
 
 CONTACT_M = 1e-3  # [m]
+#: A ``completed`` status is false when the following p95 exceeds this [mm] ...
+FALSE_COMPLETION_P95_MM = 1.0
+#: ... or the coverage is below this fraction (ground truth; for tests and sweeps only).
+FALSE_COMPLETION_COVERAGE = 0.95
 _BIN_M = 1e-3  # [m] arc-length bin of the coverage count
 
 
@@ -51,14 +58,49 @@ def coverage(contour: Contour, s: np.ndarray, dist: np.ndarray, within_m: float 
     return float(hit.mean())
 
 
-def episode_metrics(scene: Scene, log: dict[str, np.ndarray], *, status: str) -> dict[str, Any]:
+def false_completion(status: str, p95_mm: float | None, coverage_: float | None) -> bool:
+    """Ground truth: the controller said ``completed`` while the tip's 3-D following p95
+    exceeded 1 mm or it covered less than 95 % of the contour (never contacting counts as
+    false too). For tests and sweeps: the controller never sees it."""
+    if status != "completed":
+        return False
+    if p95_mm is None or coverage_ is None:
+        return True
+    return bool(p95_mm > FALSE_COMPLETION_P95_MM or coverage_ < FALSE_COMPLETION_COVERAGE)
+
+
+def following_stats(contour: Contour, t: np.ndarray, r: np.ndarray, dist: np.ndarray,
+                    s: np.ndarray | None = None) -> dict[str, Any]:
+    """Contact time, following error (rms, p95, max [mm]) after contact, the speed along the
+    contour after contact [mm/s] and the coverage: one definition for the episode, the plant
+    and the benchmark scripts. ``s`` (arc lengths of the nearest contour points) is computed
+    when not given."""
+    if s is None:
+        s, _ = contour.nearest(r)
+    s = np.atleast_1d(np.asarray(s, float))
+    contact = np.flatnonzero(dist < CONTACT_M)
+    out: dict[str, Any] = {"contact_s": None, "rms_mm": None, "p95_mm": None, "max_mm": None, "speed_mm_s": None,
+                           "coverage": coverage(contour, s, dist) if len(t) else 0.0}
+    if len(contact) == 0:
+        return out
+    i0 = int(contact[0])
+    after = dist[i0:] * 1e3
+    T = float(t[-1] - t[i0])
+    out.update(contact_s=float(t[i0]), rms_mm=float(np.sqrt(np.mean(after**2))),
+               p95_mm=float(np.percentile(after, 95)), max_mm=float(after.max()),
+               speed_mm_s=float(arc_progress(contour, s[i0:]).sum() / T * 1e3) if T > 0 else None)
+    return out
+
+
+def episode_metrics(scene: "Scene", log: dict[str, np.ndarray], *, status: str) -> dict[str, Any]:
     """The metrics written to ``metrics.json`` (lengths in mm, speeds in mm/s)."""
     t = log["t"]
     tip = log["tip"]
     dist = log["distance"]
     out: dict[str, Any] = {"status": status, "duration_s": float(t[-1]) if len(t) else 0.0}
     if len(t) == 0:
-        out.update(time_to_contact_s=None, following_error_mm=None, mean_speed_mm_s=None, coverage=0.0)
+        out.update(time_to_contact_s=None, following_error_mm=None, mean_speed_mm_s=None, coverage=0.0,
+                   false_completion=false_completion(status, None, 0.0))
         return out
     s, _ = scene.contour.nearest(tip)
     s = np.atleast_1d(s)
@@ -71,6 +113,7 @@ def episode_metrics(scene: Scene, log: dict[str, np.ndarray], *, status: str) ->
         out.update(time_to_contact_s=None, following_error_mm=None, mean_speed_mm_s=None,
                    coverage=coverage(scene.contour, s, dist),
                    approach_speed_mm_s=float(np.mean(v) * 1e3) if len(v) else None)
+        out["false_completion"] = false_completion(status, None, out["coverage"])
         return out
     i0 = int(contact[0])
     after = dist[i0:] * 1e3
@@ -85,4 +128,5 @@ def episode_metrics(scene: Scene, log: dict[str, np.ndarray], *, status: str) ->
     out["following_time_s"] = T
     out["mean_speed_mm_s"] = float(arc_progress(scene.contour, s[i0:]).sum() / T * 1e3) if T > 0 else None
     out["coverage"] = coverage(scene.contour, s, dist)
+    out["false_completion"] = false_completion(status, out["following_error_mm"]["p95"], out["coverage"])
     return out

@@ -1,0 +1,86 @@
+"""The tangency benchmark (issue 10): random contour families on the kinematic plant.
+
+Families (``stereo_servo.family``): ``closed`` (circles and ellipses of 30-90 mm, plane normals
+up to 60° from the viewing axis), ``knot`` (trefoils whose images cross themselves), ``line``
+(half of them 5-15° from an epipolar plane) and ``spline`` (open), each with the exact model
+(the rig of scenes/circle.toml) and the 20°-rotated one (scenes/circle_rotated.toml: true cameras
+verged 20° inwards, G_q parallel). Ideal measurements unless ``--noise-px``. The controller is
+the scene's (k = 20, v_max = 50 mm/s, ε = 0.01 mm) with ``--set`` overrides of its fields.
+
+    python scripts/tangency_family.py                       # the recorded JSON
+    python scripts/tangency_family.py --closed 20 --quick   # a smoke run
+    python scripts/tangency_family.py --set pairing=frontier -o /tmp/frontier.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+from stereo_servo.episode import controller_config
+from stereo_servo.family import make_family, run_case, summarize
+from stereo_servo.scene import load_scene
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--closed", type=int, default=200, help="closed contours per model")
+    ap.add_argument("--knot", type=int, default=10)
+    ap.add_argument("--line", type=int, default=30)
+    ap.add_argument("--spline", type=int, default=20)
+    ap.add_argument("--noise-px", type=float, default=0.0)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="override a ControllerConfig field (e.g. pairing=frontier)")
+    ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "bench" / "tangency.json")
+    ap.add_argument("--quick", action="store_true", help="do not write the JSON")
+    args = ap.parse_args(argv)
+    rigs = {}
+    for model, name in (("exact", "circle"), ("rotated", "circle_rotated")):
+        sc = load_scene(name)
+        rigs[model] = (sc.rig, sc.model_rig)
+    cfg = controller_config(load_scene("circle"))
+    for item in args.set:
+        key, _, val = item.partition("=")
+        cur = getattr(cfg, key)
+        cfg = dataclasses.replace(cfg, **{key: type(cur)(val) if not isinstance(cur, str) else val})
+    rows = []
+    t0 = time.time()
+    for fam in ("closed", "knot", "line", "spline"):
+        n = getattr(args, fam)
+        for case in make_family(fam, n, rigs, seed=args.seed):
+            row = run_case(case, rigs, cfg, noise_px=args.noise_px)
+            rows.append(row)
+            if row["false_completion"]:
+                print(f"  false completion: {fam} #{case.index} {case.model}: {case.description}, "
+                      f"p95 {row['p95_mm']}, coverage {row['coverage']:.3f}", flush=True)
+    groups = {}
+    for fam in ("closed", "knot", "line", "spline"):
+        for model in rigs:
+            sel = [r for r in rows if r["family"] == fam and r["model"] == model]
+            if sel:
+                groups[f"{fam}/{model}"] = summarize(sel)
+    print(f"{'family':<18}{'n':>4}{'done':>6}{'false':>6}{'p95 med':>9}{'p95 90%':>9}{'≤0.3':>7}{'≤0.5':>7}{'cover':>8}{'mm/s':>7}  statuses")
+    for k, g in groups.items():
+        f = lambda v, fmt: (fmt % v) if v is not None else "—"
+        print(f"{k:<18}{g['n']:>4}{g['completed']:>6}{g['false_completions']:>6}{f(g['p95_mm_median'], '%.3f'):>9}"
+              f"{f(g['p95_mm_90th'], '%.3f'):>9}{100 * g['share_p95_le_0.3']:>6.0f}%{100 * g['share_p95_le_0.5']:>6.0f}%"
+              f"{f(g['coverage_median'], '%.3f'):>8}{f(g['speed_mm_s_median'], '%.1f'):>7}  {g['statuses']}")
+    print(f"{len(rows)} episodes in {time.time() - t0:.0f} s")
+    if not args.quick:
+        args.output.parent.mkdir(parents=True, exist_ok=True)
+        cmd = "python scripts/tangency_family.py" + "".join(f" {a}" for a in (argv if argv is not None else sys.argv[1:]))
+        args.output.write_text(json.dumps({"command": cmd, "controller": dataclasses.asdict(cfg),
+                                           "noise_px": args.noise_px, "summary": groups, "episodes": rows}, indent=1) + "\n")
+        print(f"written {args.output}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,214 @@
+"""Random contour families for the tangency benchmark (issue 10), on the kinematic plant.
+
+Each case is a contour, a rig pair (true G, model G_q) and a start r0; :func:`run_case` runs it
+on :func:`stereo_servo.plant.simulate` with ideal (or noisy) measurements and reports the
+ground-truth outcome. ``false_completion`` is the number that matters: the controller said
+``completed`` while the tip's 3-D p95 following error exceeded 1 mm or it covered less than 95 %
+of the contour.
+
+Families (:func:`make_family`):
+
+- ``closed``: circles and ellipses, radius / semi-axes 30–90 mm, plane normals up to 60° from the
+  viewing axis, random in-plane rotation, centre jittered ±20 mm, start 40–80 mm from the centre
+  in a random direction (in view of both cameras, ≥ 10 mm from the contour).
+- ``knot``: trefoil knots (closed splines) whose images cross themselves.
+- ``line``: open segments of 60–120 mm at random orientations; half of them 5–15° from the
+  epipolar plane through their midpoint.
+- ``spline``: open smooth splines through 5 random points.
+
+Pure numpy + scipy (no MuJoCo).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .camera import StereoRig
+from .contour import Circle, Contour, Ellipse, Line, Spline
+from .controller import ControllerConfig
+from .metrics import false_completion, following_stats
+from .plant import simulate
+
+__all__ = ["Case", "make_family", "run_case", "summarize", "FAMILIES"]
+
+FAMILIES = ("closed", "knot", "line", "spline")
+
+
+@dataclass(frozen=True)
+class Case:
+    """One benchmark case: ``family``/``index`` name it; ``model`` is "exact" or "rotated"."""
+
+    family: str
+    index: int
+    model: str
+    contour: Contour
+    r0: np.ndarray
+    description: str
+
+
+def _rand_unit(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+def _tilted(axis: np.ndarray, max_deg: float, rng: np.random.Generator) -> np.ndarray:
+    """A unit vector within ``max_deg`` of ``axis`` (uniform over the spherical cap)."""
+    axis = axis / np.linalg.norm(axis)
+    cos_max = math.cos(math.radians(max_deg))
+    c = rng.uniform(cos_max, 1.0)
+    perp = np.cross(axis, _rand_unit(rng))
+    perp /= np.linalg.norm(perp)
+    return c * axis + math.sqrt(max(0.0, 1 - c * c)) * perp
+
+
+def _in_view(rig: StereoRig, pts: np.ndarray, margin_px: float) -> bool:
+    return all(bool(np.all(cam.in_view(pts, margin_px))) for cam in rig.cameras)
+
+
+def _start(rig: StereoRig, contour: Contour, center: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    for _ in range(200):
+        r0 = center + _rand_unit(rng) * rng.uniform(0.04, 0.08)
+        if _in_view(rig, r0[None], 20.0) and float(contour.distance(r0[None])[0]) > 0.01:
+            return r0
+    raise RuntimeError("no start in view found")
+
+
+def _closed(rig, rng, view_axis, center0):
+    for _ in range(100):
+        c = center0 + rng.uniform(-0.02, 0.02, 3)
+        n = _tilted(view_axis, 60.0, rng)
+        if rng.random() < 0.3:
+            r = rng.uniform(0.03, 0.09)
+            cont, desc = Circle(c, r, n), f"circle r={r * 1e3:.0f} mm"
+        else:
+            a, b = sorted(rng.uniform(0.03, 0.09, 2), reverse=True)
+            cont, desc = Ellipse(c, (a, b), n, _rand_unit(rng)), f"ellipse {a * 1e3:.0f}×{b * 1e3:.0f} mm"
+        if _in_view(rig, cont.dense(2e-3), 10.0):
+            return cont, c, desc + f", normal {np.degrees(np.arccos(abs(n @ view_axis))):.0f}° off axis"
+    raise RuntimeError("no closed contour in view found")
+
+
+def _knot(rig, rng, view_axis, center0):
+    t = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    P = np.stack([np.sin(t) + 2 * np.sin(2 * t), np.cos(t) - 2 * np.cos(2 * t), -np.sin(3 * t)], axis=1)
+    for _ in range(100):
+        scale = rng.uniform(0.012, 0.02)
+        # Rotate the knot so its projection along the viewing axis crosses itself.
+        z = _tilted(view_axis, 30.0, rng)
+        x = np.cross(z, _rand_unit(rng))
+        x /= np.linalg.norm(x)
+        y = np.cross(z, x)
+        R = np.stack([x, y, z], axis=1)
+        c = center0 + rng.uniform(-0.02, 0.02, 3)
+        cont = Spline(c + scale * P @ R.T, closed=True)
+        if _in_view(rig, cont.dense(2e-3), 10.0):
+            return cont, c, f"trefoil knot, {scale * 1e3 * 3:.0f} mm"
+    raise RuntimeError("no knot in view found")
+
+
+def _line(rig, rng, view_axis, center0, near_epipolar: bool):
+    c1, c2 = rig.cameras
+    bh = (c2.position - c1.position) / np.linalg.norm(c2.position - c1.position)
+    for _ in range(100):
+        m = center0 + rng.uniform(-0.03, 0.03, 3)
+        L = rng.uniform(0.06, 0.12)
+        if near_epipolar:
+            ne = np.cross(bh, m - c1.position)
+            ne /= np.linalg.norm(ne)
+            inplane = np.cross(ne, _rand_unit(rng))
+            inplane /= np.linalg.norm(inplane)
+            alpha = math.radians(rng.uniform(5.0, 15.0))
+            d = math.cos(alpha) * inplane + math.sin(alpha) * ne * rng.choice([-1, 1])
+            desc = f"line {L * 1e3:.0f} mm, {math.degrees(alpha):.0f}° from the epipolar plane"
+        else:
+            d = _rand_unit(rng)
+            desc = f"line {L * 1e3:.0f} mm"
+        # Not along a viewing ray (a point in one image).
+        if abs(float(d @ view_axis)) > 0.9:
+            continue
+        cont = Line(m - 0.5 * L * d, m + 0.5 * L * d)
+        if _in_view(rig, cont.dense(2e-3), 10.0):
+            return cont, m, desc
+    raise RuntimeError("no line in view found")
+
+
+def _spline(rig, rng, view_axis, center0):
+    for _ in range(100):
+        c = center0 + rng.uniform(-0.02, 0.02, 3)
+        pts = [c + _rand_unit(rng) * 0.01]
+        d = _rand_unit(rng)
+        for _k in range(4):
+            d = d + 0.8 * _rand_unit(rng)
+            d /= np.linalg.norm(d)
+            pts.append(pts[-1] + 0.03 * d)
+        cont = Spline(np.array(pts), closed=False)
+        if _in_view(rig, cont.dense(2e-3), 10.0):
+            return cont, c, "open spline through 5 points"
+    raise RuntimeError("no spline in view found")
+
+
+def make_family(family: str, n: int, rigs: dict[str, tuple[StereoRig, StereoRig]], *, seed: int = 0,
+                center: np.ndarray = (0.5, 0.0, 0.4)) -> list[Case]:
+    """``n`` cases of ``family`` for each model in ``rigs`` (name → (true rig, model rig)). The
+    contours are drawn once per index and shared by the models (paired comparison)."""
+    if family not in FAMILIES:
+        raise ValueError(f"unknown family {family!r}: allowed {', '.join(FAMILIES)}")
+    center = np.asarray(center, float)
+    out = []
+    ref_rig = next(iter(rigs.values()))[0]
+    view_axis = -(ref_rig.cameras[0].rotation[:, 2] + ref_rig.cameras[1].rotation[:, 2])
+    view_axis /= np.linalg.norm(view_axis)
+    for i in range(n):
+        rng = np.random.default_rng([seed, FAMILIES.index(family), i])
+        if family == "closed":
+            cont, c, desc = _closed(ref_rig, rng, view_axis, center)
+        elif family == "knot":
+            cont, c, desc = _knot(ref_rig, rng, view_axis, center)
+        elif family == "line":
+            cont, c, desc = _line(ref_rig, rng, view_axis, center, near_epipolar=(i % 2 == 0))
+        else:
+            cont, c, desc = _spline(ref_rig, rng, view_axis, center)
+        for model, (true_rig, _) in rigs.items():
+            r0 = _start(true_rig, cont, c, rng)
+            out.append(Case(family, i, model, cont, r0, desc))
+    return out
+
+
+def run_case(case: Case, rigs: dict[str, tuple[StereoRig, StereoRig]], config: ControllerConfig, *,
+             duration_s: float = 60.0, noise_px: float = 0.0) -> dict[str, Any]:
+    """Run one case on the plant; the ground-truth summary (lengths in mm, speeds in mm/s)."""
+    true_rig, model_rig = rigs[case.model]
+    run = simulate(true_rig, model_rig, case.contour, case.r0, config=config, duration_s=duration_s,
+                   noise_px=noise_px, seed=case.index)
+    stats = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
+    out: dict[str, Any] = {"family": case.family, "index": case.index, "model": case.model,
+                           "description": case.description, "status": run.final_status.value, **stats}
+    out["false_completion"] = false_completion(out["status"], stats["p95_mm"], stats["coverage"])
+    return out
+
+
+def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """Completion rate, false completions and the distribution of p95 / max / coverage / speed."""
+    def pct(v, q):
+        v = [x for x in v if x is not None and math.isfinite(x)]
+        return float(np.percentile(v, q)) if v else None
+
+    n = len(rows)
+    p95 = [r["p95_mm"] for r in rows]
+    return {
+        "n": n,
+        "completed": sum(r["status"] == "completed" for r in rows),
+        "statuses": {s: sum(r["status"] == s for r in rows) for s in sorted({r["status"] for r in rows})},
+        "false_completions": sum(bool(r["false_completion"]) for r in rows),
+        "p95_mm_median": pct(p95, 50),
+        "p95_mm_90th": pct(p95, 90),
+        "share_p95_le_0.3": float(np.mean([x is not None and x <= 0.3 for x in p95])) if n else None,
+        "share_p95_le_0.5": float(np.mean([x is not None and x <= 0.5 for x in p95])) if n else None,
+        "max_mm_median": pct([r["max_mm"] for r in rows], 50),
+        "coverage_median": pct([r["coverage"] for r in rows], 50),
+        "speed_mm_s_median": pct([r["speed_mm_s"] for r in rows], 50),
+    }
