@@ -622,10 +622,10 @@ class StereoServoController:
         if not self.closed and self.config.open_approach == "end":
             return self._end_pair(y)
         n1, n2 = c1.nearest(y[:2]), c2.nearest(y[2:])
+        if not self.config.avoid_ghosts:  # the plain eq. (4)
+            return n1, n2
         if self.closed and self.config.pairing == "epipolar":
             return self._epipolar_partner(y, n1, n2)
-        if not self.config.avoid_ghosts:
-            return n1, n2
         if self._consistent(n1, n2):
             return n1, n2
         pairs = sorted(

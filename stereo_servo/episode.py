@@ -52,7 +52,7 @@ EPISODE_STATUSES = (
 )
 
 #: Controller statuses that end an episode (the episode status has the same name).
-_ENDS_EPISODE = (Status.COMPLETED, Status.STUCK, Status.GHOST, Status.DEGENERATE)
+_ENDS_EPISODE = tuple(s for s in Status if s.ends_episode)  # one definition: Status.ends_episode
 
 
 def _noisy(images, sigma: float, rng: np.random.Generator):
@@ -75,6 +75,10 @@ def controller_config(scene: Scene) -> ControllerConfig:
         stuck_time_s=c["stuck_time_s"],
         min_epipolar_angle_deg=c["min_epipolar_angle_deg"],
         avoid_ghosts=c["avoid_ghosts"],
+        pairing=c["pairing"],
+        min_conditioning=c["min_conditioning"],
+        max_exit_jump_mm=c["max_exit_jump_mm"],
+        max_unverified_fraction=c["max_unverified_fraction"],
     )
 
 

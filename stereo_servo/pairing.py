@@ -46,7 +46,7 @@ import numpy as np
 from .camera import StereoRig
 from .polyline import Polyline
 
-__all__ = ["EpipolarCoordinate", "Pairing", "CorrespondenceTracker"]
+__all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker"]
 
 
 class EpipolarCoordinate:
@@ -177,6 +177,27 @@ class Pairing:
     uncertainty_px: float
 
 
+@dataclass(frozen=True)
+class Zone:
+    """A stretch of image 1 followed without a conditioned epipolar match.
+
+    Attributes:
+        s1_start, s1_end: its ends on image contour 1 (unwrapped) [px].
+        exit_jump_px: on leaving it, the matched partner minus where the interpolation was
+            heading [px along image 2]; NaN while the zone is still open.
+        extrapolated: part of it had no conditioned pair within reach ahead.
+    """
+
+    s1_start: float
+    s1_end: float
+    exit_jump_px: float
+    extrapolated: bool
+
+    @property
+    def length_px(self) -> float:
+        return abs(self.s1_end - self.s1_start)
+
+
 class CorrespondenceTracker:
     """The online correspondence map s_1 → s_2 while following (see the module docstring).
 
@@ -209,6 +230,9 @@ class CorrespondenceTracker:
         self.delta: float | None = None
         self.anchor: tuple[float, float, float] | None = None  # (s1, s2, ds2/ds1 in progress units)
         self.last: tuple[float, float] | None = None
+        self.zones: list[Zone] = []
+        self._zone: dict | None = None
+        self._last_mode = "matched"
 
     def start(self, s1: float, s2: float, directions: tuple[int, int]) -> None:
         """Begin a pass at the corresponding pair (s1, s2) (the tip's feet at contact)."""
@@ -320,7 +344,33 @@ class CorrespondenceTracker:
         return None
 
     def partner(self, s1: float) -> Pairing:
-        """The partner on image 2 of the set-point at arc length s1 on image 1."""
+        """The partner on image 2 of the set-point at arc length s1 on image 1 (and the zone
+        bookkeeping: see :class:`Zone`)."""
+        prev = self.last
+        pr = self._partner(s1)
+        if pr.mode != "matched":
+            if self._zone is None:
+                self._zone = {"s1_start": float(s1), "extrapolated": False}
+            self._zone["extrapolated"] |= pr.mode == "extrapolated"
+            self._zone["pred"] = (float(s1), pr.s2)
+            self._zone["slope"] = (self.anchor or self._fallback_anchor)[2]
+        elif self._zone is not None and prev is not None:
+            # Leaving a zone: where the map, matched again, lands against where the
+            # interpolation was heading is the evidence of how well the zone was paired.
+            p1, p2 = self._zone["pred"]
+            d1, d2 = self.dirs
+            pred = p2 + d1 * d2 * self._zone["slope"] * (s1 - p1)
+            self.zones.append(Zone(self._zone["s1_start"], float(s1), float(pr.s2 - pred), self._zone["extrapolated"]))
+            self._zone = None
+        return pr
+
+    def open_zone(self) -> Zone | None:
+        """The zone the pass is in now (not yet closed by a matched pair), if any."""
+        if self._zone is None:
+            return None
+        return Zone(self._zone["s1_start"], self._zone["pred"][0], math.nan, self._zone["extrapolated"])
+
+    def _partner(self, s1: float) -> Pairing:
         c = self.coord
         d1, d2 = self.dirs
         assert self.last is not None

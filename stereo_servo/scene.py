@@ -119,6 +119,10 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "stuck_time_s": ("float", 2.0, "no progress for this long ends the episode `stuck` [s]"),
         "min_epipolar_angle_deg": ("float", 5.0, "contact with the contour closer than this to an epipolar plane ends `degenerate` [deg]"),
         "avoid_ghosts": ("bool", True, "approach: prefer the nearest pair whose orientations agree (whole-curve correspondence)"),
+        "pairing": ("str", "epipolar", "how image 2's set-point is paired with image 1's: `epipolar` (G_q's epipolar coordinate, corrected by the tip's own epipolar error, interpolated across tangencies) or `frontier` (equal pixel leads, for comparison)"),
+        "min_conditioning": ("float", 0.2, "sine of the smallest contour-to-epipolar-line angle at which the epipolar match is trusted, in (0, 1)"),
+        "max_exit_jump_mm": ("float", 1.0, "a tangency zone is verified when the pairing jumps less than this on leaving it [mm]"),
+        "max_unverified_fraction": ("float", 0.05, "more of the contour than this followed through unverified zones ends `ambiguous`, not `completed`"),
     },
     "vision": {
         "noise_sigma": ("float", 0.0, "Gaussian pixel noise added to rendered images [grey levels]"),
@@ -419,6 +423,14 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         raise _err(path, "controller.tangent_weight", f"must be in (0, 1], got {c['tangent_weight']}")
     if c["open_approach"] not in ("end", "nearest"):
         raise _err(path, "controller.open_approach", f"must be 'end' or 'nearest', got {c['open_approach']!r}")
+    if c["pairing"] not in ("epipolar", "frontier"):
+        raise _err(path, "controller.pairing", f"must be 'epipolar' or 'frontier', got {c['pairing']!r}")
+    if not 0 < c["min_conditioning"] < 1:
+        raise _err(path, "controller.min_conditioning", f"must be in (0, 1), got {c['min_conditioning']}")
+    if not c["max_exit_jump_mm"] > 0:
+        raise _err(path, "controller.max_exit_jump_mm", f"must be > 0, got {c['max_exit_jump_mm']}")
+    if not 0 <= c["max_unverified_fraction"] < 1:
+        raise _err(path, "controller.max_unverified_fraction", f"must be in [0, 1), got {c['max_unverified_fraction']}")
     if not 0 <= c["min_epipolar_angle_deg"] < 90:
         raise _err(path, "controller.min_epipolar_angle_deg", f"must be in [0, 90), got {c['min_epipolar_angle_deg']}")
     for key in ("duration_s", "control_rate_hz", "physics_dt_s"):

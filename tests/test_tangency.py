@@ -1,0 +1,183 @@
+"""Following through epipolar tangencies (issue 10), on the kinematic plant: the pairing map,
+the honest statuses and a small random family with zero false completions."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from stereo_servo.contour import Circle, Ellipse
+from stereo_servo.controller import Status
+from stereo_servo.episode import controller_config
+from stereo_servo.errors import SceneError
+from stereo_servo.family import make_family, run_case, summarize
+from stereo_servo.metrics import false_completion, following_stats
+from stereo_servo.pairing import CorrespondenceTracker, EpipolarCoordinate
+from stereo_servo.plant import image_contours, simulate
+from stereo_servo.scene import load_scene
+
+TILTED = Circle([0.5, 0.0, 0.4], 0.07, [0.966, 0.259, 0.0])  # 15° about the vertical axis
+
+
+@pytest.fixture(scope="module")
+def rigs():
+    out = {}
+    for model, name in (("exact", "circle"), ("rotated", "circle_rotated")):
+        sc = load_scene(name)
+        out[model] = (sc.rig, sc.model_rig)
+    return out
+
+
+@pytest.fixture(scope="module")
+def config():
+    return controller_config(load_scene("circle"))
+
+
+def _r0():
+    return np.array([0.46, 0.12, 0.42])
+
+
+def _true_pairs(rig, contour, contours):
+    """(s1, s2) of true corresponding points along the contour, and the image contours."""
+    P = contour.dense(1e-3)
+    s1 = np.array([contours[0].nearest(p).s for p in rig.cameras[0].project(P)])
+    s2 = np.array([contours[1].nearest(p).s for p in rig.cameras[1].project(P)])
+    return P, s1, s2
+
+
+def test_epipolar_coordinate_agrees_for_both_images_of_a_point(rigs):
+    rig = rigs["exact"][0]
+    cs = image_contours(rig, TILTED.dense(5e-4), True)
+    ec = EpipolarCoordinate(rig, cs)
+    rng = np.random.default_rng(0)
+    X = np.array([0.5, 0.0, 0.4]) + rng.uniform(-0.08, 0.08, (50, 3))
+    t1 = ec.theta_pixels(0, rig.cameras[0].project(X))
+    t2 = ec.theta_pixels(1, rig.cameras[1].project(X))
+    assert np.max(np.abs(t1 - t2)) < 1e-9
+    # And different epipolar planes get different values (it is a coordinate, not a constant).
+    assert np.ptp(t1) > 1e-2
+
+
+def test_conditioning_vanishes_at_the_epipolar_tangencies(rigs):
+    rig = rigs["exact"][0]
+    cs = image_contours(rig, TILTED.dense(5e-4), True)
+    ec = EpipolarCoordinate(rig, cs)
+    s = np.linspace(0, cs[0].length, 800, endpoint=False)
+    c = ec.conditioning(0, s)
+    th = ec.theta(0, s)
+    # θ's extremes along the contour (the epipolar tangencies) are where the conditioning is ~0.
+    for j in (int(np.argmax(th)), int(np.argmin(th))):
+        assert c[j] < 0.05
+    assert c.max() > 0.9
+
+
+@pytest.mark.parametrize("model", ["exact", "rotated"])
+def test_partner_follows_the_true_correspondence_through_tangencies(rigs, model):
+    true_rig, model_rig = rigs[model]
+    cs = image_contours(true_rig, TILTED.dense(5e-4), True, start_shift=(0.0, 0.37))
+    ec = EpipolarCoordinate(model_rig, cs)
+    P, s1, s2 = _true_pairs(true_rig, TILTED, cs)
+    L1, L2 = cs[0].length, cs[1].length
+    S1 = np.unwrap(s1 / L1 * 2 * np.pi) * L1 / (2 * np.pi)
+    S2 = np.unwrap(s2 / L2 * 2 * np.pi) * L2 / (2 * np.pi)
+    d1 = 1 if S1[-1] > S1[0] else -1
+    d2 = 1 if S2[-1] > S2[0] else -1
+    tr = CorrespondenceTracker(ec, min_conditioning=0.2)
+    k0 = int(np.argmax(ec.conditioning(0, s1)))  # start where the pairing is well conditioned
+    tr.start(S1[k0], S2[k0], (d1, d2))
+    errs, modes = [], set()
+    n = len(P)
+    for j in range(k0, k0 + n - 5):
+        k = j % n
+        off1 = (j // n) * d1 * L1
+        off2 = (j // n) * d2 * L2
+        y = np.concatenate([true_rig.cameras[0].project(P[k]), true_rig.cameras[1].project(P[k])])
+        tr.observe_tip(y, S1[k] + off1)
+        k1 = (k + 1) % n  # the set-point, one sample ahead of the tip
+        pr = tr.partner(S1[k1] + off1 + (d1 * L1 if k1 < k else 0.0))
+        modes.add(pr.mode)
+        errs.append(abs(pr.s2 - (S2[k1] + off2 + (d2 * L2 if k1 < k else 0.0))))
+    assert {"matched", "interpolated"} <= modes
+    tol = 0.1 if model == "exact" else 0.5  # [px along image 2]
+    assert np.percentile(errs, 95) < tol, np.percentile(errs, 95)
+
+
+@pytest.mark.parametrize("model,p95_max", [("exact", 0.3), ("rotated", 0.5)])
+def test_tilted_circle_follows_within_target(rigs, config, model, p95_max):
+    true_rig, model_rig = rigs[model]
+    run = simulate(true_rig, model_rig, TILTED, _r0(), config=config, duration_s=40.0)
+    st = following_stats(TILTED, run.t, run.r, run.distance, run.s_contour)
+    assert run.final_status is Status.COMPLETED
+    assert st["p95_mm"] < p95_max
+    assert st["coverage"] > 0.97
+    assert st["speed_mm_s"] >= 12.0  # not bought by crawling (the paper: ~15 mm/s)
+
+
+def test_frontier_rule_no_longer_claims_completion_on_the_tilted_circle(rigs, config):
+    """The equal-lead rule leaves the contour by mm near the tangencies; it must not end
+    `completed` (the old false success), since nothing confirmed its pairing there."""
+    true_rig, model_rig = rigs["exact"]
+    cfg = dataclasses.replace(config, pairing="frontier")
+    run = simulate(true_rig, model_rig, TILTED, _r0(), config=cfg, duration_s=40.0)
+    st = following_stats(TILTED, run.t, run.r, run.distance, run.s_contour)
+    assert st["p95_mm"] > 1.0  # it really is off the contour
+    assert run.final_status is Status.AMBIGUOUS
+
+
+def test_random_family_has_no_false_completion(rigs, config):
+    rows = []
+    for fam, n in (("closed", 5), ("line", 2)):
+        for case in make_family(fam, n, rigs, seed=7):
+            rows.append(run_case(case, rigs, config, duration_s=45.0))
+    s = summarize(rows)
+    assert s["false_completions"] == 0, [r for r in rows if r["false_completion"]]
+    assert s["completed"] >= 0.5 * s["n"], s["statuses"]  # the rate itself is benchmarked
+    done = [r for r in rows if r["status"] == "completed"]
+    assert all(r["p95_mm"] < 1.0 and r["coverage"] >= 0.95 for r in done)
+
+
+def test_family_is_deterministic(rigs):
+    a = make_family("closed", 3, rigs, seed=3)
+    b = make_family("closed", 3, rigs, seed=3)
+    for x, y in zip(a, b):
+        assert x.description == y.description
+        assert np.array_equal(x.r0, y.r0)
+        assert np.array_equal(x.contour.dense(1e-2), y.contour.dense(1e-2))
+
+
+def test_false_completion_definition():
+    assert false_completion("completed", 1.2, 0.99)
+    assert false_completion("completed", 0.3, 0.90)
+    assert false_completion("completed", None, None)
+    assert not false_completion("completed", 0.3, 0.99)
+    assert not false_completion("ambiguous", 5.0, 0.5)
+
+
+def test_statuses_that_end_an_episode():
+    assert Status.STUCK.ends_episode and not Status.STUCK.terminal
+    for s in (Status.COMPLETED, Status.GHOST, Status.DEGENERATE, Status.AMBIGUOUS):
+        assert s.terminal and s.ends_episode
+    for s in (Status.APPROACHING, Status.FOLLOWING):
+        assert not s.ends_episode
+
+
+@pytest.mark.parametrize("key,value", [("controller.pairing", "nearest"), ("controller.min_conditioning", 1.5),
+                                       ("controller.max_unverified_fraction", 1.0)])
+def test_bad_pairing_keys_name_the_key(key, value):
+    with pytest.raises(SceneError, match=key.split(".")[1]):
+        load_scene("circle", {key: value})
+
+
+@pytest.mark.parametrize("name", ["circle_tilted", "ellipse_tilted", "knot"])
+def test_new_scenes_complete_on_the_plant(name):
+    from stereo_servo.robot import load_pinocchio_arm
+
+    sc = load_scene(name)
+    r0 = load_pinocchio_arm().tip_position(sc.initial_q)
+    run = simulate(sc.rig, sc.model_rig, sc.contour, r0, config=controller_config(sc),
+                   duration_s=sc.settings["episode"]["duration_s"])
+    st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
+    assert run.final_status is Status.COMPLETED
+    assert st["p95_mm"] < 0.5 and st["coverage"] > 0.97
