@@ -38,7 +38,7 @@ CASES = {
 def run_case(name: str):
     """(scene, PlantRun, summary dict) for one shipped scene's geometry on the plant."""
     scene = load_scene(name)
-    r0 = load_pinocchio_arm().tip_position(scene.initial_q)
+    r0 = load_pinocchio_arm(robot=scene.robot).tip_position(scene.initial_q)
     run = simulate(scene.rig, scene.model_rig, scene.contour, r0, config=controller_config(scene),
                    duration_s=scene.settings["episode"]["duration_s"])
     d = run.distance

@@ -386,7 +386,7 @@ def _initial_tip(scene) -> np.ndarray:
         return np.asarray(tip, float)
     from .robot import load_pinocchio_arm
 
-    return np.asarray(load_pinocchio_arm().tip_position(scene.initial_q), float)
+    return np.asarray(load_pinocchio_arm(robot=scene.robot).tip_position(scene.initial_q), float)
 
 
 def _closed_loop_times(ctrl, rig, r0: np.ndarray, steps: int, dt: float) -> tuple[list[float], dict[str, int]]:

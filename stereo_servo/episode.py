@@ -110,15 +110,17 @@ class EpisodeResult:
 class _Log:
     """Per-control-step arrays, preallocated for the whole episode."""
 
+    #: Shapes of one row; ``"n"`` is the arm's number of joints.
     FIELDS = {
-        "t": (), "q": (6,), "dq": (6,), "q_cmd": (6,), "tip": (3,), "y": (4,), "visible": (2,),
+        "t": (), "q": ("n",), "dq": ("n",), "q_cmd": ("n",), "tip": (3,), "y": (4,), "visible": (2,),
         "yd": (4,), "e": (4,), "u": (3,), "distance": (), "status": (),
     }
 
-    def __init__(self, capacity: int) -> None:
+    def __init__(self, capacity: int, n_joints: int) -> None:
         self.n = 0
         self._a = {
-            k: np.full((capacity, *shape), np.nan if k not in ("visible", "status") else 0,
+            k: np.full((capacity, *(n_joints if d == "n" else d for d in shape)),
+                       np.nan if k not in ("visible", "status") else 0,
                        dtype=bool if k == "visible" else (np.int16 if k == "status" else float))
             for k, shape in self.FIELDS.items()
         }
@@ -172,7 +174,8 @@ def run_episode(
     wall0 = time.perf_counter()
     world = build_world(scene)
     m, d = world.model, world.data
-    arm = load_pinocchio_arm()
+    arm = load_pinocchio_arm(robot=scene.robot)
+    n_joints = arm.model.nq
     ik = DifferentialIK(arm, dt=dt_c, q_ref=world.q, tool_axis=scene.tool_axis)
     # Velocity feed-forward folded into the servo target: force = kp (ctrl − q) − kv q̇, so a
     # target q_cmd + (kv/kp) q̇_cmd removes the servos' steady lag at constant joint speed.
@@ -180,9 +183,9 @@ def run_episode(
     kv = -m.actuator_biasprm[:, 2].copy()
     lead = kv / kp
     q_cmd = world.q
-    dq_cmd = np.zeros(6)
+    dq_cmd = np.zeros(n_joints)
 
-    log = _Log(n_steps + 1)
+    log = _Log(n_steps + 1, n_joints)
     # Per-step wall time of each phase [s]: render, vision, control, ik, log, physics.
     step_times = np.full((n_steps + 1, len(PHASES)), np.nan)
     trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
@@ -250,10 +253,10 @@ def run_episode(
                 raise StereoServoError(f"controller returned a non-finite command u = {u} at t = {t:.3f} s")
 
             try:
-                dq_cmd = ik.solve(q_cmd, u) if visible.all() else np.zeros(6)
+                dq_cmd = ik.solve(q_cmd, u) if visible.all() else np.zeros(n_joints)
             except IKError as exc:
                 status, error_msg = "ik_failure", str(exc)
-                dq_cmd = np.zeros(6)
+                dq_cmd = np.zeros(n_joints)
             t4 = time.perf_counter()
 
             log.append(t=t, q=world.q, dq=world.dq, q_cmd=q_cmd, tip=tip, y=y, visible=visible, yd=yd, e=e, u=u,

@@ -1,4 +1,4 @@
-"""Inverse kinematics of the UR5 tool tip on the Pinocchio model.
+"""Inverse kinematics of the tool tip on an arm's Pinocchio model (any number of joints).
 
 Two solvers share this module:
 
@@ -19,7 +19,11 @@ Two solvers share this module:
   kinematic task Jacobian ``[J_v; L S J_ω]``; ``λ(σ) = singular_damping · (1 − σ/ε)²`` for
   ``σ < ε = singular_threshold`` and 0 above (a C¹ variant of Nakamura/Chiaverini variable
   damping), so only near-singular joint-space directions are damped; a tiny constant
-  ``damping`` and the posture term keep the Hessian positive definite everywhere.
+  ``damping`` and the posture term keep the Hessian positive definite everywhere. On a
+  redundant arm (7 joints: one more than the 6 task rows of "full") the task leaves a
+  joint-space null space with no singular value at all; the posture term alone settles it
+  (there it is the only cost, so the self-motion runs at the full ``k_q`` towards ``q_ref``
+  whatever ``w_q``), and the Hessian stays positive definite through ``w_q + damping``.
 
   With ``0 < g ≤ 1`` the next configuration ``q + dq·dt`` never leaves ``[q_min, q_max]`` and
   ``|dq| ≤ v_max``: both are bounds of the QP, which :func:`solve_box_qp` solves exactly (primal
@@ -31,7 +35,9 @@ Two solvers share this module:
 * :func:`solve_tip_ik` (and :func:`solve_tip_ik_path` / :func:`reachable` along a sampled
   contour, with continuation from the previous solution) places the tip at a point with the
   tool's +z along a given axis: damped Gauss–Newton on the 5-D residual (position, axis), joint
-  limits by projection. Used by the scene loader to check contours and pick the start posture.
+  limits by projection, minimum-norm steps (so a redundant arm moves as little as it can from
+  the start posture). Used by the scene loader to check contours and pick the start posture.
+  The start defaults to the arm's home configuration.
 """
 
 from __future__ import annotations
@@ -105,7 +111,7 @@ def _perp_basis(a: np.ndarray) -> np.ndarray:
 
 
 def _tip_kinematics(arm: PinocchioArm, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(p, R, J) of the tip at ``q``; J is 6×6 LOCAL_WORLD_ALIGNED (rows v, ω)."""
+    """(p, R, J) of the tip at ``q``; J is 6×n LOCAL_WORLD_ALIGNED (rows v, ω)."""
     model, data = arm.model, arm.data
     pin.computeJointJacobians(model, data, q)
     pin.updateFramePlacements(model, data)
@@ -142,7 +148,7 @@ def solve_box_qp(
 
     Each iteration either adds one blocking bound or drops the bound with the most negative
     multiplier, so for a strictly convex problem it ends in finitely many steps (at most a few
-    for the 6 joints here). ``x`` always lies within the bounds.
+    for the 6 or 7 joints here). ``x`` always lies within the bounds.
     """
     n = g.shape[0]
     x = np.linalg.solve(H, -g)
@@ -195,16 +201,16 @@ def solve_box_qp(
 class IKResult:
     """One differential-IK step."""
 
-    dq: np.ndarray  # [rad/s] (6,) joint velocities; q + dq·dt stays within the joint limits
+    dq: np.ndarray  # [rad/s] (n,) joint velocities; q + dq·dt stays within the joint limits
     tip_velocity: np.ndarray  # [m/s] (3,) J_v dq, the tip velocity dq gives to first order
     commanded: np.ndarray  # [m/s] (3,) the commanded tip velocity u
     tracking_error: float  # [m/s] ‖J_v dq − u‖
     orientation_error: float  # [rad] angle from the current to the reference orientation/axis
     sigma_min: float  # smallest singular value of [J_v; L S J_ω] (singularity measure) [m/rad]
     damping: float  # LM damping λ used
-    at_lower: np.ndarray = field(repr=False)  # bool (6,) joints held at their lower dq bound
-    at_upper: np.ndarray = field(repr=False)  # bool (6,) joints held at their upper dq bound
-    out_of_range: np.ndarray = field(repr=False)  # bool (6,) joints found outside their limits
+    at_lower: np.ndarray = field(repr=False)  # bool (n,) joints held at their lower dq bound
+    at_upper: np.ndarray = field(repr=False)  # bool (n,) joints held at their upper dq bound
+    out_of_range: np.ndarray = field(repr=False)  # bool (n,) joints found outside their limits
     iterations: int = 0  # active-set iterations of the QP
 
     @property
@@ -220,7 +226,8 @@ class IKResult:
 
 
 class DifferentialIK:
-    """Tip-velocity → joint-velocity map for the UR5 (see the module docstring for the QP).
+    """Tip-velocity → joint-velocity map for an arm of n joints (see the module docstring for
+    the QP); every size comes from the arm's model.
 
     Args:
         arm: the Pinocchio arm (:func:`stereo_servo.robot.load_pinocchio_arm`).
@@ -359,7 +366,7 @@ class DifferentialIK:
         return lb, ub, out
 
     def solve(self, q: np.ndarray, v_tip: np.ndarray) -> np.ndarray:
-        """Joint velocities [rad/s] (6,) that move the tip at ``v_tip`` [m/s] (3,) from ``q``."""
+        """Joint velocities [rad/s] (n,) that move the tip at ``v_tip`` [m/s] (3,) from ``q``."""
         return self.solve_detailed(q, v_tip).dq
 
     def solve_detailed(self, q: np.ndarray, v_tip: np.ndarray) -> IKResult:
@@ -440,11 +447,22 @@ class DifferentialIK:
 
 
 def _shoulder_distance(arm: PinocchioArm, target: np.ndarray) -> float:
-    """Distance [m] from the shoulder-lift joint to ``target`` (a reach sanity figure)."""
+    """Distance [m] from the robot's shoulder joint to ``target`` (a reach sanity figure)."""
     model, data = arm.model, arm.data
     pin.forwardKinematics(model, data, pin.neutral(model))
-    jid = model.getJointId("shoulder_lift_joint")
+    jid = model.getJointId(_robot(arm).shoulder_joint)
     return float(np.linalg.norm(target - data.oMi[jid].translation))
+
+
+def _robot(arm: PinocchioArm):
+    from .robots import get_robot
+
+    return arm.robot if arm.robot is not None else get_robot()
+
+
+def _start(arm: PinocchioArm, q0: np.ndarray | None) -> np.ndarray:
+    """``q0``, or the arm's home configuration."""
+    return _as_q(arm, _robot(arm).home if q0 is None else q0, "q0")
 
 
 def _tip_ik(
@@ -504,7 +522,7 @@ def solve_tip_ik(
     target_m: np.ndarray,
     *,
     tool_axis: np.ndarray | None = (1.0, 0.0, 0.0),
-    q0: np.ndarray = HOME,
+    q0: np.ndarray | None = None,
     tol: float = 1e-6,
     axis_tol: float = 1e-6,
     max_iter: int = 100,
@@ -514,7 +532,7 @@ def solve_tip_ik(
     """Joint configuration [rad] with the tip at ``target_m`` [m] and the tool's +z along
     ``tool_axis`` (world; ``None``: any direction), within the joint limits.
 
-    Starts from ``q0`` and takes damped minimum-norm Gauss–Newton steps (at most ``max_step``
+    Starts from ``q0`` (default: the arm's home configuration) and takes damped minimum-norm Gauss–Newton steps (at most ``max_step``
     rad per joint), so the solution stays on ``q0``'s branch and the roll about the tool axis
     stays near ``q0``'s. Converged when the position error ≤ ``tol`` [m] and the axis error
     ≤ ``axis_tol`` [rad].
@@ -526,7 +544,7 @@ def solve_tip_ik(
     if target.shape != (3,) or not np.all(np.isfinite(target)):
         raise IKError(f"solve_tip_ik: target must be a finite 3-vector [m], got {target.tolist()}")
     axis = None if tool_axis is None else _unit(tool_axis, "tool_axis")
-    q0 = _as_q(arm, q0, "q0")
+    q0 = _start(arm, q0)
     q, ok, err_p, err_a, it = _tip_ik(
         arm, target, axis, q0, tol, axis_tol, max_iter, damping, max_step
     )
@@ -537,7 +555,7 @@ def solve_tip_ik(
             f"best position residual {err_p * 1e3:.3f} mm (tolerance {tol * 1e3:.3g} mm), "
             f"tool-axis error {np.degrees(err_a):.3f}° after {it} iterations; the target is "
             f"{_shoulder_distance(arm, target):.3f} m from the shoulder "
-            f"(the UR5 reaches about 0.85 m plus the tool)"
+            f"(the {_robot(arm).title} reaches about {_robot(arm).reach_m:g} m plus the tool)"
         )
     return q
 
@@ -546,7 +564,7 @@ def solve_tip_ik(
 class PathIKResult:
     """Static IK along a sampled curve (one row per point)."""
 
-    q: np.ndarray  # [rad] (N, 6) solution, or the best attempt where not ok
+    q: np.ndarray  # [rad] (N, n) solution, or the best attempt where not ok
     ok: np.ndarray  # bool (N,) reached within tolerance
     position_error: np.ndarray  # [m] (N,)
     axis_error: np.ndarray  # [rad] (N,)
@@ -561,7 +579,7 @@ def solve_tip_ik_path(
     points: np.ndarray,
     *,
     tool_axis: np.ndarray | None = (1.0, 0.0, 0.0),
-    q0: np.ndarray = HOME,
+    q0: np.ndarray | None = None,
     tol: float = 1e-6,
     axis_tol: float = 1e-6,
     max_iter: int = 100,
@@ -572,7 +590,7 @@ def solve_tip_ik_path(
     if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
         raise IKError(f"points must be a finite (N, 3) array [m], got shape {pts.shape}")
     axis = None if tool_axis is None else _unit(tool_axis, "tool_axis")
-    q0 = _as_q(arm, q0, "q0")
+    q0 = _start(arm, q0)
     n = pts.shape[0]
     Q = np.empty((n, arm.model.nq))
     ok = np.zeros(n, bool)
@@ -592,7 +610,7 @@ def reachable(
     arm: PinocchioArm,
     points: np.ndarray,
     tool_axis: np.ndarray | None = (1.0, 0.0, 0.0),
-    q0: np.ndarray = HOME,
+    q0: np.ndarray | None = None,
     *,
     tol: float = 1e-6,
     axis_tol: float = 1e-6,

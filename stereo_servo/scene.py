@@ -25,6 +25,7 @@ import numpy as np
 from .camera import CameraSpec, StereoRig, look_at_rotation, rotation_about
 from .contour import CONTOUR_KINDS, Circle, Contour, Ellipse, Helix, Line, Spline
 from .errors import ModelError, SceneError
+from .robots import DEFAULT_ROBOT, ROBOTS
 from .data import scene_files, scenes_dir
 
 __all__ = ["Scene", "load_scene", "list_scenes", "resolve_scene_path", "SCHEMA", "parse_override"]
@@ -105,9 +106,10 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "margin_px": ("float", 8.0, "the contour and the start must be this far inside both images [px]"),
     },
     "arm": {
+        "robot": ("str", DEFAULT_ROBOT, "the arm, one of: " + ", ".join(ROBOTS) + " (the registry `stereo_servo.robots.ROBOTS`)"),
         "initial_tip_m": ("vec3", None, "start tip position [m], solved by IK (or give initial_q_rad)"),
-        "initial_q_rad": ("vecn", None, "start joint configuration [rad] (6 values)"),
-        "tool_axis": ("vec3", [1.0, 0.0, 0.0], "world direction of the tool (tool0 +z) to keep"),
+        "initial_q_rad": ("vecn", None, "start joint configuration [rad] (one value per arm joint: 6 for the UR5, 7 for the Panda)"),
+        "tool_axis": ("vec3", [1.0, 0.0, 0.0], "world direction of the tool (the flange's +z) to keep"),
     },
     "controller": {
         "k": ("float", 20.0, "gain k of the saturated law (eq. 10) [1/s]"),
@@ -268,6 +270,11 @@ class Scene:
         """ε converted from image-plane mm to pixels with the model camera's pixel size."""
         px_mm = self.model_rig.cameras[0].pixel_size[0] * 1e3
         return self.settings["controller"]["epsilon_mm"] / px_mm
+
+    @property
+    def robot(self) -> str:
+        """The arm's name in the robot registry (``arm.robot``)."""
+        return self.settings["arm"]["robot"]
 
     @property
     def tool_axis(self) -> np.ndarray:
@@ -450,8 +457,12 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     arm = settings["arm"]
     if (arm["initial_tip_m"] is None) == (arm["initial_q_rad"] is None):
         raise _err(path, "arm", "give exactly one of initial_tip_m or initial_q_rad")
-    if arm["initial_q_rad"] is not None and len(arm["initial_q_rad"]) != 6:
-        raise _err(path, "arm.initial_q_rad", f"expected 6 joint angles, got {len(arm['initial_q_rad'])}")
+    if arm["robot"] not in ROBOTS:
+        raise _err(path, "arm.robot", f"unknown robot {arm['robot']!r}; allowed: {', '.join(ROBOTS)}")
+    robot = ROBOTS[arm["robot"]]
+    if arm["initial_q_rad"] is not None and len(arm["initial_q_rad"]) != robot.ndof:
+        raise _err(path, "arm.initial_q_rad",
+                   f"expected {robot.ndof} joint angles (the {robot.title}), got {len(arm['initial_q_rad'])}")
     if np.linalg.norm(arm["tool_axis"]) < 1e-9:
         raise _err(path, "arm.tool_axis", "must be a non-zero vector")
 
@@ -498,19 +509,20 @@ def _resolve_arm(path: str, scene: Scene, check_reach: bool) -> None:
     from .robot import load_pinocchio_arm
 
     arm_set = scene.settings["arm"]
-    arm = load_pinocchio_arm()
+    arm = load_pinocchio_arm(robot=scene.robot)
+    title = arm.robot.title
     axis = scene.tool_axis
     if arm_set["initial_q_rad"] is not None:
         q0 = np.array(arm_set["initial_q_rad"])
         if np.any(q0 < arm.lower) or np.any(q0 > arm.upper):
-            raise _err(path, "arm.initial_q_rad", "outside the joint ranges of the UR5")
+            raise _err(path, "arm.initial_q_rad", f"outside the joint ranges of the {title}")
     else:
         from .ik import solve_tip_ik
 
         try:
             q0 = solve_tip_ik(arm, np.array(arm_set["initial_tip_m"]), tool_axis=axis)
         except IKError as exc:
-            raise _err(path, "arm.initial_tip_m", f"the UR5 cannot reach it with the tool along {axis.round(3).tolist()}: {exc}") from None
+            raise _err(path, "arm.initial_tip_m", f"the {title} cannot reach it with the tool along {axis.round(3).tolist()}: {exc}") from None
     start = arm.tip_position(q0)
     W, H = scene.resolution
     margin = scene.settings["rig"]["margin_px"]
@@ -530,7 +542,7 @@ def _resolve_arm(path: str, scene: Scene, check_reach: bool) -> None:
             raise _err(
                 path,
                 "contour",
-                f"{len(bad)} of {len(pts)} sampled contour points are out of the UR5's reach with the tool along "
+                f"{len(bad)} of {len(pts)} sampled contour points are out of the {title}'s reach with the tool along "
                 f"{axis.round(3).tolist()}, e.g. {pts[bad[0]].round(3).tolist()} m "
                 f"({100 * bad[0] / (len(pts) - 1):.0f}% along the curve)",
             )

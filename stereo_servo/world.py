@@ -1,6 +1,6 @@
 """Assemble the MuJoCo world of a scene with MjSpec.
 
-robot file (``models/ur5.xml``, meshes from the installed package) + the two cameras of the
+robot file (``models/<arm.robot>.xml``, meshes from the installed package) + the two cameras of the
 true rig + the contour as a thin emissive tube mesh + a floor + one light without
 shadows (unless the scene asks for them) + offscreen-buffer and anti-aliasing settings.
 """
@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from .camera import MUJOCO_FROM_OPENCV, CameraSpec
-from .robot import JOINT_NAMES, ROBOT_XML, ur5_mesh_dir
+from .robots import RobotSpec, get_robot
 from .scene import Scene
 
 __all__ = ["World", "build_world", "build_spec", "export_xml", "camera_quat", "camera_principal_pixel", "add_camera",
@@ -57,16 +57,18 @@ def add_camera(body: mujoco.MjsBody, cam: CameraSpec) -> mujoco.MjsCamera:
     return c
 
 
-def robot_spec() -> mujoco.MjSpec:
-    """The robot file as an MjSpec, meshes resolved against the installed package."""
-    spec = mujoco.MjSpec.from_file(str(ROBOT_XML))
-    spec.meshdir = str(ur5_mesh_dir())
+def robot_spec(robot: str | RobotSpec = "ur5") -> mujoco.MjSpec:
+    """The robot file of ``robot`` (a registry name) as an MjSpec, meshes resolved against the
+    installed package."""
+    robot = get_robot(robot)
+    spec = mujoco.MjSpec.from_file(str(robot.mjcf_path))
+    spec.meshdir = str(robot.mesh_path())
     return spec
 
 
 def build_spec(scene: Scene) -> mujoco.MjSpec:
     """The whole world of ``scene`` as an (uncompiled) MjSpec."""
-    spec = robot_spec()
+    spec = robot_spec(scene.robot)
     spec.modelname = f"stereo_servo_{scene.name}"
     W, H = scene.resolution
     spec.visual.global_.offwidth = max(640, W)
@@ -214,7 +216,7 @@ def build_world(scene: Scene) -> World:
     spec = build_spec(scene)
     model = spec.compile()
     data = mujoco.MjData(model)
-    joints = [model.joint(n) for n in JOINT_NAMES]
+    joints = [model.joint(n) for n in get_robot(scene.robot).joint_names]
     geoms = np.array(
         [i for i in range(model.ngeom) if (model.geom(i).name or "").startswith("contour")], dtype=int
     )

@@ -386,3 +386,64 @@ def test_path_ik_is_continuous(arm):
     res = solve_tip_ik_path(arm, helix)
     assert res.all_ok
     assert np.abs(np.diff(res.q, axis=0)).max() < 0.1  # [rad] neighbouring samples, same branch
+
+
+# --------------------------------------------------------------------------------------------
+# A redundant arm: the Panda's 7 joints (6 task rows in "full" mode leave one self-motion)
+# --------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return load_pinocchio_arm(robot="panda")
+
+
+def test_redundant_arm_is_sized_from_its_model(panda):
+    ik = DifferentialIK(panda, dt=DT)
+    res = ik.solve_detailed(panda.home, [0.0, 0.02, 0.0])
+    assert res.dq.shape == res.at_lower.shape == res.out_of_range.shape == (7,)
+    assert res.relative_tracking_error < 1e-3
+    with pytest.raises(IKError, match="7 joint values"):
+        ik.solve(panda.home[:6], [0.0, 0.0, 0.0])
+
+
+def test_redundant_self_motion_is_settled_by_the_posture_task(panda):
+    """Off the posture reference along the task's null space (a self-motion that keeps the
+    tip and the tool still), a zero command brings the arm back to q_ref at the posture gain,
+    without moving the tip: the posture term alone decides the redundant direction."""
+    ik = DifferentialIK(panda, dt=DT)
+    ik.reset(panda.home)
+    J = panda.tip_jacobian(panda.home)
+    null = np.linalg.svd(J)[2][-1]  # J (6×7) null-space direction
+    q = panda.home + 0.05 * null
+    p0, R0 = panda.tip_pose(q)
+    dist0 = np.linalg.norm(q - panda.home)
+    for _ in range(60):  # 2 s at k_q = 1/s
+        res = ik.solve_detailed(q, np.zeros(3))
+        assert np.linalg.norm(panda.tip_jacobian(q) @ res.dq) < 1e-3  # the tip does not move
+        q = q + res.dq * DT
+    p, R = panda.tip_pose(q)
+    assert np.linalg.norm(q - panda.home) < 0.2 * dist0
+    assert np.linalg.norm(p - p0) < 2e-4 and _angle(R0, R) < 2e-3
+
+
+def test_redundant_arm_follows_a_circle_keeping_the_tool(panda):
+    ik = DifferentialIK(panda, dt=DT)
+    q = panda.home.copy()
+    _, R0 = panda.tip_pose(q)
+    w, r = 2 * np.pi / 10.0, 0.07
+    for k in range(300):
+        t = k * DT
+        u = r * w * np.array([0.0, -np.sin(w * t), np.cos(w * t)])
+        res = ik.solve_detailed(q, u)
+        assert res.relative_tracking_error < 0.01
+        q = q + res.dq * DT
+    assert np.degrees(_angle(R0, panda.tip_pose(q)[1])) < 0.2
+    assert np.all(q >= panda.lower) and np.all(q <= panda.upper)
+
+
+def test_static_ik_defaults_to_the_arms_home(panda):
+    p, R = panda.tip_pose(panda.home)
+    np.testing.assert_allclose(solve_tip_ik(panda, p, tool_axis=R[:, 2]), panda.home, atol=1e-9)
+    with pytest.raises(IKError, match="the Panda reaches about 0.855 m"):
+        solve_tip_ik(panda, [2.0, 0.0, 0.4])
