@@ -29,7 +29,7 @@ def tip_poses_across_view(scene, world):
     from stereo_servo.ik import solve_tip_ik
     from stereo_servo.robot import load_pinocchio_arm
 
-    arm = load_pinocchio_arm()
+    arm = load_pinocchio_arm(robot=scene.robot)
     q = scene.initial_q
     for x in (0.45, 0.55):
         for y in (-0.08, 0.0, 0.08):

@@ -14,7 +14,7 @@ from stereo_servo.episode import EPISODE_STATUSES, run_episode
 from stereo_servo.robot import load_pinocchio_arm
 from stereo_servo.scene import load_scene
 
-SCENES = ["line", "line_rotated", "circle", "circle_rotated", "helix", "helix_rotated"]
+SCENES = ["line", "line_rotated", "circle", "circle_rotated", "helix", "helix_rotated", "circle_panda"]
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +50,7 @@ def test_episode_reaches_and_follows_the_contour(episodes, name):
     assert i0 > 0
 
 
-@pytest.mark.parametrize("name", ["circle", "circle_rotated"])
+@pytest.mark.parametrize("name", ["circle", "circle_rotated", "circle_panda"])
 def test_the_circle_is_covered(episodes, name):
     assert episodes(name).metrics["coverage"] >= 0.95
 
@@ -63,8 +63,9 @@ def test_the_line_is_traversed_end_to_end(episodes, name):
 @pytest.mark.parametrize("name", SCENES)
 def test_joint_limits_and_commands_stay_valid(episodes, name):
     r = episodes(name)
-    arm = load_pinocchio_arm()
+    arm = load_pinocchio_arm(robot=r.scene.robot)
     q, dq, u = r.log["q"], r.log["dq"], r.log["u"]
+    assert q.shape[1] == arm.model.nq  # 6 joints for the UR5, 7 for the Panda
     assert np.all(np.isfinite(u)) and np.all(np.isfinite(q))
     assert np.all(q >= arm.lower - 1e-9) and np.all(q <= arm.upper + 1e-9)
     assert np.all(np.abs(dq) <= arm.velocity_limit)

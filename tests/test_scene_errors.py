@@ -71,6 +71,17 @@ def test_contour_out_of_reach(tmp_path):
     expect(tmp_path, text, r"contour", r"out of the UR5's reach")
 
 
+def test_unknown_robot_lists_the_registry(tmp_path):
+    expect(tmp_path, BASE.replace("[arm]\n", '[arm]\nrobot = "ur10"\n'),
+           r"arm\.robot", r"unknown robot 'ur10'", r"allowed: ur5, panda")
+
+
+def test_initial_q_needs_one_angle_per_joint_of_the_scenes_robot(tmp_path):
+    text = (SCENES_DIR / "circle_panda.toml").read_text()
+    text = text.replace("initial_tip_m = [0.56, 0.12, 0.57]", "initial_q_rad = [0.0, -1.9, 1.9, 0.0, 1.5708, 0.0]")
+    expect(tmp_path, text, r"arm\.initial_q_rad", r"expected 7 joint angles \(the Panda\), got 6")
+
+
 def test_bad_values(tmp_path):
     expect(tmp_path, BASE.replace("epsilon_mm = 0.01", "epsilon_mm = 0.01\nv_max_mm_s = -5"), r"controller\.v_max_mm_s", r"> 0")
     expect(tmp_path, BASE.replace("[arm]\n", "[arm]\ninitial_q_rad = [0, 0, 0, 0, 0, 0]\n"),

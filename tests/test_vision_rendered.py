@@ -92,7 +92,7 @@ def test_tip_on_the_contour_with_pixel_noise(name):
     contour extracted from such a frame still lies on the true curve where it is visible."""
     scene = load_scene(name)
     world = build_world(scene)
-    arm = load_pinocchio_arm()
+    arm = load_pinocchio_arm(robot=scene.robot)
     rng = np.random.default_rng(3)
     q = scene.initial_q
     errors, vertex_err = [], []
