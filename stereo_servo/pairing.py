@@ -209,6 +209,7 @@ class CorrespondenceTracker:
         max_zone_px: how far ahead along image 1 a conditioned pair is looked for [px].
         delta_span_px: the tip's δ is fitted by a straight line in s_1 over this much travel [px].
         max_history: the most δ samples kept.
+        delta_levels: how many doublings of ``delta_span_px`` δ's fit may use.
         exit_factor: the pair beyond a zone that anchors the interpolation must be conditioned
             at least ``exit_factor × min_conditioning`` in both images.
         noise_px: the assumed error of the image contours across the epipolar lines [px]
@@ -217,13 +218,14 @@ class CorrespondenceTracker:
 
     def __init__(self, coord: EpipolarCoordinate, *, min_conditioning: float = 0.2, max_zone_px: float = 200.0,
                  delta_span_px: float = 30.0, noise_px: float = 0.05, max_history: int = 400,
-                 exit_factor: float = 2.0) -> None:
+                 exit_factor: float = 2.0, delta_levels: int = 3) -> None:
         self.coord = coord
         self.min_conditioning = float(min_conditioning)
         self.max_zone_px = float(max_zone_px)
         self.delta_span_px = float(delta_span_px)
         self.max_history = int(max_history)
         self.exit_factor = float(exit_factor)
+        self.delta_levels = int(delta_levels)
         self._hist: list[tuple[float, float]] = []
         self.noise_px = float(noise_px)
         self.dirs = (1, 1)
@@ -261,23 +263,45 @@ class CorrespondenceTracker:
         return self.delta
 
     def delta_model(self) -> tuple[float, float, float]:
-        """(s_now, δ(s_now), dδ/ds_1): a quadratic fit in s_1 to the tip's δ over the last
-        ``delta_span_px`` of travel, evaluated at the newest sample (no time lag, noise
-        averaged). With few samples or too short a spread: their mean and no slope."""
+        """(s_now, δ(s_now), dδ/ds_1) from the tip's δ history: a quadratic fit in s_1 evaluated
+        at the newest sample (no time lag), over a span chosen by the data.
+
+        Longer spans average more measurement noise, shorter ones follow a model error that
+        varies along the contour. Spans double from ``delta_span_px``; the longest is kept whose
+        value at s_now stays within the confidence intervals of every shorter one (the
+        intersection-of-confidence-intervals rule), with the noise level estimated from the
+        sample-to-sample differences of δ. An exact model (δ ≡ 0 plus noise) ends on the longest
+        span; a strongly varying δ (a 20° model error) on the shortest."""
         if not self._hist:
             return 0.0, 0.0, 0.0
         h = self._hist[-self.max_history:]
         s_now = h[-1][0]
         S = np.array([p[0] for p in h]) - s_now
         D = np.array([p[1] for p in h])
-        keep = np.abs(S) <= self.delta_span_px
-        S, D = S[keep], D[keep]
-        if len(S) < 8 or np.ptp(S) < 0.3 * self.delta_span_px:
+        near = np.abs(S) <= self.delta_span_px
+        if np.count_nonzero(near) < 8 or np.ptp(S[near]) < 0.3 * self.delta_span_px:
             return s_now, float(D[-min(len(D), 5):].mean()), 0.0
-        x = S / self.delta_span_px
-        A = np.stack([np.ones_like(x), x, x * x], axis=1)
-        (c0, c1, _), *_ = np.linalg.lstsq(A, D, rcond=None)
-        return s_now, float(c0), float(c1) / self.delta_span_px
+        dd = np.diff(D[near])
+        sigma = 1.4826 * float(np.median(np.abs(dd - np.median(dd)))) / math.sqrt(2.0) if len(dd) > 4 else 0.0
+        best, lo, hi = None, -math.inf, math.inf
+        span = self.delta_span_px
+        for _ in range(self.delta_levels):
+            keep = np.abs(S) <= span
+            x, d = S[keep] / span, D[keep]
+            if len(x) < 8 or np.ptp(x) < 0.6:
+                break
+            A = np.stack([np.ones_like(x), x, x * x], axis=1)
+            c, *_ = np.linalg.lstsq(A, d, rcond=None)
+            var0 = float(np.linalg.inv(A.T @ A)[0, 0]) * sigma**2
+            half = 2.0 * math.sqrt(var0)
+            lo, hi = max(lo, c[0] - half), min(hi, c[0] + half)
+            if lo > hi and best is not None:
+                break
+            best = (float(c[0]), float(c[1]) / span)
+            span *= 2.0
+        if best is None:
+            return s_now, float(D[-min(len(D), 5):].mean()), 0.0
+        return s_now, best[0], best[1]
 
     def delta_at(self, s1: float) -> float:
         """δ [rad] predicted at arc length s1 on image 1 (the local fit's tangent line)."""
