@@ -901,6 +901,7 @@ class StereoServoController:
             return self._select_naive(y)
         # The order-consistent admissible set is a product (ahead in image 1) × (ahead in
         # image 2): it is empty as soon as either factor is.
+        finishing: int | None = None
         for _ in range(2):
             dirs = self._dirs()
             rem = [self._remaining(i, dirs[i]) for i in range(2)]
@@ -911,6 +912,12 @@ class StereoServoController:
                 # inconsistently, the tip followed a ghost.
                 if rem[i] <= 1e-9 and rem[1 - i] > self.config.ghost_end_fraction * self.contours[1 - i].length:
                     return Status.GHOST
+            if self.config.pairing == "epipolar" and max(rem) > 2.0 * self.config.epsilon_px:
+                # One image is done, the other is not quite: the rest of the contour is
+                # foreshortened in the first (it runs along that camera's rays). Finish it with
+                # the done image's set-point held at its end; completion needs both.
+                finishing = 0 if rem[0] <= 1e-9 else 1
+                break
             if self.closed or self._turned:
                 return self._verdict(y)
             self._heading = -self._heading
@@ -926,11 +933,13 @@ class StereoServoController:
                 lo, hi = b, (min(b + W, a + c.length) if c.closed else min(b + W, c.length))
             else:
                 lo, hi = (max(a - W, b - c.length) if c.closed else max(a - W, 0.0)), a
+            if finishing == i:
+                lo = hi = (hi if dirs[i] > 0 else lo)
             npnt = c.nearest_in_range(y[2 * i : 2 * i + 2], lo, hi)
             yd[2 * i : 2 * i + 2] = npnt.point
             self._sd[i] = npnt.s
             windows.append((lo, hi))
-        if self.tracker is not None:
+        if self.tracker is not None and finishing is None:
             self._pair_setpoints(y, yd, windows, dirs)
         rho = self._image_rates()
         if rho is not None and self._feet is not None:
