@@ -6,8 +6,9 @@
     stereo-servo run SCENE [-o DIR] [--set key=value ...] [--seed N] [--no-video]
     stereo-servo bench [SCENE] [-o bench.json]
 
-Errors in the user's input (a bad scene file, an unknown key) print one clear line and exit
-with status 2, without a traceback.
+Errors in the user's input (a bad scene file, an unknown key, an output directory that cannot
+be created or written) print one clear line and exit with status 2, without a traceback; the
+output directory is checked before an episode starts, so a bad one never costs a run.
 """
 
 from __future__ import annotations
@@ -42,15 +43,14 @@ def _cmd_export(args: argparse.Namespace) -> int:
 
 
 def _cmd_render(args: argparse.Namespace) -> int:
-    from .records import write_png
+    from .records import OutputDir, write_png
     from .render import StereoRenderer
     from .scene import load_scene
     from .world import build_world
 
     scene = load_scene(args.scene, args.set)
     world = build_world(scene)
-    out = Path(args.output)
-    out.mkdir(parents=True, exist_ok=True)
+    out = OutputDir(args.output).check().path
     with StereoRenderer(world) as renderer:
         for name, image in zip(renderer.cameras, renderer.render()):
             path = out / f"{scene.name}_{name}.png"
@@ -137,6 +137,12 @@ def main(argv: list[str] | None = None) -> int:
     except StereoServoError as exc:
         print(f"stereo-servo: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a file that cannot be written (export, bench): one line, no traceback
+        print(f"stereo-servo: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:  # outside an episode (which ends `interrupted` and keeps its results)
+        print("stereo-servo: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

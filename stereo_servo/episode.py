@@ -26,7 +26,7 @@ from .controller import ControllerConfig, StereoServoController, Status
 from .errors import IKError, StereoServoError, VisionError
 from .ik import DifferentialIK
 from .metrics import episode_metrics
-from .records import VideoWriter, video_disabled, write_json
+from .records import OutputDir, VideoWriter, video_disabled, write_json
 from .render import StereoRenderer
 from .robot import load_pinocchio_arm
 from .scene import Scene, load_scene
@@ -149,7 +149,9 @@ def run_episode(
     Args:
         scene: a :class:`Scene` or a scene path/name (then ``overrides`` apply).
         out_dir: where to write ``video.mp4``, ``figure.png``, ``metrics.json``, ``log.npz``;
-            ``None`` writes nothing.
+            ``None`` writes nothing. It is checked (created, written to) before the episode
+            starts (:class:`~stereo_servo.errors.OutputError` otherwise); the files are written
+            atomically and replace a previous run's results there as a set.
         video: encode the side-by-side video with overlays (also off when the environment
             variable ``STEREO_SERVO_NO_VIDEO`` is set).
         progress: show a progress bar (tqdm).
@@ -160,6 +162,7 @@ def run_episode(
     elif overrides:
         raise StereoServoError("overrides apply to a scene path or name; load_scene(path, overrides) first")
     out = Path(out_dir) if out_dir is not None else None
+    outdir = OutputDir(out).check() if out is not None else None  # before any simulation
     video = bool(video and out is not None and not video_disabled())
     ep = scene.settings["episode"]
     rate = ep["control_rate_hz"]
@@ -209,7 +212,7 @@ def run_episode(
             from .overlay import VideoComposer
 
             composer = VideoComposer(scene)
-            writer = VideoWriter(out / "video.mp4", composer.shape, fps=rate)
+            writer = VideoWriter(out / "video.mp4", composer.shape, fps=rate, temp_path=outdir.temp("video.mp4"))
         for k in range(n_steps + 1):
             t = k * dt_c
             t0 = time.perf_counter()
@@ -326,14 +329,30 @@ def run_episode(
         settings=scene.settings,
     )
     result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        np.savez_compressed(out / "log.npz", status_names=np.array([s.value for s in Status]), **arrays)
-        result.files["log"] = out / "log.npz"
-        result.files["metrics"] = write_json(out / "metrics.json", metrics)
-        if writer is not None and writer.frames:
-            result.files["video"] = out / "video.mp4"
-        if figure:
-            result.files["figure"] = out / "figure.png"
-            result.plot(result.files["figure"])
+    if outdir is not None:
+        _write_results(outdir, result, writer, figure)
     return result
+
+
+def _write_results(outdir: OutputDir, result: EpisodeResult, writer: VideoWriter | None, figure: bool) -> None:
+    """Write the log, figure and metrics to temporaries, then move them (and the closed video)
+    into place as one set, replacing the previous run's; a temporary is never left under a
+    result's name. A figure that fails to draw is reported in the metrics, not fatal."""
+    try:
+        if writer is not None and not writer.frames:
+            writer.temp_path.unlink(missing_ok=True)
+        with open(outdir.temp("log.npz"), "wb") as f:
+            np.savez_compressed(f, status_names=np.array([s.value for s in Status]), **result.log)
+        if figure:
+            try:
+                result.plot(outdir.temp("figure.png"))
+            except Exception as exc:  # noqa: BLE001 - the results matter more than the picture
+                outdir.temp("figure.png").unlink(missing_ok=True)
+                result.metrics["figure_error"] = f"{type(exc).__name__}: {exc}"
+        write_json(outdir.temp("metrics.json"), result.metrics)
+        final = outdir.commit()
+    except BaseException:
+        outdir.discard()
+        raise
+    keys = {"log.npz": "log", "metrics.json": "metrics", "video.mp4": "video", "figure.png": "figure"}
+    result.files.update({keys[n]: p for n, p in final.items()})

@@ -13,6 +13,7 @@ __all__ = [
     "VisionError",
     "ControllerError",
     "IKError",
+    "OutputError",
 ]
 
 
@@ -50,3 +51,7 @@ class ControllerError(StereoServoError):
 
 class IKError(StereoServoError):
     """Differential IK could not produce a joint velocity that respects the limits."""
+
+
+class OutputError(StereoServoError):
+    """The output directory cannot be created or written (checked before an episode starts)."""
