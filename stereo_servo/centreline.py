@@ -30,7 +30,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import VisionError
-from .vision_base import DEFAULT_VISION_CONFIG, VisionConfig, _weights_from_hsv, check_image
+from .vision_base import DEFAULT_VISION_CONFIG, VisionConfig, _weights_from_hsv, check_frame, check_image
 
 __all__ = ["ContourPiece", "ContourObservation", "extract_contour", "capture_contours", "merge_contours"]
 
@@ -693,10 +693,12 @@ def capture_contours(
         images: camera name → its first RGB frame (taken before the tip reaches the contour).
 
     Raises:
-        VisionError: a camera sees no contour (the message names the camera).
+        VisionError: a camera's frame is not a valid, non-uniform RGB image, or it sees no
+            contour (the message names the camera).
     """
     out = {}
     for name, image in images.items():
+        check_frame(image, name)
         obs = extract_contour(image, config, closed_hint, camera=name)
         if not obs.found:
             c = config.contour

@@ -123,7 +123,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "avoid_ghosts": ("bool", True, "approach: prefer the nearest pair whose orientations agree (whole-curve correspondence)"),
         "pairing": ("str", "epipolar", "how image 2's set-point is paired with image 1's: `epipolar` (G_q's epipolar coordinate, corrected by the tip's own epipolar error, interpolated across tangencies) or `frontier` (equal pixel leads, for comparison)"),
         "min_conditioning": ("float", 0.2, "sine of the smallest contour-to-epipolar-line angle at which the epipolar match is trusted, in (0, 1)"),
-        "max_exit_jump_mm": ("float", 1.0, "a tangency zone is verified when the pairing jumps less than this on leaving it [mm]"),
+        "max_exit_jump_mm": ("float", 1.5, "a tangency zone is verified when its observed pairing uncertainty (the exit jump, or the drift of the pair past it while crossing), in G_q's depth per pixel, stays below this [mm]"),
         "max_unverified_fraction": ("float", 0.05, "more of the contour than this followed through unverified zones ends `ambiguous`, not `completed`"),
     },
     "vision": {
@@ -144,6 +144,9 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "floor": ("bool", True, "draw a floor"),
     },
 }
+_CONTOUR_LENGTH_M = (5e-3, 20.0)  # [m] shortest and longest contour accepted
+_MAX_TUBE_RADIUS_M = 0.05
+_MAX_RESOLUTION = 8192  # [px] per side: beyond any offscreen buffer MuJoCo gives on a CPU
 _TABLES = {"rig", "arm", "controller", "vision", "episode", "render", "contour", "model_error"}
 
 
@@ -200,11 +203,15 @@ def _coerce(path: str, key: str, typ: str, value: Any) -> Any:
             isinstance(p, list) and len(p) == 3 and all(number(v) for v in p) for p in value
         ):
             raise bad("a list of [x, y, z] points")
+        if not all(np.isfinite(v) for p in value for v in p):
+            raise bad("finite numbers")
         return [[float(v) for v in p] for p in value]
     raise AssertionError(f"unknown schema type {typ}")
 
 
 def _check_table(path: str, prefix: str, raw: dict, keys: dict[str, tuple[str, Any, str]]) -> dict:
+    if not isinstance(raw, dict):
+        raise _err(path, prefix or None, f"expected a table, got {raw!r:.60} ({type(raw).__name__})")
     out: dict[str, Any] = {}
     for k, v in raw.items():
         if k not in keys:
@@ -218,12 +225,33 @@ def _check_table(path: str, prefix: str, raw: dict, keys: dict[str, tuple[str, A
     return out
 
 
+def _read_toml(p: Path) -> dict:
+    """The parsed TOML of a scene file; SceneError (naming the file and where) if it cannot be
+    read, is not UTF-8 or is not TOML."""
+    spath = str(p)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise _err(spath, None, f"cannot read the file: {exc.strerror or exc}") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data[: exc.start].count(b"\n") + 1
+        raise _err(spath, None, f"not UTF-8 text: byte {data[exc.start]:#04x} at line {line} (TOML files are UTF-8)") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise _err(spath, None, f"not valid TOML: {exc}") from None
+
+
 def parse_override(text: str) -> tuple[str, Any]:
     """``"controller.k=10"`` → ``("controller.k", 10)``; values are TOML (strings may be bare)."""
-    if "=" not in text:
-        raise _err("<overrides>", text, "an override must look like key=value, e.g. controller.k=10")
+    if not isinstance(text, str) or "=" not in text:
+        raise _err("<overrides>", str(text), "an override must look like key=value, e.g. controller.k=10")
     key, value = text.split("=", 1)
     key, value = key.strip(), value.strip()
+    if "\n" in value or "\r" in value or "\n" in key or "\r" in key:
+        raise _err("<overrides>", key.splitlines()[0] if key else key, "an override must be one line (key=value)")
     try:
         parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:
@@ -312,6 +340,18 @@ def _make_camera(path: str, idx: int, cam: dict, rig: dict) -> CameraSpec:
 
 
 def _make_contour(path: str, c: dict) -> Contour:
+    with np.errstate(over="ignore", invalid="ignore"):  # absurd sizes are refused just below
+        contour = _contour_of_kind(path, c)
+        length = contour.length
+        finite = np.isfinite(length) and np.isfinite(contour.dense(max(length, 1e-9) / 64)).all()
+    lo, hi = _CONTOUR_LENGTH_M
+    if not (finite and lo <= length <= hi):
+        raise _err(path, "contour", f"its length must be in [{lo * 1e3:g} mm, {hi:g} m] (a curve the arm can "
+                   f"follow in the cameras' view), got {length:.3g} m")
+    return contour
+
+
+def _contour_of_kind(path: str, c: dict) -> Contour:
     kind = c["kind"]
     try:
         if kind == "line":
@@ -325,6 +365,8 @@ def _make_contour(path: str, c: dict) -> Contour:
         return Spline(np.array(c["points_m"]), closed=c["closed"])
     except ModelError as exc:
         raise _err(path, "contour", str(exc)) from None
+    except (ValueError, ArithmeticError) as exc:  # the curve's own maths on absurd values (scipy, numpy)
+        raise _err(path, "contour", f"cannot build the {kind} from these values: {exc}") from None
 
 
 def _check_view(path: str, scene: Scene, margin_px: float) -> None:
@@ -366,10 +408,7 @@ def load_scene(
     """
     p = resolve_scene_path(source)
     spath = str(p)
-    try:
-        raw = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise _err(spath, None, f"not valid TOML: {exc}") from None
+    raw = _read_toml(p)
     if overrides:
         if isinstance(overrides, list):
             overrides = dict(parse_override(o) for o in overrides)
@@ -406,7 +445,7 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     if not isinstance(craw, dict):
         raise _err(path, "contour", "missing [contour] table")
     kind = craw.get("kind")
-    if kind not in _CONTOUR_KEYS:
+    if not isinstance(kind, str) or kind not in _CONTOUR_KEYS:
         raise _err(path, "contour.kind", f"unknown contour kind {kind!r}; allowed: {', '.join(_CONTOUR_KEYS)}")
     settings["contour"] = _check_table(path, "contour", craw, {**_CONTOUR_COMMON, **_CONTOUR_KEYS[kind]})
 
@@ -443,6 +482,11 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     for key in ("duration_s", "control_rate_hz", "physics_dt_s"):
         if e[key] <= 0:
             raise _err(path, f"episode.{key}", f"must be > 0, got {e[key]}")
+    if not 0 <= e["seed"] < 2**63:
+        raise _err(path, "episode.seed", f"must be in [0, 2^63), got {e['seed']}")
+    if not all(16 <= n <= _MAX_RESOLUTION for n in settings["rig"]["resolution"]):
+        raise _err(path, "rig.resolution", f"width and height must be in [16, {_MAX_RESOLUTION}] px, "
+                   f"got {settings['rig']['resolution']}")
     if e["tip_lost_timeout_s"] < 0:
         raise _err(path, "episode.tip_lost_timeout_s", "must be ≥ 0")
     if e["physics_dt_s"] > 1.0 / e["control_rate_hz"]:
@@ -452,8 +496,9 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
             raise _err(path, f"render.{key}", f"must be one of 0, 1, 2, 4, 8, 16, got {settings['render'][key]}")
     if settings["vision"]["noise_sigma"] < 0:
         raise _err(path, "vision.noise_sigma", "must be ≥ 0")
-    if settings["contour"]["tube_radius_m"] <= 0:
-        raise _err(path, "contour.tube_radius_m", "must be > 0")
+    if not 0 < settings["contour"]["tube_radius_m"] <= _MAX_TUBE_RADIUS_M:
+        raise _err(path, "contour.tube_radius_m", f"must be in (0, {_MAX_TUBE_RADIUS_M:g}] m, "
+                   f"got {settings['contour']['tube_radius_m']}")
     arm = settings["arm"]
     if (arm["initial_tip_m"] is None) == (arm["initial_q_rad"] is None):
         raise _err(path, "arm", "give exactly one of initial_tip_m or initial_q_rad")
@@ -565,7 +610,7 @@ def list_scenes() -> list[tuple[str, str]]:
     """(name, description) of every shipped scene."""
     out = []
     for p in scene_files():
-        raw = tomllib.loads(p.read_text())
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
         out.append((p.stem, str(raw.get("description", ""))))
     return out
 

@@ -25,7 +25,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 
-from .vision_base import DEFAULT_VISION_CONFIG, VisionConfig, _weights_from_hsv, check_image
+from .vision_base import DEFAULT_VISION_CONFIG, VisionConfig, _weights_from_hsv, check_frame, check_image
 
 __all__ = ["TipObservation", "TipTracker", "segment_tip"]
 
@@ -417,6 +417,9 @@ class TipTracker:
         self.last_radius_px = None
 
     def update(self, image: np.ndarray) -> TipObservation:
+        """The tip in this camera's next whole frame (a uniform frame is a camera fault:
+        :class:`~stereo_servo.errors.VisionError` naming the camera)."""
+        check_frame(image, self.camera)
         obs = segment_tip(
             image,
             self.config,

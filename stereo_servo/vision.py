@@ -4,7 +4,7 @@ The controller sees nothing but what the vision extracts from the two rendered i
 module is its public face; the work is done in three modules:
 
 - :mod:`stereo_servo.vision_base`: the settings (:class:`VisionConfig`, :class:`HSVRange`),
-  input checks (:func:`check_image`) and the soft colour masks both others use.
+  input checks (:func:`check_image`, :func:`check_frame`) and the soft colour masks both others use.
 - :mod:`stereo_servo.tip`: :func:`segment_tip` (and the per-camera :class:`TipTracker`): the
   sub-pixel centre of the red tip sphere, from the moments of a soft colour mask when the whole
   disk is seen, or from a robust circle fit to the visible part of its outline when something
@@ -27,7 +27,9 @@ from __future__ import annotations
 
 from .centreline import ContourObservation, ContourPiece, capture_contours, extract_contour, merge_contours
 from .tip import TipObservation, TipTracker, segment_tip
-from .vision_base import DEFAULT_VISION_CONFIG, HSVRange, VisionConfig, check_image, colour_mask, colour_weights
+from .vision_base import (
+    DEFAULT_VISION_CONFIG, HSVRange, VisionConfig, check_frame, check_image, colour_mask, colour_weights,
+)
 
 __all__ = [
     "HSVRange",
@@ -38,6 +40,7 @@ __all__ = [
     "ContourPiece",
     "ContourObservation",
     "check_image",
+    "check_frame",
     "colour_mask",
     "colour_weights",
     "segment_tip",

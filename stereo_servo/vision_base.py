@@ -31,6 +31,7 @@ __all__ = [
     "VisionConfig",
     "DEFAULT_VISION_CONFIG",
     "check_image",
+    "check_frame",
     "colour_mask",
     "colour_weights",
 ]
@@ -332,6 +333,20 @@ def check_image(image: object, camera: str | None = None) -> np.ndarray:
     if image.shape[0] < 8 or image.shape[1] < 8:
         raise VisionError(f"{_where(camera)}image is too small: {tuple(image.shape)} (need H, W >= 8)")
     return np.ascontiguousarray(image)
+
+
+def check_frame(image: object, camera: str | None = None) -> np.ndarray:
+    """:func:`check_image` for a camera's whole frame, which also must not be uniform: an
+    all-black or all-white frame is a camera fault (dead, covered, saturated), not a view of
+    the scene. (A window of a frame may well be uniform; use :func:`check_image` for those.)"""
+    img = check_image(image, camera)
+    first = img[0, 0]
+    if (img[::16, ::16] == first).all() and (img == first).all():  # the sparse look passes real frames at once
+        raise VisionError(
+            f"{_where(camera)}image is uniform (every pixel RGB {tuple(int(c) for c in first)}): no picture from "
+            "this camera (dead, covered or saturated)"
+        )
+    return img
 
 
 def colour_mask(image: np.ndarray, colour: HSVRange) -> np.ndarray:

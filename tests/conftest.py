@@ -10,6 +10,16 @@ os.environ.setdefault("STEREO_SERVO_NO_VIDEO", "")
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
+
+# Property-based tests (hypothesis): few examples each, so all of them together take seconds;
+# under CI (CI=true) derandomized, so a run is reproducible. HYPOTHESIS_PROFILE=thorough for
+# a longer search by hand.
+_HYP = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True)
+settings.register_profile("dev", max_examples=40, **_HYP)
+settings.register_profile("ci", max_examples=40, derandomize=True, database=None, **_HYP)
+settings.register_profile("thorough", max_examples=2000, **_HYP)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if os.environ.get("CI") else "dev"))
 
 from stereo_servo.robot import SCENES_DIR
 
