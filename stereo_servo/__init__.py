@@ -40,6 +40,8 @@ _LAZY = {
     # episodes
     "run_episode": "episode", "EpisodeResult": "episode", "EPISODE_STATUSES": "episode",
     "episode_metrics": "metrics", "paper_figure": "figures", "read_video": "records",
+    # sweeps on Dask
+    "sweep": "sweeps", "SweepSpec": "sweeps", "load_sweep_spec": "sweeps", "plot_sweep": "sweep_figures",
 }
 
 __all__ = sorted(

@@ -5,6 +5,8 @@
     stereo-servo render SCENE -o DIR           both camera images as PNG
     stereo-servo run SCENE [-o DIR] [--set key=value ...] [--seed N] [--no-video]
     stereo-servo bench [SCENE] [-o bench.json]
+    stereo-servo sweep SPEC.toml -o DIR [--workers N] [--scheduler ADDRESS] [--resume] [--plant]
+    stereo-servo sweep-plot DIR                redraw a sweep's figures from its table
 
 Errors in the user's input (a bad scene file, an unknown key, an output directory that cannot
 be created or written) print one clear line and exit with status 2, without a traceback; the
@@ -91,6 +93,31 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from .sweeps import describe, sweep
+
+    try:
+        df = sweep(args.spec, args.output, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+                   plant=True if args.plant else None, progress=True)
+    except KeyboardInterrupt:
+        print(f"stereo-servo: interrupted; the finished episodes are in {args.output}/results.parquet "
+              "(--resume continues)", file=sys.stderr)
+        return 130
+    ran = df.attrs.get("ran", [])
+    print(f"{describe(df)}; ran {len(ran)} now")
+    print(f"   table: {Path(args.output) / 'results.parquet'} (and results.csv)")
+    print(f" figures: {Path(args.output) / 'figures'}")
+    return 1 if (df["status"] == "error").any() else 0
+
+
+def _cmd_sweep_plot(args: argparse.Namespace) -> int:
+    from .sweep_figures import plot_sweep
+
+    for path in plot_sweep(args.dir, args.output):
+        print(f"wrote {path}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="stereo-servo", description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="command", required=True)
@@ -127,6 +154,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", default="bench.json")
     p.add_argument("--frames", type=int, default=200, help="frames per timing (default: 200)")
     p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("sweep", help="many episodes on Dask (LocalCluster or a scheduler): one results table")
+    p.add_argument("spec", help="sweep spec (TOML: scenes, seeds, [grid], [random], [set]; see the README)")
+    p.add_argument("-o", "--output", required=True, metavar="DIR", help="results directory")
+    p.add_argument("--workers", type=int, help="LocalCluster worker processes, one thread each (default: CPU count)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask scheduler (e.g. tcp://host:8786) instead")
+    p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/results.parquet")
+    p.add_argument("--plant", action="store_true", help="the kinematic plant (ideal measurements, no rendering)")
+    p.set_defaults(func=_cmd_sweep)
+
+    p = sub.add_parser("sweep-plot", help="redraw a sweep's figures from DIR/results.parquet")
+    p.add_argument("dir", metavar="DIR", help="a sweep's results directory")
+    p.add_argument("-o", "--output", help="figure directory (default: DIR/figures)")
+    p.set_defaults(func=_cmd_sweep_plot)
     return ap
 
 
