@@ -2,8 +2,15 @@
 
 One run, one scene, one resolution (issue 6):
 
-- ``render2_ms``: two bare offscreen renders of the scene (the same :class:`StereoRenderer`,
-  nothing else), the median over ``frames`` frames: the floor no control step can go below.
+- ``render2_ms``: two bare offscreen renders of the scene's **full** frames (the same
+  :class:`StereoRenderer`, nothing else), the median over ``frames`` frames: the floor of a
+  full-frame control step, kept as the yardstick of the recorded benchmarks (issue 6).
+- ``roi_render2_ms``: two window renders (``render.roi``: ``render.roi_px`` squares around the
+  tip, issue 11), the floor of a step that reads windows.
+- ``step_full_ms``: the step of the full-frame path (``render.roi = false``, video off),
+  measured in the same rounds, and ``speedup = step_full_ms / step_ms``.
+- ``roi_scaling`` / ``resolution_scaling``: the step's cost against ``render.roi_px`` and
+  against the image resolution (shorter runs).
 - ``step_ms`` / ``step_video_ms``: the full closed-loop step of :func:`run_episode` (physics
   substeps, two renders, segmentation, controller with falsifier, IK, logging), the median over
   ``frames`` control steps, video off / on, and the split of each into physics, render,
@@ -61,10 +68,14 @@ __all__ = [
 #: The parts of a control step, in the order they run (as in the episode's ``timing_ms``).
 PHASES = ("render", "vision", "control", "ik", "log", "physics")
 
-#: Issue 6's targets on the reference machine (2 cores, CPU rendering, 640×480).
+#: Targets on the reference machine (2 cores, CPU rendering, 640×480): issue 11's for the step
+#: (which reads windows), issue 6's for the controller's scaling and the memory.
 TARGETS = {
-    "overhead_ratio_max": 1.2,  # step_ms / render2_ms, video off
-    "video_overhead_max": 0.30,  # step_video_ms / step_ms - 1
+    "overhead_ratio_max": 0.35,  # step_ms / render2_ms, video off (issue 6: 1.2 with full frames)
+    "video_ratio_max": 0.5,  # step_video_ms / render2_ms
+    "realtime_factor_min": 3.0,  # video off
+    "vision_ms_max": 1.0,  # [ms] both tips (the step's vision phase)
+    "control_ms_max": 0.3,  # [ms] the controller step in the episode
     "controller_ms_at_5000_max": 0.5,  # [ms] controller step at 5,000 vertices per image
     "controller_exponent_max": 1.0,  # growth no worse than linear
     "memory_growth_max": 0.10,  # peak RSS of 60 s vs 10 s, relative
@@ -72,6 +83,8 @@ TARGETS = {
 }
 
 DEFAULT_SIZES = (500, 1000, 2000, 5000, 10000, 20000)  # vertices per image
+DEFAULT_ROI_SIZES = (32, 48, 64, 96, 128)  # render.roi_px of the window-size scaling [px]
+DEFAULT_RESOLUTIONS = ((640, 480), (1280, 960))  # (W, H) of the resolution scaling [px]
 
 
 # --- machine ------------------------------------------------------------------------------
@@ -174,12 +187,35 @@ def measure_render2(scene, frames: int = 200, warmup: int = 5) -> dict[str, Any]
     return {**_render_summary(times), "gl_renderer": gl, "samples_s": np.asarray(times)}
 
 
-def _render_summary(times: Sequence[float] | np.ndarray) -> dict[str, float]:
+def _render_summary(times: Sequence[float] | np.ndarray, key: str = "render2") -> dict[str, float]:
     return {
-        "render2_ms": _ms(times),
-        "render2_p10_ms": float(1e3 * np.percentile(times, 10)),
-        "render2_p90_ms": float(1e3 * np.percentile(times, 90)),
+        f"{key}_ms": _ms(times),
+        f"{key}_p10_ms": float(1e3 * np.percentile(times, 10)),
+        f"{key}_p90_ms": float(1e3 * np.percentile(times, 90)),
     }
+
+
+def measure_roi_render2(scene, frames: int = 200, warmup: int = 5, size: int | None = None) -> dict[str, Any]:
+    """Two window renders of ``scene`` (a :class:`Scene`): each camera's ``size`` square
+    (default: the scene's ``render.roi_px``) around the tip at the start pose, as the episode
+    reads them after t = 0; per frame [s] and median."""
+    from .render import StereoRenderer, window_around
+    from .roi import roi_size
+    from .world import build_world
+
+    world = build_world(scene)
+    size = roi_size(scene.settings, scene.resolution) if size is None else int(size)
+    tip = world.tip_position
+    wins = [window_around(c.project(tip), size, scene.resolution) for c in scene.rig.cameras]
+    times = []
+    with StereoRenderer(world, samples=scene.settings["render"]["samples"]) as r:
+        for _ in range(warmup):
+            r.render_windows(wins)
+        for _ in range(frames):
+            t0 = time.perf_counter()
+            r.render_windows(wins)
+            times.append(time.perf_counter() - t0)
+    return {**_render_summary(times, "roi_render2"), "roi_px": size, "samples_s": np.asarray(times)}
 
 
 # --- per-step instrumentation of run_episode --------------------------------------------------
@@ -234,10 +270,22 @@ def _instrumented_episode(marks: _Marks):
             add(("R1", clock()))
             return out
 
+        def render_windows(self, windows):  # a step's start too; a fall-back full frame is not (vision)
+            add(("R0", clock()))
+            out = super().render_windows(windows)
+            add(("R1", clock()))
+            return out
+
     class Tracker(episode.TipTracker):
         def update(self, image):
             add(("V0", clock()))
             out = super().update(image)
+            add(("V1", clock()))
+            return out
+
+        def update_window(self, *a, **k):
+            add(("V0", clock()))
+            out = super().update_window(*a, **k)
             add(("V1", clock()))
             return out
 
@@ -377,6 +425,47 @@ def _step_summary(per: dict[str, np.ndarray]) -> dict[str, Any]:
         "split_sum_ms": float(sum(split.values())),
         "timed_steps": int(len(per["step"])),
     }
+
+
+# --- the step against the window size and the resolution -----------------------------------
+def roi_scaling(scene: str | Path, sizes: Sequence[int] = DEFAULT_ROI_SIZES, *, frames: int = 50,
+                overrides: Sequence[str] = (), log: Callable[[str], Any] = lambda s: None) -> list[dict[str, Any]]:
+    """Window renders and the step (video off) [ms] against ``render.roi_px``, and how often a
+    window did not do (fall-back full frames per camera-step)."""
+    from .scene import load_scene
+
+    rows = []
+    for n in sizes:
+        log(f"window-size scaling: render.roi_px = {n} …")
+        ov = [*overrides, f"render.roi_px={int(n)}"]
+        sc = load_scene(scene, ov)
+        st = measure_steps(scene, frames=frames, video=False, overrides=ov)
+        rows.append({"roi_px": int(n), "roi_render2_ms": measure_roi_render2(sc, frames=frames)["roi_render2_ms"],
+                     "step_ms": st["step_ms"], "split_ms": st["split_ms"], "timed_steps": st["timed_steps"]})
+    return rows
+
+
+def resolution_scaling(scene: str | Path, resolutions: Sequence[tuple[int, int]] = DEFAULT_RESOLUTIONS, *,
+                       frames: int = 50, overrides: Sequence[str] = (),
+                       log: Callable[[str], Any] = lambda s: None) -> list[dict[str, Any]]:
+    """Full and window renders and the step with windows and with full frames (video off)
+    [ms] at each (W, H): the sensor is unchanged (smaller pixels) and the window grows with the
+    width (``render.roi_px`` = 0)."""
+    from .roi import roi_size
+    from .scene import load_scene
+
+    rows = []
+    for W, H in resolutions:
+        log(f"resolution scaling: {W}×{H} …")
+        ov = [*overrides, f"rig.resolution=[{int(W)},{int(H)}]", "render.roi_px=0"]
+        sc = load_scene(scene, ov)
+        st = measure_steps(scene, frames=frames, video=False, overrides=ov)
+        full = measure_steps(scene, frames=frames, video=False, overrides=[*ov, "render.roi=false"])
+        rows.append({"resolution": [int(W), int(H)], "roi_px": roi_size(sc.settings, sc.resolution),
+                     "render2_ms": measure_render2(sc, frames=frames)["render2_ms"],
+                     "roi_render2_ms": measure_roi_render2(sc, frames=frames)["roi_render2_ms"],
+                     "step_ms": st["step_ms"], "step_full_ms": full["step_ms"], "split_ms": st["split_ms"]})
+    return rows
 
 
 # --- controller and nearest-point cost against contour length ---------------------------------
@@ -558,6 +647,9 @@ def run_bench(
     approach_steps: int = 60,
     rounds: int = 2,
     memory_durations: tuple[float, float] = (10.0, 60.0),
+    roi_sizes: Sequence[int] = DEFAULT_ROI_SIZES,
+    resolutions: Sequence[tuple[int, int]] = DEFAULT_RESOLUTIONS,
+    scaling_frames: int | None = None,
     quiet: bool = False,
     log: Callable[[str], Any] | None = None,
 ) -> dict[str, Any]:
@@ -573,8 +665,13 @@ def run_bench(
         controller_steps, approach_steps: closed-loop steps per size on the kinematic plant,
             following and approaching (see :func:`controller_scaling`).
         memory_durations: (short, long) episode lengths [s] for the peak-memory comparison.
+        roi_sizes: ``render.roi_px`` values of the window-size scaling (empty: skipped).
+        resolutions: (W, H) of the resolution scaling, the sensor unchanged and the window
+            scaled with the width (empty: skipped).
+        scaling_frames: timed frames per point of both scalings (default ``frames // 4``).
         quiet: don't print the table.
     """
+    from .roi import roi_size
     from .scene import load_scene
 
     say = log if log is not None else (lambda s: None if quiet else print(s, file=sys.stderr, flush=True))
@@ -587,24 +684,32 @@ def run_bench(
     rounds = max(1, min(rounds, frames // 5))
     chunk = [frames // rounds + (1 if i < frames % rounds else 0) for i in range(rounds)]
     r_s: list[np.ndarray] = []
+    roi_s: list[np.ndarray] = []
     off_runs: list[dict[str, Any]] = []
+    full_runs: list[dict[str, Any]] = []
     on_runs: list[dict[str, Any]] = []
+    full_overrides = [*overrides, "render.roi=false"]
     for i, n in enumerate(chunk):
         say(f"bench {sc.name} at {sc.resolution[0]}×{sc.resolution[1]}, round {i + 1}/{rounds}: "
-            f"{n} renders, {n} steps without and {n} with video …")
+            f"{n} full and window renders, {n} steps without video (windows, full frames) and {n} with video …")
         rend = measure_render2(sc, frames=n)
         info["gl_renderer"] = rend["gl_renderer"]
         r_s.append(rend["samples_s"])
+        roi_s.append(measure_roi_render2(sc, frames=n)["samples_s"])
         off_runs.append(measure_steps(scene, frames=n, video=False, overrides=overrides))
+        full_runs.append(measure_steps(scene, frames=n, video=False, overrides=full_overrides))
         on_runs.append(measure_steps(scene, frames=n, video=True, overrides=overrides))
-    rend = _render_summary(np.concatenate(r_s))
+    rend = {**_render_summary(np.concatenate(r_s)), **_render_summary(np.concatenate(roi_s), "roi_render2")}
 
     def pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
         cat = {k: np.concatenate([r["samples_s"][k] for r in runs]) for k in runs[0]["samples_s"]}
         return {**runs[0], **_step_summary(cat), "episodes": [e for r in runs for e in r["episodes"]],
                 "video_bytes": sum(r["video_bytes"] for r in runs)}
 
-    off, on = pooled(off_runs), pooled(on_runs)
+    off, on, full = pooled(off_runs), pooled(on_runs), pooled(full_runs)
+    nf = max(5, frames // 4) if scaling_frames is None else int(scaling_frames)
+    roi_scal = roi_scaling(scene, roi_sizes, frames=nf, overrides=overrides, log=say) if roi_sizes else None
+    res_scal = resolution_scaling(scene, resolutions, frames=nf, overrides=overrides, log=say) if resolutions else None
     say("controller scaling …")
     scal = controller_scaling(sc, sizes, steps=controller_steps, approach_steps=approach_steps)
     say(f"peak memory of {memory_durations[0]:g}-s and {memory_durations[1]:g}-s episodes (video on) …")
@@ -626,17 +731,29 @@ def run_bench(
         "step_p90_ms": off["step_p90_ms"],
         "step_video_ms": on["step_ms"],
         "step_video_p90_ms": on["step_p90_ms"],
+        "step_full_ms": full["step_ms"],
+        "step_full_p90_ms": full["step_p90_ms"],
+        "speedup": full["step_ms"] / off["step_ms"],
+        "roi": {"enabled": bool(sc.settings["render"]["roi"]), "roi_px": roi_size(sc.settings, sc.resolution),
+                "video_scale": sc.settings["render"]["video_scale"]},
         "timed_steps": off["timed_steps"],
         "timed_steps_video": on["timed_steps"],
         "split_ms": off["split_ms"],
         "split_sum_ms": off["split_sum_ms"],
         "split_video_ms": on["split_ms"],
         "split_video_sum_ms": on["split_sum_ms"],
+        "split_full_ms": full["split_ms"],
+        "split_full_sum_ms": full["split_sum_ms"],
         "overhead_ratio": off["step_ms"] / rend["render2_ms"],
+        "video_ratio": on["step_ms"] / rend["render2_ms"],
+        "full_overhead_ratio": full["step_ms"] / rend["render2_ms"],
         "video_overhead": on["step_ms"] / off["step_ms"] - 1.0,
         "realtime_factor": dt_c / (1e-3 * off["step_ms"]),
         "realtime_factor_video": dt_c / (1e-3 * on["step_ms"]),
-        "episodes": {"video_off": off["episodes"], "video_on": on["episodes"], "video_bytes": on["video_bytes"]},
+        "episodes": {"video_off": off["episodes"], "video_on": on["episodes"], "full_frames": full["episodes"],
+                     "video_bytes": on["video_bytes"]},
+        "roi_scaling": roi_scal,
+        "resolution_scaling": res_scal,
         "controller_scaling": scal,
         "memory": {"short": mem_short, "long": mem_long,
                    "growth": mem_long["peak_rss_mib"] / mem_short["peak_rss_mib"] - 1.0},
@@ -662,7 +779,12 @@ def _check_targets(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
     ce = [e for e in (cs["controller_exponent"], cs["controller_approach_exponent"]) if e is not None] or [0.0]
     rows = {
         "overhead_ratio": (r["overhead_ratio"], f"≤ {T['overhead_ratio_max']}", r["overhead_ratio"] <= T["overhead_ratio_max"]),
-        "video_overhead": (r["video_overhead"], f"≤ {T['video_overhead_max']:.0%}", r["video_overhead"] <= T["video_overhead_max"]),
+        "video_ratio": (r["video_ratio"], f"≤ {T['video_ratio_max']}", r["video_ratio"] <= T["video_ratio_max"]),
+        "realtime_factor": (r["realtime_factor"], f"≥ {T['realtime_factor_min']:g}",
+                            r["realtime_factor"] >= T["realtime_factor_min"]),
+        "vision_ms": (r["split_ms"]["vision"], f"≤ {T['vision_ms_max']:g} ms", r["split_ms"]["vision"] <= T["vision_ms_max"]),
+        "control_ms": (r["split_ms"]["control"], f"≤ {T['control_ms_max']:g} ms",
+                       r["split_ms"]["control"] <= T["control_ms_max"]),
         "controller_follow_ms_at_5000": (cs["controller_step_ms_at_5000"], f"≤ {T['controller_ms_at_5000_max']} ms",
                                          cs["controller_step_ms_at_5000"] <= T["controller_ms_at_5000_max"]),
         "controller_approach_ms_at_5000": (cs["controller_approach_ms_at_5000"],
@@ -689,6 +811,8 @@ def format_table(r: dict[str, Any]) -> str:
         "",
         f"{'':24}{'video off':>12}{'video on':>12}",
         f"{'render2_ms (floor)':24}{r['render2_ms']:12.2f}",
+        f"{'roi_render2_ms':24}{r['roi_render2_ms']:12.2f}   (windows of {r['roi']['roi_px']} px)",
+        f"{'step_full_ms':24}{r['step_full_ms']:12.2f}   (full frames, render.roi = false)",
         f"{'step_ms (median)':24}{r['step_ms']:12.2f}{r['step_video_ms']:12.2f}",
     ]
     for k in PHASES:
@@ -698,6 +822,7 @@ def format_table(r: dict[str, Any]) -> str:
         f"{'overhead_ratio':24}{r['overhead_ratio']:12.3f}{r['step_video_ms'] / r['render2_ms']:12.3f}",
         f"{'realtime_factor':24}{r['realtime_factor']:12.2f}{r['realtime_factor_video']:12.2f}",
         f"{'video adds':24}{'':12}{r['video_overhead']:12.1%}",
+        f"{'speedup (full / roi)':24}{r['speedup']:12.2f}",
         "",
         f"{'vertices/image':>16}{'follow ms':>11}{'p90 ms':>9}{'approach ms':>13}{'nearest µs':>12}",
     ]
@@ -722,6 +847,14 @@ def format_table(r: dict[str, Any]) -> str:
                      f"{e['encoder_peak_rss_mib']:12.1f}{e['total_peak_mib']:10.1f}{e['steps']:8d}"
                      f"{e['simulated_s']:8.2f}" + ("" if e["full_length"] else "  (ended early)"))
     lines.append(f"{'  growth long vs short':24}{mem['growth']:12.1%}")
+    if r.get("roi_scaling"):
+        lines += ["", f"{'render.roi_px':>16}{'roi_render2 ms':>16}{'step ms':>10}"]
+        lines += [f"{row['roi_px']:16d}{row['roi_render2_ms']:16.2f}{row['step_ms']:10.2f}" for row in r["roi_scaling"]]
+    if r.get("resolution_scaling"):
+        lines += ["", f"{'resolution':>16}{'roi_px':>8}{'render2 ms':>12}{'roi_render2':>13}{'step ms':>10}{'full step':>11}"]
+        lines += [f"{'×'.join(map(str, row['resolution'])):>16}{row['roi_px']:8d}{row['render2_ms']:12.2f}"
+                  f"{row['roi_render2_ms']:13.2f}{row['step_ms']:10.2f}{row['step_full_ms']:11.2f}"
+                  for row in r["resolution_scaling"]]
     lines += ["", "targets:"]
     for k, v in r["targets"].items():
         val = v["value"]

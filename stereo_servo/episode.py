@@ -28,6 +28,7 @@ from .ik import DifferentialIK
 from .metrics import episode_metrics
 from .records import OutputDir, VideoWriter, video_disabled, write_json
 from .render import StereoRenderer
+from .roi import RoiReadout, roi_size
 from .robot import load_pinocchio_arm
 from .scene import Scene, load_scene
 from .vision import DEFAULT_VISION_CONFIG, TipTracker, capture_contours
@@ -60,6 +61,13 @@ def _noisy(images, sigma: float, rng: np.random.Generator):
     if sigma <= 0:
         return images
     return tuple(np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8) for img in images)
+
+
+def _overlay_step(step):
+    """What the video's overlay reads of a ControlStep, copied (the frame is drawn later)."""
+    from types import SimpleNamespace
+
+    return SimpleNamespace(yd=np.array(step.yd, float), falsified=step.falsified, status=step.status)
 
 
 def controller_config(scene: Scene) -> ControllerConfig:
@@ -207,16 +215,20 @@ def run_episode(
 
     rset = scene.settings["render"]
     renderer = StereoRenderer(world, samples=rset["samples"])
+    # Region-of-interest readout after t = 0 (render.roi), or full frames every step.
+    readout = RoiReadout(renderer, trackers, roi_size(scene.settings, scene.resolution) if rset["roi"] else None,
+                         noise=lambda images: _noisy(images, sigma, rng))
+    video_stats = None
     try:
-        if video:
-            from .overlay import VideoComposer
+        if video:  # composed, rendered (render.video_scale) and encoded in a worker thread
+            from .video import VideoPipeline
 
-            composer = VideoComposer(scene)
-            writer = VideoWriter(out / "video.mp4", composer.shape, fps=rate, temp_path=outdir.temp("video.mp4"))
+            writer = VideoPipeline(world, out / "video.mp4", fps=rate, scale=rset["video_scale"],
+                                   temp_path=outdir.temp("video.mp4"))
         for k in range(n_steps + 1):
             t = k * dt_c
             t0 = time.perf_counter()
-            images = _noisy(renderer.render(), sigma, rng)
+            images = readout.render()
             t1 = time.perf_counter()
             if controller is None:  # t = 0: capture the contours (M(0)) before the tip moves
                 still = images
@@ -235,7 +247,7 @@ def run_episode(
                         )
                     polylines.append(obs.pieces[0].polyline())
                 controller = StereoServoController(scene.model_rig, tuple(polylines), controller_config(scene))
-            obs = [tr.update(img) for tr, img in zip(trackers, images)]
+            obs, _ = readout.measure(images)
             visible = np.array([o.visible for o in obs])
             t2 = time.perf_counter()
 
@@ -264,8 +276,10 @@ def run_episode(
 
             log.append(t=t, q=world.q, dq=world.dq, q_cmd=q_cmd, tip=tip, y=y, visible=visible, yd=yd, e=e, u=u,
                        distance=dist, status=(list(Status).index(cstat) if cstat is not None else -1))
-            if writer is not None:
-                writer.add(composer.frame(images, obs, step if visible.all() else None, polylines, t, dist))
+            if writer is not None:  # the worker renders the views from q unless they are whole frames here
+                whole = readout.size is None and writer.scale == 1.0
+                writer.submit(d.qpos, obs, _overlay_step(step) if visible.all() else None, polylines, t, dist,
+                              images=images if whole else None)
             t5 = time.perf_counter()
             if bar is not None:
                 bar.update(1)
@@ -307,7 +321,7 @@ def run_episode(
     finally:
         renderer.close()
         if writer is not None:
-            writer.close()
+            video_stats = writer.close()
         if bar is not None:
             bar.close()
 
@@ -326,6 +340,8 @@ def run_episode(
                    for i, k in enumerate(PHASES)},
         error=error_msg,
         traceback=error_trace,
+        roi=readout.stats(),
+        video=video_stats,
         settings=scene.settings,
     )
     result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)

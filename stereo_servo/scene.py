@@ -142,6 +142,9 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "capture_samples": ("int", 4, "anti-aliasing of the one t = 0 frame the contours are captured from"),
         "shadows": ("bool", False, "shadow-casting light (about 7× slower on CPU)"),
         "floor": ("bool", True, "draw a floor"),
+        "roi": ("bool", True, "after t = 0 each camera renders only a window around the predicted tip (a region-of-interest readout, same intrinsics), and a full frame when the tip nears the window's side or is lost; false: full frames every step"),
+        "roi_px": ("int", 0, "side of the window [px], at least the tip search's window plus the tip's motion per step (0: a tenth of the image width, 64 px at 640×480)"),
+        "video_scale": ("float", 0.5, "the video's frames, rendered apart from the control path, at this fraction of the camera resolution, in (0, 1]"),
     },
 }
 _CONTOUR_LENGTH_M = (5e-3, 20.0)  # [m] shortest and longest contour accepted
@@ -494,6 +497,12 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     for key in ("samples", "capture_samples"):
         if settings["render"][key] not in (0, 1, 2, 4, 8, 16):
             raise _err(path, f"render.{key}", f"must be one of 0, 1, 2, 4, 8, 16, got {settings['render'][key]}")
+    rr = settings["render"]
+    if rr["roi_px"] != 0 and not 16 <= rr["roi_px"] <= min(settings["rig"]["resolution"]):
+        raise _err(path, "render.roi_px", f"must be 0 (automatic) or in [16, {min(settings['rig']['resolution'])}] "
+                   f"(the image's shorter side), got {rr['roi_px']}")
+    if not 0 < rr["video_scale"] <= 1:
+        raise _err(path, "render.video_scale", f"must be in (0, 1], got {rr['video_scale']}")
     if settings["vision"]["noise_sigma"] < 0:
         raise _err(path, "vision.noise_sigma", "must be ≥ 0")
     if not 0 < settings["contour"]["tube_radius_m"] <= _MAX_TUBE_RADIUS_M:

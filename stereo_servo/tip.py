@@ -19,7 +19,7 @@ Conventions and settings: see :mod:`stereo_servo.vision_base` (:class:`VisionCon
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 import cv2
@@ -427,8 +427,42 @@ class TipTracker:
             radius_hint=self.last_radius_px,
             camera=self.camera,
         )
+        self._remember(obs)
+        return obs
+
+    def _remember(self, obs: TipObservation) -> None:
         if obs.center_px is not None:
             self.last_center_px = obs.center_px
         if obs.visible and not obs.partial:
             self.last_radius_px = float(np.sqrt(obs.area_px / np.pi))
+
+    def update_window(
+        self, window_image: np.ndarray, origin: Sequence[int], resolution: tuple[int, int]
+    ) -> TipObservation | None:
+        """The tip measured in a window of the full image (a camera's region of interest):
+        ``window_image`` is the full frame's ``[y0:y0+h, x0:x0+w]`` with ``origin`` = (x0, y0),
+        in a full image of ``resolution`` = (W, H). The observation is in full-image pixels.
+
+        Returns ``None``, leaving the tracker as it was, when the window cannot stand in for the
+        full frame: the tip is not measured in it, or its disk comes within
+        ``tip_window_margin_px`` of a window side that is not the image's border (the full
+        frame may see more of it). Otherwise the measurement reads the same pixels as
+        :meth:`update` on the full frame, so the two agree."""
+        x0, y0 = int(origin[0]), int(origin[1])
+        h, w = window_image.shape[:2]
+        W, H = resolution
+        off = np.array([x0, y0], float)
+        search = None if self.last_center_px is None else self.last_center_px - off
+        obs = segment_tip(window_image, self.config, search_center=search, radius_hint=self.last_radius_px,
+                          camera=self.camera)
+        if not obs.visible:
+            return None
+        c = obs.center_px + off
+        r = obs.radius_px if obs.radius_px is not None else float(np.sqrt(obs.area_px / np.pi))
+        reach = r + self.config.tip_window_margin_px
+        if ((x0 > 0 and c[0] - reach < x0) or (y0 > 0 and c[1] - reach < y0)
+                or (x0 + w < W and c[0] + reach > x0 + w) or (y0 + h < H and c[1] + reach > y0 + h)):
+            return None
+        obs = replace(obs, center_px=c)
+        self._remember(obs)
         return obs

@@ -103,6 +103,9 @@ class VisionConfig:
             or grown to hold it [px].
         tip_roi_max_tries: windows tried (each grown to hold the blob) before giving up [count].
         coarse_stride: pixel stride of the whole-frame search when the tip is not tracked.
+        tip_window_margin_px: a tip measured in a window (a camera's region of interest) stands in
+            for the full frame's only when its disk lies this far inside every window side that
+            is not the image's border [px].
         tip_group_radius_factor: blobs within this many blob radii (plus the margin below) of
             the biggest one are parts of the same, partly hidden, tip [radii].
         tip_group_margin_px: … plus this distance [px].
@@ -218,6 +221,7 @@ class VisionConfig:
     tip_roi_margin_px: int = 8
     tip_roi_max_tries: int = 4
     coarse_stride: int = 4
+    tip_window_margin_px: float = 3.0
     tip_group_radius_factor: float = 2.5
     tip_group_margin_px: float = 3.0
     # tip: circle fit

@@ -18,7 +18,8 @@ from stereo_servo.bench import PHASES, _Marks, fit_exponent, run_bench
 def tiny(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "bench.json"
     r = run_bench("circle", output=out, frames=8, sizes=(300, 600), controller_steps=20, approach_steps=10,
-                  memory_durations=(0.3, 0.6), quiet=True)
+                  memory_durations=(0.3, 0.6), roi_sizes=(32, 64), resolutions=((320, 240),), scaling_frames=4,
+                  quiet=True)
     return r, out
 
 
@@ -27,13 +28,16 @@ def test_json_written_with_all_keys(tiny):
     data = json.loads(out.read_text())
     for key in ("scene", "resolution", "frames", "control_rate_hz", "physics_substeps", "render2_ms", "step_ms",
                 "step_video_ms", "split_ms", "split_video_ms", "overhead_ratio", "video_overhead",
-                "realtime_factor", "realtime_factor_video", "controller_scaling", "memory", "machine", "targets"):
+                "realtime_factor", "realtime_factor_video", "controller_scaling", "memory", "machine", "targets",
+                "step_full_ms", "roi_render2_ms", "speedup", "video_ratio", "split_full_ms", "roi_scaling",
+                "resolution_scaling"):
         assert key in data, key
     assert set(data["split_ms"]) == set(PHASES) == set(data["split_video_ms"])
     for key in ("cpu", "cores", "mujoco", "numpy", "MUJOCO_GL"):
         assert data["machine"][key], key
     assert data["scene"] == "circle" and data["resolution"] == [640, 480]
-    assert set(data["targets"]) == {"overhead_ratio", "video_overhead", "controller_follow_ms_at_5000",
+    assert set(data["targets"]) == {"overhead_ratio", "video_ratio", "realtime_factor", "vision_ms", "control_ms",
+                                    "controller_follow_ms_at_5000",
                                     "controller_approach_ms_at_5000", "controller_exponent", "memory_growth",
                                     "memory_peak_mib"}
     assert all(isinstance(t["met"], bool) for t in data["targets"].values())
@@ -47,8 +51,16 @@ def test_figures_positive_and_consistent(tiny):
         parts = r[split]
         assert all(v >= 0 for v in parts.values()), parts
         assert parts["render"] > 0 and parts["physics"] > 0
-        assert sum(parts.values()) == pytest.approx(r[step], rel=0.10)
+        # the median of the sums against the sum of the medians: a step that reads windows is
+        # short and each of its parts swings with the load
+        assert sum(parts.values()) == pytest.approx(r[step], rel=0.25)
     assert r["overhead_ratio"] == pytest.approx(r["step_ms"] / r["render2_ms"])
+    assert r["speedup"] == pytest.approx(r["step_full_ms"] / r["step_ms"])
+    assert 0 < r["roi_render2_ms"] and r["step_full_ms"] > 0 and r["roi"]["roi_px"] == 64
+    assert [row["roi_px"] for row in r["roi_scaling"]] == [32, 64]
+    assert [row["resolution"] for row in r["resolution_scaling"]] == [[320, 240]]
+    for row in (*r["roi_scaling"], *r["resolution_scaling"]):
+        assert row["roi_render2_ms"] > 0 and row["step_ms"] > 0
     assert r["realtime_factor"] == pytest.approx(1.0 / (r["control_rate_hz"] * 1e-3 * r["step_ms"]))
     cs = r["controller_scaling"]
     assert [row["vertices"] for row in cs["sizes"]] == [300, 600]

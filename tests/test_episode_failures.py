@@ -13,17 +13,26 @@ from stereo_servo.render import StereoRenderer
 
 
 def patched_renderer(monkeypatch, edit):
-    """Make the episode's renderer pass every frame pair through ``edit(k, images)``."""
+    """Make the episode's renderer pass every image it reads out through ``edit(k, images)``
+    at step k: full frames, the windows of the ROI readout (render.roi) and its fall-back full
+    frames alike (``images`` is a pair; the camera's own slot is kept)."""
 
     class Edited(StereoRenderer):
         def __init__(self, *a, **kw):
             super().__init__(*a, **kw)
-            self.k = 0
+            self.k = -1
 
-        def render(self):
-            images = edit(self.k, tuple(im.copy() for im in super().render()))
+        def render(self):  # one call per step: full frames …
             self.k += 1
-            return images
+            return super().render()
+
+        def render_windows(self, windows):  # … or windows
+            self.k += 1
+            return super().render_windows(windows)
+
+        def render_camera(self, name, window=None):
+            img = super().render_camera(name, window)
+            return edit(self.k, (img.copy(), img.copy()))[self.cameras.index(name)]
 
     monkeypatch.setattr(episode_mod, "StereoRenderer", Edited)
 
