@@ -1,0 +1,211 @@
+"""The cameras' region-of-interest readout (render.roi) and the video off the control path.
+
+- a window renders what the full frame has there, with an off-centre principal point too
+  (MuJoCo >= 3.6's sign convention, see world.camera_principal_pixel);
+- the tip measured in a window agrees with the full frame's within 0.02 px on every shipped
+  scene, and a window that cuts the tip's disk is refused (the episode then reads a full frame);
+- an episode reads windows after t = 0 and starts exactly like the full-frame one;
+- the video worker writes every frame it is given, waits instead of dropping, and reports a
+  failure.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from conftest import SCENE_FILES, tip_poses_across_view
+from stereo_servo.camera import StereoRig
+from stereo_servo.errors import SceneError, StereoServoError
+from stereo_servo.render import StereoRenderer, window_around, window_intrinsics
+from stereo_servo.scene import load_scene
+from stereo_servo.vision import TipObservation, TipTracker
+from stereo_servo.world import build_world
+
+OFFSET = (40.0, -30.0)  # [px] principal point right of and above the image centre
+
+
+@pytest.fixture(scope="module")
+def offset_world():
+    scene = load_scene("line")
+    rig = StereoRig(tuple(replace(c, principal_offset=OFFSET) for c in scene.rig.cameras))
+    return build_world(replace(scene, rig=rig))
+
+
+def test_window_intrinsics_shift_the_principal_point_by_the_window_offset():
+    sensor, intr = window_intrinsics(np.array([6.4e-3, 4.8e-3]), np.array([6e-3, 6e-3, 1e-4, -2e-4]), (640, 480),
+                                     (100, 50, 64, 32))
+    pix = 1e-5
+    np.testing.assert_allclose(sensor, [64 * pix, 32 * pix])
+    np.testing.assert_allclose(intr[:2], [6e-3, 6e-3])  # focal lengths unchanged
+    np.testing.assert_allclose(intr[2:], [1e-4 + (100 + 32 - 320) * pix, -2e-4 + (50 + 16 - 240) * pix])
+    assert window_around((3.2, 470.0), 64, (640, 480)) == (0, 416, 64, 64)  # moved inside the image
+    assert window_around((320.4, 240.6), 64, (640, 480)) == (288, 209, 64, 64)
+
+
+@pytest.mark.parametrize("samples", [0, 4])
+def test_a_window_renders_the_full_frames_crop(offset_world, samples):
+    """Off-centre principal point; windows in the middle, on the tip, and against two edges.
+    Crisp: at most one grey level off (float rounding of the moved frustum); 4× MSAA: a few
+    hundredths on average."""
+    W, H = offset_world.scene.resolution
+    with StereoRenderer(offset_world, samples=samples) as r:
+        full = r.render()
+        for i, cam in enumerate(offset_world.scene.rig.cameras):
+            tip = cam.project(offset_world.tip_position)
+            for win in (window_around(tip, 64, (W, H)), (0, 0, 96, 96), (W - 48, H - 48, 48, 48), (200, 100, 64, 40)):
+                x0, y0, w, h = win
+                img = r.render_camera(cam.name, win)
+                assert img.shape == (h, w, 3)
+                diff = np.abs(img.astype(int) - full[i][y0:y0 + h, x0:x0 + w])
+                assert diff.max() <= (1 if samples == 0 else 64) and diff.mean() < (0.01 if samples == 0 else 0.05), \
+                    f"{cam.name} {win}: max {diff.max()}, mean {diff.mean():.4f}"
+
+
+@pytest.mark.parametrize("path", SCENE_FILES, ids=[p.stem for p in SCENE_FILES])
+def test_the_tip_in_a_window_agrees_with_the_full_frame(path):
+    """Every shipped scene, tip poses across the view, the scene's own anti-aliasing: the
+    tracker measures the same centre in a 64-px window (placed off the tip by a step's motion)
+    as in the full frame, within 0.02 px."""
+    scene = load_scene(path)
+    world = build_world(scene)
+    worst, measured = 0.0, 0
+    with StereoRenderer(world, samples=scene.settings["render"]["samples"]) as r:
+        for n, _ in enumerate(tip_poses_across_view(scene, world)):
+            if n % 3:
+                continue  # every third pose of the walk: 4 poses per scene
+            full = r.render()
+            for i, cam in enumerate(scene.rig.cameras):
+                a, b = TipTracker(camera=cam.name), TipTracker(camera=cam.name)
+                first = a.update(full[i])
+                if not first.visible:
+                    continue
+                a.last_center_px = b.last_center_px = first.center_px + np.array([1.5, -1.0])  # last step's centre
+                a.last_radius_px = b.last_radius_px = first.radius_px
+                ref = a.update(full[i])
+                win = window_around(ref.center_px + np.array([2.0, 1.5]), 64, scene.resolution)
+                got = b.update_window(r.render_camera(cam.name, win), win[:2], scene.resolution)
+                assert got is not None, f"{cam.name}: the window did not hold the tip"
+                assert got.visible and got.partial == ref.partial and got.method == ref.method
+                worst = max(worst, float(np.abs(got.center_px - ref.center_px).max()))
+                np.testing.assert_allclose(b.last_center_px, got.center_px)
+                measured += 1
+    assert measured >= 6
+    assert worst <= 0.02, f"{path.stem}: window and full frame differ by {worst:.4f} px"
+
+
+def test_a_window_that_cuts_the_tip_is_refused(offset_world):
+    scene = offset_world.scene
+    cam = scene.rig.cameras[0]
+    with StereoRenderer(offset_world) as r:
+        tr = TipTracker(camera=cam.name)
+        ref = tr.update(r.render_camera(cam.name))
+        assert ref.visible
+        state = (tr.last_center_px.copy(), tr.last_radius_px)
+        c = ref.center_px
+        win = (int(c[0]) - 2, int(c[1]) - 32, 64, 64)  # the tip's disk crosses the window's left side
+        assert tr.update_window(r.render_camera(cam.name, win), win[:2], scene.resolution) is None
+        win = (int(c[0]) + 40, int(c[1]) - 32, 64, 64)  # no tip in it at all
+        assert tr.update_window(r.render_camera(cam.name, win), win[:2], scene.resolution) is None
+        np.testing.assert_array_equal(tr.last_center_px, state[0])  # left as it was
+        assert tr.last_radius_px == state[1]
+
+
+def test_an_episode_reads_windows_and_starts_like_the_full_frame_one():
+    from stereo_servo.episode import run_episode
+
+    kw = dict(video=False, figure=False)
+    roi = run_episode("line", overrides=["episode.duration_s=1.0"], **kw)
+    full = run_episode("line", overrides=["episode.duration_s=1.0", "render.roi=false"], **kw)
+    s = roi.metrics["roi"]
+    assert s["roi_px"] == 64 and s["full_steps"] == 2 and s["window_steps"] + s["fallbacks"] == 2 * (roi.metrics["steps"] - 1)
+    assert s["fallbacks"] <= 2
+    assert full.metrics["roi"] == {"roi_px": None, "window_steps": 0, "full_steps": 2 * full.metrics["steps"], "fallbacks": 0}
+    n = min(len(roi.log["y"]), len(full.log["y"]))
+    assert n >= 25
+    # the same measurements while the two runs' states coincide (the loop amplifies MSAA's few
+    # thousandths of a grey level only slowly)
+    assert np.abs(roi.log["y"][:n] - full.log["y"][:n]).max() <= 0.02
+
+
+def test_windows_fall_back_to_a_full_frame_when_the_tip_is_lost(monkeypatch):
+    """The tip hidden in every readout for a few steps: full frames until it is seen again."""
+    import stereo_servo.episode as episode_mod
+
+    class Hiding(StereoRenderer):
+        step = -1
+
+        def render(self):
+            self.step += 1
+            return super().render()
+
+        def render_windows(self, windows):
+            self.step += 1
+            return super().render_windows(windows)
+
+        def render_camera(self, name, window=None):
+            img = super().render_camera(name, window)
+            if name == self.cameras[0] and 10 <= self.step < 13:
+                red = (img[..., 0] > 150) & (img[..., 1] < 100) & (img[..., 2] < 100)
+                img[red] = 40
+            return img
+
+    monkeypatch.setattr(episode_mod, "StereoRenderer", Hiding)
+    r = episode_mod.run_episode("line", overrides=["episode.duration_s=0.8"], video=False, figure=False)
+    vis = r.log["visible"][:, 0]
+    assert not vis[10:13].any() and vis[13:].all() and vis[:10].all()
+    s = r.metrics["roi"]
+    assert s["fallbacks"] == 1  # the step the tip vanished from its window
+    assert s["full_steps"] == 2 + 3  # t = 0, then full frames while unseen (steps 11, 12, 13)
+
+
+def test_video_worker_writes_every_frame_and_waits_instead_of_dropping(tmp_path):
+    from stereo_servo.records import read_video
+    from stereo_servo.video import VideoPipeline
+
+    scene = load_scene("line")
+    world = build_world(scene)
+    pipe = VideoPipeline(world, tmp_path / "v.mp4", fps=30, scale=0.5, queue_size=1)
+    none = (TipObservation.not_found(),) * 2
+    for k in range(12):
+        pipe.submit(world.data.qpos, none, None, (), k / 30, 0.0)
+    stats = pipe.close()
+    assert stats["frames_submitted"] == stats["frames_written"] == stats["frames_rendered"] == 12
+    assert stats["error"] is None and stats["max_queue_depth"] <= 1
+    frames, _ = read_video(tmp_path / "v.mp4")
+    assert frames.shape == (12, 240 + 28, 640, 3)
+    # the worker rendered the world's pose: the tip where the camera puts it (at half scale)
+    view = frames[5, :240, :320].astype(int)
+    red = (view[..., 0] > 150) & (view[..., 1] < 100) & (view[..., 2] < 100)
+    ys, xs = np.nonzero(red)
+    assert len(xs) > 5
+    expected = (scene.rig.cameras[0].project(world.tip_position) + 0.5) * 0.5 - 0.5
+    assert np.abs(np.array([xs.mean(), ys.mean()]) - expected).max() < 0.75
+
+
+def test_a_failing_video_worker_stops_the_episode_and_says_so(tmp_path):
+    from stereo_servo.video import VideoPipeline
+
+    world = build_world(load_scene("line"))
+    pipe = VideoPipeline(world, tmp_path / "v.mp4", fps=30, scale=0.25, queue_size=2)
+
+    def broken(frame):
+        raise OSError("disk full")
+
+    pipe._writer.add = broken
+    none = (TipObservation.not_found(),) * 2
+    with pytest.raises(StereoServoError, match="video worker failed: OSError: disk full"):
+        for k in range(20):
+            pipe.submit(world.data.qpos, none, None, (), k / 30, 0.0)
+    stats = pipe.close()
+    assert stats["error"] == "OSError: disk full" and stats["frames_written"] == 0
+
+
+@pytest.mark.parametrize("key, value, msg", [("render.roi_px", 8, "render.roi_px"), ("render.roi_px", 500, "render.roi_px"),
+                                             ("render.video_scale", 0, "render.video_scale"),
+                                             ("render.video_scale", 1.5, "render.video_scale")])
+def test_bad_roi_settings_are_scene_errors(key, value, msg):
+    with pytest.raises(SceneError, match=msg):
+        load_scene("line", [f"{key}={value}"])
