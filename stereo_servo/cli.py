@@ -73,6 +73,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     result = run_episode(scene, out_dir=out, video=not args.no_video, progress=True)
     m = result.metrics
     print(f"status: {m['status']}")
+    if m.get("error"):
+        print(f"   error: {m['error']}")
     fe = m.get("following_error_mm") or {}
     if m.get("time_to_contact_s") is not None:
         print(

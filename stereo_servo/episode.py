@@ -7,12 +7,18 @@ the differential IK maps u to joint velocities; the joint targets are integrated
 and the position servos track them through the physics substeps (about 2 ms each), with
 dynamics and gravity. The true 3-D tip position is used for ground truth and metrics only.
 
+After t = 0 (the full frames the contours are captured from) each camera renders only a window
+around the predicted tip (``render.roi``, :mod:`stereo_servo.roi`), with a full frame where the
+window would not do; ``render.roi = false`` renders full frames every step. The video is
+rendered, composed and encoded off the control path (:mod:`stereo_servo.video`).
+
 A failing episode ends with an explicit status and keeps everything it logged.
 """
 
 from __future__ import annotations
 
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -68,6 +74,47 @@ def _overlay_step(step):
     from types import SimpleNamespace
 
     return SimpleNamespace(yd=np.array(step.yd, float), falsified=step.falsified, status=step.status)
+
+
+@contextmanager
+def _arm_clear(world: World, clear: bool = True):
+    """The survey pose of ``vision.capture = "survey"``: the arm moved out of both cameras'
+    views (its base shifted far away; joints, velocities and servo targets untouched) for the
+    duration of the block, then moved back, as a cell would capture the contour before the
+    arm goes in. Nothing of the episode's physics changes."""
+    if not clear:
+        yield
+        return
+    m, d = world.model, world.data
+    root = int(m.jnt_bodyid[m.dof_jntid[world.dof_adr[0]]])
+    while m.body_parentid[root] != 0:
+        root = int(m.body_parentid[root])
+    saved = m.body_pos[root].copy()
+    try:
+        m.body_pos[root] = saved + np.array([0.0, 0.0, -100.0])  # 100 m under the floor
+        mujoco.mj_kinematics(m, d)
+        yield
+    finally:
+        m.body_pos[root] = saved
+        mujoco.mj_forward(m, d)
+
+
+def _check_captured(camera: str, obs, closed: bool, survey: bool) -> None:
+    """The contour's image at t = 0 must be one curve, closed like the contour; otherwise
+    say what is wrong and the likely cause (never the controller's pairing)."""
+    n = len(obs.pieces)
+    if n == 1 and obs.pieces[0].closed == closed:
+        return
+    what = (f"splits into {n} pieces" if n != 1 else "is an open curve though the contour is closed" if closed
+            else "is a closed curve though the contour is open")
+    if survey:
+        cause = ("with the arm moved clear: something else hides part of it, it leaves the view, "
+                 "or it crosses itself where the vision cannot follow it")
+    else:
+        cause = ("part of it is hidden, most likely by the arm at its start pose, or leaves the view; "
+                 "capture it with the arm moved clear (vision.capture = \"survey\") or start the tip elsewhere")
+    raise VisionError(f"camera '{camera}': the contour's image at t = 0 {what}: {cause}; "
+                      "the controller needs one whole curve per image")
 
 
 def controller_config(scene: Scene) -> ControllerConfig:
@@ -232,19 +279,16 @@ def run_episode(
             t1 = time.perf_counter()
             if controller is None:  # t = 0: capture the contours (M(0)) before the tip moves
                 still = images
-                if rset["capture_samples"] != rset["samples"]:
-                    with StereoRenderer(world, samples=rset["capture_samples"]) as capture:
+                survey = scene.settings["vision"]["capture"] == "survey"
+                if survey or rset["capture_samples"] != rset["samples"]:
+                    with _arm_clear(world, survey), StereoRenderer(world, samples=rset["capture_samples"]) as capture:
                         still = _noisy(capture.render(), sigma, rng)
                 contours = capture_contours({c.name: img for c, img in zip(scene.rig.cameras, still)},
                                             DEFAULT_VISION_CONFIG, closed_hint=scene.contour.closed)
                 polylines = []
                 for c in scene.rig.cameras:
                     obs = contours[c.name]
-                    if len(obs.pieces) != 1:
-                        raise VisionError(
-                            f"camera '{c.name}': the contour's image splits into {len(obs.pieces)} pieces at t = 0 "
-                            "(occluded or leaving the view); the controller needs one curve per image"
-                        )
+                    _check_captured(c.name, obs, scene.contour.closed, survey)
                     polylines.append(obs.pieces[0].polyline())
                 controller = StereoServoController(scene.model_rig, tuple(polylines), controller_config(scene))
             obs, _ = readout.measure(images)

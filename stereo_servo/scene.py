@@ -128,6 +128,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
     },
     "vision": {
         "noise_sigma": ("float", 0.0, "Gaussian pixel noise added to rendered images [grey levels]"),
+        "capture": ("str", "start", "where the t = 0 contour capture (M(0)) is taken: `start` (the arm at its start pose, possibly hiding part of the contour) or `survey` (the arm moved clear of both views for the capture, then back)"),
     },
     "episode": {
         "duration_s": ("float", 30.0, "maximum episode length [s]"),
@@ -503,6 +504,8 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
                    f"(the image's shorter side), got {rr['roi_px']}")
     if not 0 < rr["video_scale"] <= 1:
         raise _err(path, "render.video_scale", f"must be in (0, 1], got {rr['video_scale']}")
+    if settings["vision"]["capture"] not in ("start", "survey"):
+        raise _err(path, "vision.capture", f"must be 'start' or 'survey', got {settings['vision']['capture']!r}")
     if settings["vision"]["noise_sigma"] < 0:
         raise _err(path, "vision.noise_sigma", "must be ≥ 0")
     if not 0 < settings["contour"]["tube_radius_m"] <= _MAX_TUBE_RADIUS_M:

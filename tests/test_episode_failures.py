@@ -76,7 +76,15 @@ def test_tip_back_in_time_resumes(monkeypatch):
     patched_renderer(monkeypatch, edit)
     r = episode_mod.run_episode("line", overrides=["episode.duration_s=1.5"], video=False)
     assert r.status == "timeout"  # ran its full (short) length instead of ending tip_lost
-    assert r.log["visible"][25:].all()
+    vis = r.log["visible"]
+    assert not vis[15:20, 0].any() and vis[15:20, 1].all()  # hidden in the left image only …
+    assert vis[:15].all() and vis[20:].all()  # … and seen again after
+    u, q_cmd = r.log["u"], r.log["q_cmd"]
+    np.testing.assert_array_equal(u[15:20], 0.0)  # held while hidden
+    assert np.abs(q_cmd[16:21] - q_cmd[16]).max() < 1e-12
+    speed = np.linalg.norm(u, axis=1)
+    assert speed[20:].min() > 0.5 * speed[10:15].mean()  # and moving again at the approach speed
+    assert np.linalg.norm(q_cmd[-1] - q_cmd[20]) > 1e-3
 
 
 def test_ctrl_c_ends_interrupted_and_keeps_the_log(monkeypatch, tmp_path):

@@ -1,0 +1,56 @@
+"""Occlusion by the arm at t = 0, on rendered images: the circle started with the tip in front
+of it (the wrist hides part of the circle in both images). The capture at the start pose is
+refused with a message that names the occlusion (not the controller's pairing); with
+``vision.capture = "survey"`` the contours are captured with the arm moved clear, and the
+episode completes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from stereo_servo.episode import _arm_clear, run_episode
+from stereo_servo.errors import SceneError
+from stereo_servo.render import StereoRenderer
+from stereo_servo.scene import load_scene
+from stereo_servo.vision import capture_contours
+from stereo_servo.world import build_world
+
+IN_FRONT = "arm.initial_tip_m=[0.60,0.04,0.33]"
+
+
+def test_capture_at_the_start_pose_blames_the_occlusion():
+    r = run_episode("circle", overrides=[IN_FRONT, "episode.duration_s=0.1"], video=False, figure=False)
+    assert r.status == "error"
+    msg = r.metrics["error"]
+    assert msg.startswith("VisionError: camera '")
+    assert "hidden" in msg and "arm" in msg and 'vision.capture = "survey"' in msg
+    assert "closed or both open" not in msg  # the controller's complaint, which blamed the wrong thing
+
+
+def test_survey_capture_sees_the_whole_contour_and_leaves_the_arm_as_it_was():
+    scene = load_scene("circle", [IN_FRONT, "vision.capture=survey"], check_reach=False)
+    world = build_world(scene)
+    q, tip = world.q, world.tip_position
+    with _arm_clear(world), StereoRenderer(world) as r:
+        clear = dict(zip(r.cameras, r.render()))
+    np.testing.assert_array_equal(world.q, q)
+    np.testing.assert_array_equal(world.tip_position, tip)
+    obs = capture_contours(clear, closed_hint=True)
+    for name, o in obs.items():
+        assert len(o.pieces) == 1 and o.pieces[0].closed, name
+    with StereoRenderer(world) as r:  # and the arm is back in the picture
+        back = r.render()
+    assert any(np.any(a != clear[n]) for a, n in zip(back, r.cameras))
+
+
+def test_survey_capture_lets_the_occluded_start_complete():
+    r = run_episode("circle", overrides=[IN_FRONT, "vision.capture=survey"], video=False, figure=False)
+    assert r.status == "completed", r.metrics.get("error")
+    fe = r.metrics["following_error_mm"]
+    assert fe["p95"] < 1.0 and r.metrics["coverage"] > 0.95 and not r.metrics["false_completion"]
+
+
+def test_capture_key_is_checked():
+    with pytest.raises(SceneError, match=r"vision\.capture.*'start' or 'survey'"):
+        load_scene("circle", ["vision.capture=orbit"], check_reach=False)
