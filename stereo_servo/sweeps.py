@@ -370,6 +370,18 @@ def gl_info() -> dict[str, Any]:
     return info
 
 
+def warm_up(plant: bool) -> str:
+    """Import what an episode needs (run on every worker before the first task, so the first
+    episode does not carry the imports and a broken environment fails before any episode)."""
+    from . import episode, metrics, plant as _plant, scene  # noqa: F401
+    from .robot import load_pinocchio_arm
+
+    load_pinocchio_arm()
+    if not plant:
+        gl_info()
+    return _worker_name()
+
+
 def _worker_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}"
 
@@ -413,8 +425,8 @@ def _run_closed_loop(task: dict[str, Any]) -> tuple[dict[str, Any], dict[str, np
 
 def run_task(task: dict[str, Any]) -> dict[str, Any]:
     """Run one sweep episode (in a worker, or in-process): ``{"metrics", "info", "log",
-    "task_s"}``. An exception becomes metrics with status ``error`` and its message."""
-    t0 = time.perf_counter()
+    "task_s", "cpu_s"}`` (the task's wall and CPU time). An exception becomes metrics with status ``error`` and its message."""
+    t0, c0 = time.perf_counter(), time.process_time()
     info: dict[str, Any] = {"worker": _worker_name(), "gl_renderer": None}
     log = None
     try:
@@ -429,7 +441,8 @@ def run_task(task: dict[str, Any]) -> dict[str, Any]:
             log = buf.getvalue()
     except Exception as exc:  # noqa: BLE001 - a failing episode is a row, never the end of the sweep
         metrics = {"status": "error", "error": f"{type(exc).__name__}: {exc}", "wall_s": time.perf_counter() - t0}
-    return {"metrics": metrics, "info": info, "log": log, "task_s": time.perf_counter() - t0}
+    return {"metrics": metrics, "info": info, "log": log, "task_s": time.perf_counter() - t0,
+            "cpu_s": time.process_time() - c0}
 
 
 # ---------------------------------------------------------------------------------------
@@ -539,7 +552,12 @@ def local_client(workers: int | None = None, *, dashboard: bool = False, env: di
 
 def _check_workers(client, out=sys.stderr) -> dict[str, Any]:
     """Run :func:`gl_info` on every worker: rendering works there, and which GL renderer."""
-    infos = client.run(gl_info)
+    try:
+        infos = client.run(gl_info)
+    except Exception as exc:  # noqa: BLE001 - no GL context on a worker: nothing could render
+        raise StereoServoError(f"rendering does not work on the workers (MUJOCO_GL="
+                               f"{os.environ.get('MUJOCO_GL')!r} here): {type(exc).__name__}: {exc}. "
+                               "Install libegl1 and libgl1-mesa-dri, or run with --plant") from exc
     for addr, info in infos.items():
         if info["software"] and info["gpu_present"]:
             print(f"stereo-servo sweep: warning: worker {addr} renders in software ({info['gl_renderer']}) although "
@@ -614,7 +632,8 @@ def sweep(
             exceptions are rows already).
 
     The DataFrame's ``attrs["timing"]`` has the run's elapsed time from the first submission,
-    the sum of the tasks' own times and the number of workers (for the throughput benchmark).
+    the sums of the tasks' own wall and CPU times and the number of workers (for the throughput
+    benchmark); ``attrs["ran"]`` the episode ids run this time.
     """
     import pandas as pd
 
@@ -642,7 +661,7 @@ def sweep(
         ids = sorted(rows, key=lambda i: (order.get(i, len(order)), i))
         return _frame([rows[i] for i in ids], swept)
 
-    timing = {"workers": 0, "episodes": len(todo), "elapsed_s": 0.0, "task_s": 0.0, "plant": is_plant}
+    timing = {"workers": 0, "episodes": len(todo), "elapsed_s": 0.0, "task_s": 0.0, "cpu_s": 0.0, "plant": is_plant}
     if not todo:
         df = frame()
         _write_table(df, out)
@@ -666,6 +685,7 @@ def sweep(
         if progress and sys.stdout.isatty() and client.dashboard_link:
             print(f"dashboard: {client.dashboard_link}")
         timing["workers"] = len(client.scheduler_info().get("workers", {}))
+        client.run(warm_up, is_plant)
         if not is_plant:
             _check_workers(client, out=sys.stderr if progress else io.StringIO())
         from distributed import as_completed
@@ -684,6 +704,7 @@ def sweep(
             payload = _result(fut)
             fut.release()
             timing["task_s"] += payload.get("task_s") or 0.0
+            timing["cpu_s"] += payload.get("cpu_s") or 0.0
             _write_episode(out, ep, payload)
             new_rows[ep.episode_id] = make_row(ep, payload)
             bar.update(payload["metrics"].get("status") == "error")
