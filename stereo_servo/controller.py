@@ -78,8 +78,8 @@ class Status(str, Enum):
         cannot locate it; u = 0.
     AMBIGUOUS: M(t) was exhausted, but over more than ``max_unverified_fraction`` of the
         contour the images could not confirm the pairing of the two set-points (epipolar
-        tangency zones that the map crossed without a conditioned match, or whose exit showed
-        a pairing jump above ``max_exit_jump_mm``): the traversal may have left the contour
+        tangency zones that the map crossed without a conditioned match, or whose observed
+        pairing uncertainty exceeded ``max_exit_jump_mm``): the traversal may have left the contour
         there, so it is not reported as ``completed``; u = 0.
     """
 
@@ -158,9 +158,11 @@ class ControllerConfig:
             plane bisecting the baseline; kept for comparison).
         min_conditioning: sine of the smallest angle between an image contour and the epipolar
             lines at which the epipolar match is trusted, in (0, 1).
-        max_exit_jump_mm: a tangency zone counts as verified when the matched pairing on
-            leaving it lands within this of where the interpolation was heading (converted
-            with G_q's depth per pixel at the tip) [mm], > 0.
+        max_exit_jump_mm: a tangency zone counts as verified when its observed pairing
+            uncertainty stays below this [mm], > 0: the larger of the exit jump (the matched
+            pairing on leaving it against where the interpolation was heading) and the drift
+            (how far the interpolation's far anchor moved while the tip crossed, weighted by
+            its share in each set-point), converted with G_q's depth per pixel at the tip.
         max_unverified_fraction: the largest fraction of image 1's contour followed through
             unverified zones that still ends ``completed`` (beyond it: AMBIGUOUS), in [0, 1).
     """
@@ -182,7 +184,7 @@ class ControllerConfig:
     max_condition: float = 1e10
     pairing: Literal["epipolar", "frontier"] = "epipolar"
     min_conditioning: float = 0.2
-    max_exit_jump_mm: float = 1.0  # [mm]
+    max_exit_jump_mm: float = 1.5  # [mm]
     max_unverified_fraction: float = 0.05
 
     def __post_init__(self) -> None:
@@ -972,7 +974,7 @@ class StereoServoController:
         if oz is not None:
             zones.append(oz)
         for z in zones:
-            if z.extrapolated or not math.isfinite(z.exit_jump_px) or abs(z.exit_jump_px) * mm_per_px > c.max_exit_jump_mm:
+            if z.extrapolated or not math.isfinite(z.evidence_px) or z.evidence_px * mm_per_px > c.max_exit_jump_mm:
                 total += z.length_px
         return total
 

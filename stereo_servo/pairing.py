@@ -107,15 +107,17 @@ class EpipolarCoordinate:
         gy = self.theta_pixels(i, P + [0.0, 0.5]) - self.theta_pixels(i, P - [0.0, 0.5])
         grad = np.hypot(gx, gy)
         cond = np.clip(np.abs(slope) / np.maximum(grad, 1e-300), 0.0, 1.0)
-        return {"s": s, "h": h, "L": L, "closed": c.closed, "theta": th, "slope": slope, "grad": grad, "cond": cond}
+        T = {"s": s, "h": h, "L": L, "closed": c.closed, "theta": th, "slope": slope, "grad": grad, "cond": cond}
+        if c.closed:  # the wrap-around sample, appended once
+            T = {k: (np.append(v, L if k == "s" else v[0]) if isinstance(v, np.ndarray) else v) for k, v in T.items()}
+        return T
 
     # --- tables along the contours ---------------------------------------------------
     def _interp(self, i: int, key: str, s: float | np.ndarray) -> np.ndarray:
         T = self._tables[i]
-        v = T[key]
         if T["closed"]:
-            return np.interp(np.mod(s, T["L"]), np.append(T["s"], T["L"]), np.append(v, v[0]))
-        return np.interp(s, T["s"], v)
+            return np.interp(np.mod(s, T["L"]), T["s"], T[key])
+        return np.interp(s, T["s"], T[key])
 
     def theta(self, i: int, s: float | np.ndarray) -> np.ndarray:
         """θ_i at arc length(s) s of image contour i [rad]."""
@@ -186,12 +188,22 @@ class Zone:
         exit_jump_px: on leaving it, the matched partner minus where the interpolation was
             heading [px along image 2]; NaN while the zone is still open.
         extrapolated: part of it had no conditioned pair within reach ahead.
+        drift_px: the most the pair past the zone (the interpolation's far anchor) moved while
+            the tip crossed it, carried to the exit and weighted by its share in that step's
+            set-point [px along image 2]; NaN while open.
     """
 
     s1_start: float
     s1_end: float
     exit_jump_px: float
     extrapolated: bool
+    drift_px: float = 0.0
+
+    @property
+    def evidence_px(self) -> float:
+        """The zone's pairing uncertainty as observed: the larger of the exit jump and the
+        drift [px]; NaN while open."""
+        return max(abs(self.exit_jump_px), self.drift_px)
 
     @property
     def length_px(self) -> float:
@@ -218,7 +230,8 @@ class CorrespondenceTracker:
 
     def __init__(self, coord: EpipolarCoordinate, *, min_conditioning: float = 0.2, max_zone_px: float = 200.0,
                  delta_span_px: float = 30.0, noise_px: float = 0.05, max_history: int = 400,
-                 exit_factor: float = 2.0, delta_levels: int = 3) -> None:
+                 exit_factor: float = 2.0, delta_levels: int = 3, smooth_px: float = 20.0,
+                 sample_conditioning: float = 0.08) -> None:
         self.coord = coord
         self.min_conditioning = float(min_conditioning)
         self.max_zone_px = float(max_zone_px)
@@ -226,13 +239,19 @@ class CorrespondenceTracker:
         self.max_history = int(max_history)
         self.exit_factor = float(exit_factor)
         self.delta_levels = int(delta_levels)
+        self.smooth_px = float(smooth_px)
+        self.sample_conditioning = float(sample_conditioning)
         self._hist: list[tuple[float, float]] = []
+        self._dm_key = -1
+        self._dm = (0.0, 0.0, 0.0)
+        self._curv = 0.0
         self.noise_px = float(noise_px)
         self.dirs = (1, 1)
         self.delta: float | None = None
         self.anchor: tuple[float, float, float] | None = None  # (s1, s2, ds2/ds1 in progress units)
         self.last: tuple[float, float] | None = None
         self.zones: list[Zone] = []
+        self._last_exit: tuple[float, float, float] | None = None
         self._zone: dict | None = None
         self._last_mode = "matched"
 
@@ -259,10 +278,26 @@ class CorrespondenceTracker:
         self._hist.append((float(s1), float(d)))
         if len(self._hist) > 4 * self.max_history:
             del self._hist[: -self.max_history]
+        self._hist_arr = None
         self.delta = self.delta_at(s1)
         return self.delta
 
     def delta_model(self) -> tuple[float, float, float]:
+        """Cached :meth:`_delta_model` (one fit per new δ sample)."""
+        key = len(self._hist)
+        if self._dm_key != key:
+            self._curv = 0.0
+            self._dm = self._delta_model()
+            self._dm_key = key
+        return self._dm
+
+    def delta_extrapolation_error(self, s1: float | np.ndarray) -> float | np.ndarray:
+        """A scale [rad] of δ's extrapolation error at s1: the fit's quadratic term, which the
+        tangent-line extrapolation leaves out."""
+        s_now = self.delta_model()[0]
+        return abs(self._curv) * (np.asarray(s1) - s_now) ** 2
+
+    def _delta_model(self) -> tuple[float, float, float]:
         """(s_now, δ(s_now), dδ/ds_1) from the tip's δ history: a quadratic fit in s_1 evaluated
         at the newest sample (no time lag), over a span chosen by the data.
 
@@ -274,10 +309,10 @@ class CorrespondenceTracker:
         span; a strongly varying δ (a 20° model error) on the shortest."""
         if not self._hist:
             return 0.0, 0.0, 0.0
-        h = self._hist[-self.max_history:]
-        s_now = h[-1][0]
-        S = np.array([p[0] for p in h]) - s_now
-        D = np.array([p[1] for p in h])
+        h = np.array(self._hist[-self.max_history:])
+        s_now = float(h[-1, 0])
+        S = h[:, 0] - s_now
+        D = h[:, 1]
         near = np.abs(S) <= self.delta_span_px
         if np.count_nonzero(near) < 8 or np.ptp(S[near]) < 0.3 * self.delta_span_px:
             return s_now, float(D[-min(len(D), 5):].mean()), 0.0
@@ -298,6 +333,7 @@ class CorrespondenceTracker:
             if lo > hi and best is not None:
                 break
             best = (float(c[0]), float(c[1]) / span)
+            self._curv = float(c[2]) / span**2
             span *= 2.0
         if best is None:
             return s_now, float(D[-min(len(D), 5):].mean()), 0.0
@@ -331,6 +367,73 @@ class CorrespondenceTracker:
             if best is None or abs(s2 - guess) < abs(best - guess):
                 best = s2
         return best
+
+    def _smoothed(self, s1: float, guess: float, slope: float) -> tuple[float, float] | None:
+        """The map at s1 from a weighted local cubic fit s_2(s_1) to epipolar matches over
+        ±``smooth_px`` around s1 (weights cond² × tricube kernel: a match's error is the
+        contours' cross-curve error over its conditioning). In a tangency zone the matches are
+        weightless and the fit interpolates between both sides; elsewhere it averages the
+        measured contours' sub-pixel errors over neighbouring matches. Returns (s2, the fit's
+        standard error [px]), or None without support on both sides of s1."""
+        c = self.coord
+        d1, d2 = self.dirs
+        # The window scales with the contour's image (a small, tightly curved image has a
+        # map that bends within a few tens of pixels).
+        H = min(self.smooth_px, 0.1 * c.contours[0].length)
+        h = min(2.0, H / 10.0)
+        xs = s1 + np.arange(-H, H + 0.5 * h, h)
+        if not c.contours[0].closed:
+            xs = xs[(xs >= 0.0) & (xs <= c.contours[0].length)]
+        c1 = c.conditioning(0, xs)
+        xs = xs[c1 >= self.sample_conditioning]
+        if len(xs) < 8:
+            return None
+        c1 = c.conditioning(0, xs)
+        sgn = np.sign(c.slope(0, xs) * d1)
+        s_now, d0, dd = self.delta_model()
+        targets = c.theta(0, xs) + d0 + dd * (xs - s_now)
+        guesses = guess + d1 * d2 * slope * (xs - s1)
+        reach = 2.0 + 0.05 * np.abs(xs - s1)
+        # All candidate roots at once: θ_2 on one grid spanning every guess ± reach.
+        lo, hi = float(np.min(guesses - reach)), float(np.max(guesses + reach))
+        hg = c.grid(1)
+        grid = np.linspace(lo, hi, int(math.ceil((hi - lo) / hg)) + 1)
+        if not c.contours[1].closed:
+            grid = np.clip(grid, 0.0, c.contours[1].length)
+        F = c.theta(1, grid)[None, :] - targets[:, None]  # (n, m)
+        a0, a1_ = F[:, :-1], F[:, 1:]
+        cross = (a0 <= 0) != (a1_ <= 0)
+        den = np.where(a0 != a1_, a0 - a1_, 1.0)
+        frac = np.clip(a0 / den, 0.0, 1.0)
+        roots = grid[None, :-1] + frac * np.diff(grid)[None, :]
+        ok = cross & ((a1_ - a0) * d2 * sgn[:, None] > 0) & (np.abs(roots - guesses[:, None]) <= reach[:, None])
+        dist = np.where(ok, np.abs(roots - guesses[:, None]), np.inf)
+        j = np.argmin(dist, axis=1)
+        have = np.isfinite(dist[np.arange(len(xs)), j])
+        if np.count_nonzero(have) < 8:
+            return None
+        xs, c1, Y = xs[have], c1[have], roots[np.arange(len(j)), j][have]
+        cw = np.minimum(c1, c.conditioning(1, Y))
+        keep = cw >= self.sample_conditioning
+        xs, Y, cw = xs[keep], Y[keep], cw[keep]
+        u = np.abs(xs - s1) / (H + h)
+        # Matches ahead of the tip rest on an extrapolated δ: weigh them by its error scale.
+        ex = self.delta_extrapolation_error(xs) / np.maximum(c.grad(1, Y), 1e-300)
+        cw = cw / np.sqrt(1.0 + (ex / self.noise_px) ** 2)
+        X, Wt = xs - s1, cw * cw * (1.0 - u**3) ** 3
+        if len(X) < 8:
+            return None
+        left, right = Wt[X < 0].sum(), Wt[X > 0].sum()
+        if min(left, right) < 0.05 * (left + right):
+            return None
+        A = np.stack([np.ones_like(X), X / H, (X / H) ** 2, (X / H) ** 3], axis=1)
+        sw = np.sqrt(Wt)
+        coef, *_ = np.linalg.lstsq(A * sw[:, None], Y * sw, rcond=None)
+        res = Y - A @ coef
+        dof = max(len(X) - 4, 1)
+        s2e = float(np.sum(Wt * res**2) / Wt.sum() * len(X) / dof)
+        cov = np.linalg.pinv((A * Wt[:, None]).T @ A) * s2e * Wt.sum() / len(X)
+        return float(coef[0]), float(math.sqrt(max(cov[0, 0], 0.0)))
 
     def _exit_pair(self, s1: float) -> tuple[float, float, float] | None:
         """The first conditioned pair at or ahead of s1 along image 1, matched in image 2 ahead
@@ -377,6 +480,8 @@ class CorrespondenceTracker:
                 self._zone = {"s1_start": float(s1), "extrapolated": False}
             self._zone["extrapolated"] |= pr.mode == "extrapolated"
             self._zone["pred"] = (float(s1), pr.s2)
+            if pr.mode == "interpolated" and self._last_exit is not None:
+                self._zone.setdefault("exits", []).append((*self._last_exit, self._last_exit_weight))
             self._zone["slope"] = (self.anchor or self._fallback_anchor)[2]
         elif self._zone is not None and prev is not None:
             # Leaving a zone: where the map, matched again, lands against where the
@@ -384,7 +489,13 @@ class CorrespondenceTracker:
             p1, p2 = self._zone["pred"]
             d1, d2 = self.dirs
             pred = p2 + d1 * d2 * self._zone["slope"] * (s1 - p1)
-            self.zones.append(Zone(self._zone["s1_start"], float(s1), float(pr.s2 - pred), self._zone["extrapolated"]))
+            # How far the pair past the zone moved while the tip crossed it: each step's exit
+            # anchor carried to where the map is matched again, against that match, times the
+            # weight that anchor had in that step's set-point (Hermite's h01).
+            drift = max((w * abs(zc + d1 * d2 * mc * (s1 - z1) - pr.s2) for z1, zc, mc, w in self._zone.get("exits", [])),
+                        default=0.0)
+            self.zones.append(Zone(self._zone["s1_start"], float(s1), float(pr.s2 - pred), self._zone["extrapolated"],
+                                   float(drift)))
             self._zone = None
         return pr
 
@@ -392,15 +503,27 @@ class CorrespondenceTracker:
         """The zone the pass is in now (not yet closed by a matched pair), if any."""
         if self._zone is None:
             return None
-        return Zone(self._zone["s1_start"], self._zone["pred"][0], math.nan, self._zone["extrapolated"])
+        return Zone(self._zone["s1_start"], self._zone["pred"][0], math.nan, self._zone["extrapolated"], math.nan)
 
     def _partner(self, s1: float) -> Pairing:
+        self._last_exit = None
         c = self.coord
         d1, d2 = self.dirs
         assert self.last is not None
         l1, l2 = self.last
         base = self.anchor if self.anchor is not None else self._fallback_anchor
         guess = l2 + d1 * d2 * base[2] * (s1 - l1)
+        if self.smooth_px > 0 and float(c.conditioning(0, s1)) >= self.min_conditioning:
+            sm = self._smoothed(s1, guess, base[2])
+            if sm is not None:
+                s2, se = sm
+                cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2)))
+                mode = "matched" if cond >= self.min_conditioning else "interpolated"
+                if mode == "matched":
+                    m = self._slope_ratio(s1, s2)
+                    self.anchor = (s1, s2, m if m is not None else base[2])
+                self.last = (s1, s2)
+                return Pairing(s2, mode, cond, se)
         s2 = None
         if float(c.conditioning(0, s1)) >= self.min_conditioning:
             s2 = self._match(s1, guess, reach=10.0 + 0.5 * abs(s1 - l1))
@@ -421,6 +544,8 @@ class CorrespondenceTracker:
             self.last = (s1, s2)
             return Pairing(s2, "extrapolated", cond, 0.05 * abs(x) + self.noise_px / self.min_conditioning)
         z1, zc, mc = ex
+        self._last_exit = ex
+        self._last_exit_weight = 1.0
         X = d1 * (z1 - a1)
         Y = d2 * (zc - a2)
         if X <= 1e-9:
@@ -429,6 +554,7 @@ class CorrespondenceTracker:
             tt = min(max(x / X, 0.0), 1.0)
             h00, h10 = 2 * tt**3 - 3 * tt**2 + 1, tt**3 - 2 * tt**2 + tt
             h01, h11 = -2 * tt**3 + 3 * tt**2, tt**3 - tt**2
+            self._last_exit_weight = h01
             y = h00 * 0.0 + h10 * X * ma + h01 * Y + h11 * X * mc
             s2 = a2 + d2 * y
         self.last = (s1, s2)
