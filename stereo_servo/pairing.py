@@ -188,9 +188,10 @@ class Zone:
         exit_jump_px: on leaving it, the matched partner minus where the interpolation was
             heading [px along image 2]; NaN while the zone is still open.
         extrapolated: part of it had no conditioned pair within reach ahead.
-        drift_px: the most the pair past the zone (the interpolation's far anchor) moved while
-            the tip crossed it, carried to the exit and weighted by its share in that step's
-            set-point [px along image 2]; NaN while open.
+        drift_px: the largest error of the pair past the zone (the interpolation's far anchor)
+            while the tip crossed it, judged on leaving by the match at the same place with the
+            δ measured since, and weighted by its share in that step's set-point [px along
+            image 2]; NaN while open.
     """
 
     s1_start: float
@@ -489,11 +490,17 @@ class CorrespondenceTracker:
             p1, p2 = self._zone["pred"]
             d1, d2 = self.dirs
             pred = p2 + d1 * d2 * self._zone["slope"] * (s1 - p1)
-            # How far the pair past the zone moved while the tip crossed it: each step's exit
-            # anchor carried to where the map is matched again, against that match, times the
-            # weight that anchor had in that step's set-point (Hermite's h01).
-            drift = max((w * abs(zc + d1 * d2 * mc * (s1 - z1) - pr.s2) for z1, zc, mc, w in self._zone.get("exits", [])),
-                        default=0.0)
+            # How wrong the pair past the zone was while the tip crossed it: each step's exit
+            # anchor against the match at the same place with what is known now (δ measured
+            # through the zone), times the weight that anchor had in that step's set-point
+            # (Hermite's h01).
+            drift = 0.0
+            for z1, zc, mc, w in self._zone.get("exits", []):
+                if w * 10.0 < drift:
+                    continue
+                now = self._match(z1, zc, reach=5.0)
+                if now is not None:
+                    drift = max(drift, w * abs(zc - now))
             self.zones.append(Zone(self._zone["s1_start"], float(s1), float(pr.s2 - pred), self._zone["extrapolated"],
                                    float(drift)))
             self._zone = None
