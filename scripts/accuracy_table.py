@@ -21,15 +21,18 @@ from stereo_servo.episode import run_episode
 from stereo_servo.records import to_jsonable
 from stereo_servo.robot import REPO_ROOT
 
-SCENES = ["line", "line_rotated", "circle", "circle_rotated", "helix", "helix_rotated"]
+SCENES = ["line", "line_rotated", "circle", "circle_rotated", "helix", "helix_rotated",
+          "circle_tilted", "ellipse_tilted", "knot", "circle_panda"]
+#: Scenes whose model error is not the exact / 20°-inwards pair, and what it is.
+CALIBRATION = {"ellipse_tilted": "focal ±2%, position 5 mm, roll 1°"}
 
 
 def row(name: str, m: dict) -> str:
     fe = m.get("following_error_mm") or {}
-    calib = "20° inwards" if name.endswith("_rotated") else "exact"
+    calib = CALIBRATION.get(name, "20° inwards" if name.endswith("_rotated") else "exact")
     def f(v, fmt):
         return format(v, fmt) if v is not None else "—"
-    return (f"| {name.removesuffix('_rotated')} | {calib} | {m['status']} | {f(m.get('time_to_contact_s'), '.2f')} | "
+    return (f"| {name.removesuffix('_rotated')} | {calib} | {m['status']}{' (false)' if m.get('false_completion') else ''} | {f(m.get('time_to_contact_s'), '.2f')} | "
             f"{f(fe.get('p95'), '.2f')} | {f(fe.get('max'), '.2f')} | {f(m.get('mean_speed_mm_s'), '.1f')} | "
             f"{100 * m['coverage']:.1f}% | {m['wall_s']:.1f} |")
 
