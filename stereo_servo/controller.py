@@ -8,7 +8,9 @@ vertex j of the other.
 Where each equation of the paper lives:
 
 - eq. (3), (4), (7), the encoded error e = y - y_d: :func:`encoded_error`; the selection of
-  y_d from the admissible set: :meth:`StereoServoController._select`.
+  y_d from the admissible set: :meth:`StereoServoController._select`, with image 2's set-point
+  paired to image 1's through epipolar tangencies by :mod:`stereo_servo.pairing`
+  (:meth:`StereoServoController._pair_setpoints`).
 - eq. (5), (6), the falsifier M(t_j+1) = M(t_j) - F(t_j) ∩ M(t_j): :class:`Falsifier`
   (F(t_j) is the rectangle I_1 × I_2 of arc-length intervals within ε of the tip in each image).
 - eq. (10), the saturated law u = -η̂ Q J_q' e, Q = (J_q' J_q)^-1 at G_q^-1(y):
@@ -23,6 +25,22 @@ the admissible pairs that respect the whole-curve ordering are those beyond the 
 in *both* images. The set-point is the joint argmin of eq. (7) over that product subset of M(t),
 searched locally (a window along each image curve), which is the per-image nearest admissible
 point ahead of the frontier, heading the same way in both images.
+
+Which pair of that product set, though? Equal pixel leads past both frontiers correspond in
+3-D only for contours symmetric about the plane bisecting the baseline. Where the contour
+crosses the epipolar planes steeply that does not matter (the normal part of e pins the tip
+onto C); near an epipolar tangency it does: a depth offset moves both tip images along the
+contour images, the along-curve part of e carries the leads, and non-corresponding leads put
+the tip mm off C while both images show it on the contour. So (``pairing = "epipolar"``) image
+1's set-point comes from its frontier and image 2's is its partner under the correspondence
+map of :mod:`stereo_servo.pairing`: G_q's epipolar coordinate θ, corrected by the epipolar
+error δ that the tip's own two (always corresponding) pixels measure for free, matched where
+the contour crosses the epipolar lines well, smoothed over neighbouring matches, and
+interpolated across tangency zones. The pair stays in M(t) (image 1's set-point lies beyond
+its frontier, so no falsified rectangle holds it), so this is still eq. (7)'s argmin over an
+order-consistent subset of M(t), now the one along the correspondence map. The controller
+keeps the evidence of each zone (how far the pairing jumped or drifted) and refuses to call a
+traversal ``completed`` on evidence the images did not give (:attr:`Status.AMBIGUOUS`).
 """
 
 from __future__ import annotations
