@@ -10,6 +10,9 @@ one per core, so two workers on two cores oversubscribe them).
 Overhead per episode = (workers × elapsed − Σ the tasks' own wall time) / episodes: everything
 Dask adds between the first submission and the last result (scheduling, transfers, idle workers
 waiting for the next task, the client writing rows); the cluster's start-up is reported apart.
+``task_cpu_share`` (the tasks' CPU time over their wall time) and ``cores_used`` (their CPU time
+over the elapsed time) tell Dask's overhead from a CPU shared with other processes: on a busy
+2-core machine two workers get less than two cores, whatever the scheduler does.
 
     python scripts/bench_sweep.py                    # writes docs/bench/sweep.json
     python scripts/bench_sweep.py --quick -o /tmp/sweep.json
@@ -61,12 +64,13 @@ def run_on_cluster(spec: dict, workers: int, env: dict | None = None) -> dict:
     n, el, task = t["episodes"], t["elapsed_s"], t["task_s"]
     overhead = (workers * el - task) / n
     # CPU time / wall time of the tasks: 1 when each worker had a core to itself; below 1 the
-    # workers waited for the CPU (each other, llvmpipe's threads, or other processes).
+    # workers waited for the CPU (each other, llvmpipe's threads, or other processes). And the
+    # cores the episodes actually got: their CPU time over the elapsed time (2 at best here).
     return {"workers": workers, "env": env or {}, "episodes": n, "errors": int((df["status"] == "error").sum()),
             "cluster_startup_s": round(startup, 3), "elapsed_s": round(el, 3),
             "episodes_per_min": round(60 * n / el, 1), "task_s_mean": round(task / n, 4),
             "overhead_per_episode_s": round(overhead, 4), "overhead_fraction": round(overhead / (task / n), 4),
-            "task_cpu_share": round(t["cpu_s"] / task, 3),
+            "task_cpu_share": round(t["cpu_s"] / task, 3), "cores_used": round(t["cpu_s"] / el, 3),
             "gl_renderer": sorted({str(x) for x in df["gl_renderer"]})}
 
 
@@ -82,6 +86,33 @@ def run_in_process(spec: dict) -> dict:
             "task_s_mean": round(el / len(eps), 4)}
 
 
+def readme_paragraph(d: dict) -> str:
+    """The README's throughput paragraph from a recorded JSON."""
+    p, c = d["plant"], d["closed_loop"]
+    p1, p2, c1, c2, c3 = p["workers_1"], p["workers_2"], c["workers_1"], c["workers_2"], c["workers_2_lp1"]
+    return (
+        f"Throughput (`python scripts/bench_sweep.py`, recorded in `docs/bench/sweep.json`; this 2-core machine "
+        f"was shared with other jobs, 1-min load {d['load_1min_start']} → {d['load_1min_end']}): **plant**, 16 whole "
+        f"episodes (circle and circle_rotated × 8 left-camera rotation errors; {p1['task_s_mean']:.2f} s each on 1 "
+        f"worker), {p1['episodes_per_min']:.0f} episodes/min on 1 "
+        f"worker and {p2['episodes_per_min']:.0f} on 2, **{p['speedup_2_vs_1']:.2f}×** (goal ≥ 1.8×: "
+        f"{'met' if p['speedup_2_vs_1'] >= 1.8 else 'missed'}); in-process without Dask "
+        f"{p['in_process']['episodes_per_min']:.0f}/min (the runs differ by the CPU they got). Dask's overhead per episode is "
+        f"{1e3 * p2['overhead_per_episode_s']:.0f} ms, {100 * p2['overhead_fraction']:.1f}% of an episode on 2 "
+        f"workers ({100 * p1['overhead_fraction']:.1f}% on 1; goal < 5%: "
+        f"{'met' if p2['overhead_fraction'] < 0.05 else 'missed'}). What limits the speed-up is the CPU the "
+        f"workers got, not the scheduler: the episodes' CPU time over the elapsed time was {p1['cores_used']:.2f} "
+        f"cores with 1 worker and {p2['cores_used']:.2f} with 2 ({p2['cores_used'] / p1['cores_used']:.2f}× the "
+        f"CPU). **Closed loop** ({d['closed_loop']['episode_s']:g}-s rendered episodes): "
+        f"{c1['episodes_per_min']:.0f}/min on 1 worker, {c2['episodes_per_min']:.0f} on 2 "
+        f"({c['speedup_2_vs_1']:.2f}×; {c2['cores_used']:.2f} cores used), {c3['episodes_per_min']:.0f} on 2 with "
+        f"`LP_NUM_THREADS=1` ({c['speedup_2_lp1_vs_1']:.2f}×): llvmpipe renders on the CPU, so two workers' "
+        f"renderers compete for the same two cores with the physics, the vision and the controller; one render "
+        f"thread per worker did not help in this run. With a GPU, EGL would take the rendering off the CPU (not "
+        f"measured here: the `gl_renderer` column shows which renderer each row had)."
+    )
+
+
 def load() -> float:
     return round(os.getloadavg()[0], 2)
 
@@ -92,7 +123,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--closed-s", type=float, default=2.0, help="closed-loop episode length [s] (default 2)")
     ap.add_argument("--quick", action="store_true", help="fewer episodes (a smoke run)")
     ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "bench" / "sweep.json")
+    ap.add_argument("--readme", type=Path, metavar="JSON", help="print the README's paragraph from a recorded JSON")
     args = ap.parse_args(argv)
+    if args.readme:
+        print(readme_paragraph(json.loads(args.readme.read_text())))
+        return 0
     import mujoco
 
     n_rot, n_closed = (2, 2) if args.quick else (8, 4)

@@ -60,7 +60,8 @@ def test_plant_sweep_writes_six_rows_with_the_columns(client, tmp_path):
         assert list(table.columns) == COLUMNS and len(table) == 6
     assert sorted(set(df["scene"])) == ["circle", "line"]
     assert sorted(set(df["model_error.left.rotation_deg"])) == [0.0, 10.0, 20.0]
-    assert (tmp_path / "spec.toml").is_file()
+    # spec.toml is the spec: it expands to the same episodes.
+    assert [e.episode_id for e in sw.prepare(tmp_path / "spec.toml")] == list(df["episode_id"])
     for eid in df["episode_id"]:
         assert (tmp_path / "episodes" / eid / "metrics.json").is_file()
     assert (tmp_path / "figures" / "model_error.left.rotation_deg.png").is_file()
