@@ -44,22 +44,38 @@ def accuracy_table() -> str:
 def bench_table() -> str:
     b = json.loads((BENCH / "circle.json").read_text())
     off, on = b["step_ms"], b["step_video_ms"]
-    split_off, split_on = b["split_ms"], b["split_video_ms"]
+    split_off, split_on, split_full = b["split_ms"], b["split_video_ms"], b["split_full_ms"]
     m = b["machine"]
     load = f"{m['load_average'][0]:.1f} → {m['load_average_end'][0]:.1f}"
+    roi = b["roi"]
     rows = [f"Scene `{b['scene']}`, {b['resolution'][0]}×{b['resolution'][1]}, {m['cpu']}, {m['cores']} cores, "
-            f"MuJoCo {m['mujoco']}, {m['gl_renderer']}, 1-min load {load}.",
-            "", "| figure | video off | video on | target |", "|---|---|---|---|",
-            f"| two bare renders (floor) | {b['render2_ms']:.2f} ms | | |",
-            f"| closed-loop step (median) | {off:.2f} ms | {on:.2f} ms | |"]
+            f"MuJoCo {m['mujoco']}, {m['gl_renderer']}, 1-min load {load}; windows of {roi['roi_px']} px, "
+            f"video at {roi['video_scale']:g}× resolution.",
+            "", "| figure | full frames, video off | windows, video off | windows, video on | target |",
+            "|---|---|---|---|---|",
+            f"| two bare renders | {b['render2_ms']:.2f} ms (floor) | {b['roi_render2_ms']:.2f} ms | | |",
+            f"| closed-loop step (median) | {b['step_full_ms']:.2f} ms | {off:.2f} ms | {on:.2f} ms | |"]
     for k in split_off:
-        rows.append(f"| · {k} | {split_off[k]:.2f} ms | {split_on[k]:.2f} ms | |")
+        rows.append(f"| · {k} | {split_full[k]:.2f} ms | {split_off[k]:.2f} ms | {split_on[k]:.2f} ms | |")
     t = b["targets"]
+
     def verdict(key):
         return "met" if t[key]["met"] else "**missed**"
-    rows += [f"| overhead_ratio | {b['overhead_ratio']:.3f} | | ≤ 1.2: {verdict('overhead_ratio')} |",
-             f"| video adds | | {100 * b['video_overhead']:.1f}% | ≤ 30%: {verdict('video_overhead')} |",
-             f"| realtime factor | {b['realtime_factor']:.2f} | {b['realtime_factor_video']:.2f} | |"]
+    rows += [f"| step / two full renders | {b['full_overhead_ratio']:.3f} | {b['overhead_ratio']:.3f} | "
+             f"{b['video_ratio']:.3f} | ≤ 0.35 off: {verdict('overhead_ratio')}, ≤ 0.5 on: {verdict('video_ratio')} |",
+             f"| speedup over full frames | | {b['speedup']:.2f}× | | |",
+             f"| realtime factor | {1.0 / (b['control_rate_hz'] * 1e-3 * b['step_full_ms']):.2f} | "
+             f"{b['realtime_factor']:.2f} | {b['realtime_factor_video']:.2f} | ≥ 3 off: {verdict('realtime_factor')} |",
+             f"| both tips / controller step | | {split_off['vision']:.2f} / {split_off['control']:.2f} ms | | "
+             f"≤ 1 / ≤ 0.3 ms: {verdict('vision_ms')}, {verdict('control_ms')} |"]
+    if b.get("roi_scaling"):
+        rows += ["", "| `render.roi_px` | two window renders [ms] | step, video off [ms] |", "|---|---|---|"]
+        rows += [f"| {z['roi_px']} | {z['roi_render2_ms']:.2f} | {z['step_ms']:.2f} |" for z in b["roi_scaling"]]
+    if b.get("resolution_scaling"):
+        rows += ["", "| resolution | window [px] | two full renders [ms] | two window renders [ms] | step, windows [ms] "
+                 "| step, full frames [ms] |", "|---|---|---|---|---|---|"]
+        rows += [f"| {z['resolution'][0]}×{z['resolution'][1]} | {z['roi_px']} | {z['render2_ms']:.2f} | "
+                 f"{z['roi_render2_ms']:.2f} | {z['step_ms']:.2f} | {z['step_full_ms']:.2f} |" for z in b["resolution_scaling"]]
     rows += ["", "| vertices per image | controller step, following [ms] | approach [ms] | nearest point [µs] |", "|---|---|---|---|"]
     sc = b["controller_scaling"]
     for z in sc["sizes"]:
@@ -80,6 +96,52 @@ def vision_table() -> str:
 
 
 BLOCKS = {"paper-table": paper_table, "accuracy-table": accuracy_table, "bench-table": bench_table, "vision-table": vision_table}
+
+
+def resolution_table() -> str:
+    """The resolution study (scripts/resolution_study.py): the same episodes at 640×480 with full
+    frames and with windows, and at 1280×960 with windows."""
+    d = json.loads((BENCH / "resolution.json").read_text())
+    c = d["configs"]
+    keys = [k for k in ("full_640", "roi_640", "roi_1280") if k in c]
+    names = list(c[keys[0]]["results"])
+
+    def cell(k, name, fn):
+        m = c[k]["results"].get(name)
+        return "—" if m is None else fn(m)
+
+    def p95(m):
+        fe = m.get("following_error_mm") or {}
+        return _f(fe.get("p95"), ".2f")
+
+    def status(m):
+        return m["status"] + (" (false)" if m.get("false_completion") else "")
+
+    head = {"full_640": "640 full", "roi_640": "640 ROI", "roi_1280": "1280 ROI"}
+    cols = " / ".join(head[k] for k in keys)
+    rows = [f"| scene | status ({cols}) | p95 [mm] ({cols}) | speed [mm/s] | coverage | wall [s] |",
+            "|---|---|---|---|---|---|"]
+    for name in names:
+        rows.append("| " + " | ".join([
+            name,
+            " / ".join(cell(k, name, status) for k in keys),
+            " / ".join(cell(k, name, p95) for k in keys),
+            " / ".join(cell(k, name, lambda m: _f(m.get("mean_speed_mm_s"), ".1f")) for k in keys),
+            " / ".join(cell(k, name, lambda m: f"{100 * m['coverage']:.1f}%") for k in keys),
+            " / ".join(cell(k, name, lambda m: f"{m['wall_s']:.1f}") for k in keys),
+        ]) + " |")
+    ag = d.get("agreement_640") or {}
+
+    def spread(key):
+        v = sorted(abs(x[key]) for x in ag.values() if x.get(key) is not None)
+        return f"median {v[len(v) // 2]:.3f} mm, max {v[-1]:.3f} mm over {len(v)} scenes" if v else "—"
+    if ag:
+        rows += ["", f"|Δp95| at 640×480, windows against full frames: {spread('p95_diff_mm')}; windows against "
+                 f"windows with the start tip moved 1 µm: {spread('p95_diff_moved_mm')}."]
+    return "\n".join(rows)
+
+
+BLOCKS["resolution-table"] = resolution_table
 
 
 def main(argv: list[str] | None = None) -> int:
