@@ -87,7 +87,13 @@ def run_in_process(spec: dict) -> dict:
 
 
 def readme_paragraph(d: dict) -> str:
-    """The README's throughput paragraph from a recorded JSON."""
+    """The README's throughput paragraph from a recorded JSON (wrapped at 96 columns)."""
+    import textwrap
+
+    return textwrap.fill(_paragraph(d), width=96, break_on_hyphens=False)
+
+
+def _paragraph(d: dict) -> str:
     p, c = d["plant"], d["closed_loop"]
     p1, p2, c1, c2, c3 = p["workers_1"], p["workers_2"], c["workers_1"], c["workers_2"], c["workers_2_lp1"]
     return (
@@ -103,9 +109,11 @@ def readme_paragraph(d: dict) -> str:
         f"{'met' if p2['overhead_fraction'] < 0.05 else 'missed'}). What limits the speed-up is the CPU the "
         f"workers got, not the scheduler: the episodes' CPU time over the elapsed time was {p1['cores_used']:.2f} "
         f"cores with 1 worker and {p2['cores_used']:.2f} with 2 ({p2['cores_used'] / p1['cores_used']:.2f}× the "
-        f"CPU). **Closed loop** ({d['closed_loop']['episode_s']:g}-s rendered episodes): "
+        f"CPU), and per core received 2 workers ran {p2['episodes_per_min'] / p2['cores_used']:.0f} episodes per "
+        f"core-minute against {p1['episodes_per_min'] / p1['cores_used']:.0f} for 1. **Closed loop** ({d['closed_loop']['episode_s']:g}-s rendered episodes): "
         f"{c1['episodes_per_min']:.0f}/min on 1 worker, {c2['episodes_per_min']:.0f} on 2 "
-        f"({c['speedup_2_vs_1']:.2f}×; {c2['cores_used']:.2f} cores used), {c3['episodes_per_min']:.0f} on 2 with "
+        f"({c['speedup_2_vs_1']:.2f}×; {c1['cores_used']:.2f} → {c2['cores_used']:.2f} cores used; with 4 episodes the "
+        f"overhead, {100 * c2['overhead_fraction']:.0f}%, is mostly the last episode's worker waiting alone), {c3['episodes_per_min']:.0f} on 2 with "
         f"`LP_NUM_THREADS=1` ({c['speedup_2_lp1_vs_1']:.2f}×): llvmpipe renders on the CPU, so two workers' "
         f"renderers compete for the same two cores with the physics, the vision and the controller; one render "
         f"thread per worker did not help in this run. With a GPU, EGL would take the rendering off the CPU (not "
