@@ -977,8 +977,8 @@ class StereoServoController:
     def unverified_px(self, y: np.ndarray) -> float:
         """Image-1 arc length [px] followed without the images confirming the pairing.
 
-        ``"epipolar"`` pairing: the tangency zones that were extrapolated, are still open, or
-        whose exit jump exceeds ``max_exit_jump_mm`` (G_q's depth per pixel of image-2 shift at
+        ``"epipolar"`` pairing: the tangency zones that were extrapolated, are still open, began
+        at contact (entry unconfirmed), or whose evidence exceeds ``max_exit_jump_mm`` (G_q's depth per pixel of image-2 shift at
         the tip y converts it). ``"frontier"`` pairing has no evidence at all where the contour
         is ill-conditioned: all of image 1 below ``min_conditioning`` counts."""
         c = self.config
@@ -992,7 +992,8 @@ class StereoServoController:
         if oz is not None:
             zones.append(oz)
         for z in zones:
-            if z.extrapolated or not math.isfinite(z.evidence_px) or z.evidence_px * mm_per_px > c.max_exit_jump_mm:
+            if (z.extrapolated or z.unanchored or not math.isfinite(z.evidence_px)
+                    or z.evidence_px * mm_per_px > c.max_exit_jump_mm):
                 total += z.length_px
         return total
 

@@ -192,6 +192,8 @@ class Zone:
             while the tip crossed it, judged on leaving by the match at the same place with the
             δ measured since, and weighted by its share in that step's set-point [px along
             image 2]; NaN while open.
+        unanchored: the pass began inside it (contact in a tangency zone), so its entry pair
+            was never confirmed by a conditioned match.
     """
 
     s1_start: float
@@ -199,6 +201,7 @@ class Zone:
     exit_jump_px: float
     extrapolated: bool
     drift_px: float = 0.0
+    unanchored: bool = False
 
     @property
     def evidence_px(self) -> float:
@@ -261,10 +264,25 @@ class CorrespondenceTracker:
         self.dirs = (int(directions[0]), int(directions[1]))
         self.last = (float(s1), float(s2))
         m = self._slope_ratio(s1, s2)
+        cond = min(float(self.coord.conditioning(0, s1)), float(self.coord.conditioning(1, s2)))
         self.anchor = (float(s1), float(s2), m if m is not None else self._length_ratio())
-        if m is None:
+        if m is None or cond < self.exit_factor * self.min_conditioning:
+            # The contact pair is only as good as the images' depth resolution there: trust it
+            # as an anchor only where the contour crosses the epipolar lines well.
+            # Contact inside a tangency zone: the tip's feet need not correspond there (the
+            # ghost branch touches C at the tangency). Anchor on the first well-conditioned pair
+            # behind instead, and mark the zone: its entry was never confirmed by the images.
             self.anchor = None
             self._fallback_anchor = (float(s1), float(s2), self._length_ratio())
+            self.dirs = (-self.dirs[0], -self.dirs[1])
+            back = self._exit_pair(float(s1))
+            self.dirs = (int(directions[0]), int(directions[1]))
+            if back is not None:
+                self.anchor = back
+                self._fallback_anchor = back
+            self._zone = {"s1_start": float(back[0]) if back is not None else float(s1), "extrapolated": False,
+                          "unanchored": True, "pred": (float(s1), float(s2)),
+                          "slope": self._fallback_anchor[2]}
         else:
             self._fallback_anchor = self.anchor
 
@@ -502,7 +520,7 @@ class CorrespondenceTracker:
                 if now is not None:
                     drift = max(drift, w * abs(zc - now))
             self.zones.append(Zone(self._zone["s1_start"], float(s1), float(pr.s2 - pred), self._zone["extrapolated"],
-                                   float(drift)))
+                                   float(drift), bool(self._zone.get("unanchored", False))))
             self._zone = None
         return pr
 
@@ -510,7 +528,8 @@ class CorrespondenceTracker:
         """The zone the pass is in now (not yet closed by a matched pair), if any."""
         if self._zone is None:
             return None
-        return Zone(self._zone["s1_start"], self._zone["pred"][0], math.nan, self._zone["extrapolated"], math.nan)
+        return Zone(self._zone["s1_start"], self._zone["pred"][0], math.nan, self._zone["extrapolated"], math.nan,
+                    bool(self._zone.get("unanchored", False)))
 
     def _partner(self, s1: float) -> Pairing:
         self._last_exit = None
@@ -520,17 +539,15 @@ class CorrespondenceTracker:
         l1, l2 = self.last
         base = self.anchor if self.anchor is not None else self._fallback_anchor
         guess = l2 + d1 * d2 * base[2] * (s1 - l1)
-        if self.smooth_px > 0 and float(c.conditioning(0, s1)) >= self.min_conditioning:
+        if self.smooth_px > 0 and min(float(c.conditioning(0, s1)), float(c.conditioning(1, guess))) >= self.min_conditioning:
             sm = self._smoothed(s1, guess, base[2])
-            if sm is not None:
+            if sm is not None and float(c.conditioning(1, sm[0])) >= self.min_conditioning:
                 s2, se = sm
                 cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2)))
-                mode = "matched" if cond >= self.min_conditioning else "interpolated"
-                if mode == "matched":
-                    m = self._slope_ratio(s1, s2)
-                    self.anchor = (s1, s2, m if m is not None else base[2])
+                m = self._slope_ratio(s1, s2)
+                self.anchor = (s1, s2, m if m is not None else base[2])
                 self.last = (s1, s2)
-                return Pairing(s2, mode, cond, se)
+                return Pairing(s2, "matched", cond, se)
         s2 = None
         if float(c.conditioning(0, s1)) >= self.min_conditioning:
             s2 = self._match(s1, guess, reach=10.0 + 0.5 * abs(s1 - l1))
