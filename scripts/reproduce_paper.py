@@ -21,6 +21,7 @@ import numpy as np
 
 from stereo_servo.episode import controller_config
 from stereo_servo.figures import paper_figure
+from stereo_servo.metrics import CONTACT_M, following_stats
 from stereo_servo.plant import simulate
 from stereo_servo.robot import REPO_ROOT, load_pinocchio_arm
 from stereo_servo.scene import load_scene
@@ -41,23 +42,14 @@ def run_case(name: str):
     r0 = load_pinocchio_arm(robot=scene.robot).tip_position(scene.initial_q)
     run = simulate(scene.rig, scene.model_rig, scene.contour, r0, config=controller_config(scene),
                    duration_s=scene.settings["episode"]["duration_s"])
-    d = run.distance
-    ci = run.contact_index()
-    summary = {"scene": name, "status": run.final_status.value, "contact_s": None}
-    if ci is not None:
-        after = d[ci:] * 1e3
-        ds = np.abs(np.diff(run.s_contour[ci:]))
-        if scene.contour.closed:
-            ds = np.minimum(ds, scene.contour.length - ds)
-        T = run.t[-1] - run.t[ci]
-        speed_approach = np.linalg.norm(np.diff(run.r[: ci + 1], axis=0), axis=1) * 30.0
+    st = following_stats(scene.contour, run.t, run.r, run.distance, run.s_contour)  # the one definition
+    summary = {"scene": name, "status": run.final_status.value, "contact_s": st["contact_s"]}
+    if st["contact_s"] is not None:
+        ci = int(np.flatnonzero(run.distance < CONTACT_M)[0])
+        speed_approach = np.linalg.norm(np.diff(run.r[: ci + 1], axis=0), axis=1) / np.diff(run.t[: ci + 1])
         summary.update(
-            contact_s=float(run.t[ci]),
             approach_mm_s=float(np.median(speed_approach) * 1e3) if len(speed_approach) else None,
-            p95_mm=float(np.percentile(after, 95)),
-            max_mm=float(after.max()),
-            speed_mm_s=float(ds.sum() / T * 1e3) if T > 0 else None,
-            coverage=float(run.coverage(1e-3)),
+            p95_mm=st["p95_mm"], max_mm=st["max_mm"], speed_mm_s=st["speed_mm_s"], coverage=st["coverage"],
         )
     return scene, run, summary
 
