@@ -21,6 +21,7 @@ import copy
 import queue
 import threading
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
@@ -171,7 +172,11 @@ class VideoPipeline:
                         break
             self._thread.join()
         self._writer.close()
-        return self.stats()
+        stats = self.stats()
+        if stats["frames_written"] != stats["frames_submitted"]:
+            warnings.warn(f"video: {stats['frames_submitted'] - stats['frames_written']} of {stats['frames_submitted']} "
+                          f"frames not written ({stats['error']})", RuntimeWarning, stacklevel=2)
+        return stats
 
     def stats(self) -> dict[str, Any]:
         """Frames submitted and encoded (equal unless the worker failed), the views the worker

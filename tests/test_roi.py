@@ -199,7 +199,8 @@ def test_a_failing_video_worker_stops_the_episode_and_says_so(tmp_path):
     with pytest.raises(StereoServoError, match="video worker failed: OSError: disk full"):
         for k in range(20):
             pipe.submit(world.data.qpos, none, None, (), k / 30, 0.0)
-    stats = pipe.close()
+    with pytest.warns(RuntimeWarning, match="frames not written"):
+        stats = pipe.close()
     assert stats["error"] == "OSError: disk full" and stats["frames_written"] == 0
 
 
