@@ -183,6 +183,11 @@ class ControllerConfig:
             its share in each set-point), converted with G_q's depth per pixel at the tip.
         max_unverified_fraction: the largest fraction of image 1's contour followed through
             unverified zones that still ends ``completed`` (beyond it: AMBIGUOUS), in [0, 1).
+        max_zone_fraction: a tangency zone longer than this fraction of image 1's contour is
+            unverified whatever its exit evidence: over such a stretch the interpolated
+            correspondence is a guess the images cannot check (an 87 × 44 mm ellipse at 55° hugs
+            the epipolar planes over 23% of its image and ends 1.5 mm off with a clean exit),
+            in (0, 1].
     """
 
     k: float = 20.0  # [1/s]
@@ -204,6 +209,7 @@ class ControllerConfig:
     min_conditioning: float = 0.2
     max_exit_jump_mm: float = 1.5  # [mm]
     max_unverified_fraction: float = 0.05
+    max_zone_fraction: float = 0.15
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:
@@ -238,6 +244,8 @@ class ControllerConfig:
              "a number > 0 [mm]")
         need("max_unverified_fraction", isinstance(self.max_unverified_fraction, (int, float))
              and 0 <= self.max_unverified_fraction < 1, "a number in [0, 1)")
+        need("max_zone_fraction", isinstance(self.max_zone_fraction, (int, float)) and 0 < self.max_zone_fraction <= 1,
+             "a number in (0, 1]")
         need("min_conditioning", isinstance(self.min_conditioning, (int, float)) and 0 < self.min_conditioning < 1,
              "a number in (0, 1)")
 
@@ -993,7 +1001,8 @@ class StereoServoController:
             zones.append(oz)
         for z in zones:
             if (z.extrapolated or z.unanchored or not math.isfinite(z.evidence_px)
-                    or z.evidence_px * mm_per_px > c.max_exit_jump_mm):
+                    or z.evidence_px * mm_per_px > c.max_exit_jump_mm
+                    or z.length_px > c.max_zone_fraction * self.contours[0].length):
                 total += z.length_px
         return total
 

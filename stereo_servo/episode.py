@@ -134,6 +134,7 @@ def controller_config(scene: Scene) -> ControllerConfig:
         min_conditioning=c["min_conditioning"],
         max_exit_jump_mm=c["max_exit_jump_mm"],
         max_unverified_fraction=c["max_unverified_fraction"],
+        max_zone_fraction=c["max_zone_fraction"],
     )
 
 

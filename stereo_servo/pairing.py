@@ -194,6 +194,9 @@ class Zone:
             image 2]; NaN while open.
         unanchored: the pass began inside it (contact in a tangency zone), so its entry pair
             was never confirmed by a conditioned match.
+        inconsistency_px: the most the interpolation strayed from the weak (ill-conditioned)
+            matches inside the zone beyond twice their expected error (``noise_px`` over the
+            conditioning) [px along image 2].
     """
 
     s1_start: float
@@ -202,12 +205,13 @@ class Zone:
     extrapolated: bool
     drift_px: float = 0.0
     unanchored: bool = False
+    inconsistency_px: float = 0.0
 
     @property
     def evidence_px(self) -> float:
-        """The zone's pairing uncertainty as observed: the larger of the exit jump and the
-        drift [px]; NaN while open."""
-        return max(abs(self.exit_jump_px), self.drift_px)
+        """The zone's pairing uncertainty as observed: the largest of the exit jump, the drift
+        and the inconsistency [px]; NaN while open."""
+        return max(abs(self.exit_jump_px), self.drift_px, self.inconsistency_px)
 
     @property
     def length_px(self) -> float:
@@ -373,15 +377,17 @@ class CorrespondenceTracker:
         m = (float(c.slope(0, s1)) + self.delta_model()[2]) / float(c.slope(1, s2)) * self.dirs[0] * self.dirs[1]
         return m if m > 0 else None
 
-    def _match(self, s1: float, guess: float, reach: float) -> float | None:
-        """The conditioned root of θ_2 = θ_1(s1) + δ nearest ``guess`` within ``reach`` whose
+    def _match(self, s1: float, guess: float, reach: float, min_cond: float | None = None) -> float | None:
+        """The conditioned root (image 2's conditioning ≥ ``min_cond``, default
+        ``min_conditioning``) of θ_2 = θ_1(s1) + δ nearest ``guess`` within ``reach`` whose
         slope agrees in sign with image 1's (in progress units)."""
+        min_cond = self.min_conditioning if min_cond is None else min_cond
         c = self.coord
         target = float(c.theta(0, s1)) + self.delta_at(s1)
         sgn = math.copysign(1.0, float(c.slope(0, s1)) * self.dirs[0])
         best = None
         for s2, sl in c.roots(1, target, guess - reach, guess + reach):
-            if sl * self.dirs[1] * sgn <= 0 or float(c.conditioning(1, s2)) < self.min_conditioning:
+            if sl * self.dirs[1] * sgn <= 0 or float(c.conditioning(1, s2)) < min_cond:
                 continue
             if best is None or abs(s2 - guess) < abs(best - guess):
                 best = s2
@@ -501,6 +507,16 @@ class CorrespondenceTracker:
             self._zone["pred"] = (float(s1), pr.s2)
             if pr.mode == "interpolated" and self._last_exit is not None:
                 self._zone.setdefault("exits", []).append((*self._last_exit, self._last_exit_weight))
+            # Inside the zone the images still pair weakly: a match there is off by about the
+            # contours' error over its conditioning. An interpolation farther than twice that
+            # from it is one the images contradict.
+            cw = min(float(self.coord.conditioning(0, s1)), float(self.coord.conditioning(1, pr.s2)))
+            if cw >= self.sample_conditioning:
+                weak = self._match(s1, pr.s2, reach=5.0, min_cond=self.sample_conditioning)
+                if weak is not None:
+                    sigma = self.noise_px / cw
+                    self._zone["inconsistency"] = max(self._zone.get("inconsistency", 0.0),
+                                                      abs(pr.s2 - weak) - 2.0 * sigma)
             self._zone["slope"] = (self.anchor or self._fallback_anchor)[2]
         elif self._zone is not None and prev is not None:
             # Leaving a zone: where the map, matched again, lands against where the
@@ -520,7 +536,8 @@ class CorrespondenceTracker:
                 if now is not None:
                     drift = max(drift, w * abs(zc - now))
             self.zones.append(Zone(self._zone["s1_start"], float(s1), float(pr.s2 - pred), self._zone["extrapolated"],
-                                   float(drift), bool(self._zone.get("unanchored", False))))
+                                   float(drift), bool(self._zone.get("unanchored", False)),
+                                   float(self._zone.get("inconsistency", 0.0))))
             self._zone = None
         return pr
 

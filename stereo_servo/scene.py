@@ -125,6 +125,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "min_conditioning": ("float", 0.2, "sine of the smallest contour-to-epipolar-line angle at which the epipolar match is trusted, in (0, 1)"),
         "max_exit_jump_mm": ("float", 1.5, "a tangency zone is verified when its observed pairing uncertainty (the exit jump, or the drift of the pair past it while crossing), in G_q's depth per pixel, stays below this [mm]"),
         "max_unverified_fraction": ("float", 0.05, "more of the contour than this followed through unverified zones ends `ambiguous`, not `completed`"),
+        "max_zone_fraction": ("float", 0.15, "a tangency zone longer than this fraction of the contour's image is unverified (its interpolated pairing cannot be checked)"),
     },
     "vision": {
         "noise_sigma": ("float", 0.0, "Gaussian pixel noise added to rendered images [grey levels]"),
@@ -479,6 +480,8 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         raise _err(path, "controller.min_conditioning", f"must be in (0, 1), got {c['min_conditioning']}")
     if not c["max_exit_jump_mm"] > 0:
         raise _err(path, "controller.max_exit_jump_mm", f"must be > 0, got {c['max_exit_jump_mm']}")
+    if not 0 < c["max_zone_fraction"] <= 1:
+        raise _err(path, "controller.max_zone_fraction", f"must be in (0, 1], got {c['max_zone_fraction']}")
     if not 0 <= c["max_unverified_fraction"] < 1:
         raise _err(path, "controller.max_unverified_fraction", f"must be in [0, 1), got {c['max_unverified_fraction']}")
     if not 0 <= c["min_epipolar_angle_deg"] < 90:
