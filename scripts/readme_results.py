@@ -4,7 +4,7 @@
     python scripts/readme_results.py --write    # replace them between the README markers
 
 Sources: docs/bench/paper.json (scripts/reproduce_paper.py), docs/bench/accuracy.json
-(scripts/accuracy_table.py), docs/bench/circle.json (stereo-servo bench) and
+(scripts/accuracy_table.py), docs/bench/tangency.json (scripts/tangency_family.py), docs/bench/circle.json (stereo-servo bench) and
 docs/bench/vision.md (scripts/bench_vision.py --accuracy).
 """
 
@@ -39,6 +39,27 @@ def paper_table() -> str:
 
 def accuracy_table() -> str:
     return json.loads((BENCH / "accuracy.json").read_text())["table"]
+
+
+def tangency_table() -> str:
+    from stereo_servo.family import summarize
+
+    d = json.loads((BENCH / "tangency.json").read_text())
+    rows = ["| family | model | n | completed | false completions | other statuses | p95 median [mm] | p95 90th pct [mm] "
+            "| p95 ≤ 0.3 / ≤ 0.5 mm | completed: worst p95 [mm] | coverage median | speed median [mm/s] |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for key in d["summary"]:
+        fam, model = key.split("/")
+        g = summarize([r for r in d["episodes"] if r["family"] == fam and r["model"] == model])
+        other = ", ".join(f"{k} {v}" for k, v in g["statuses"].items() if k != "completed") or "—"
+        rows.append(f"| {fam} | {model} | {g['n']} | {g['completed']} | **{g['false_completions']}** | {other} | "
+                    f"{_f(g['p95_mm_median'], '.3f')} | {_f(g['p95_mm_90th'], '.3f')} | "
+                    f"{100 * g['share_p95_le_0.3']:.0f}% / {100 * g['share_p95_le_0.5']:.0f}% | "
+                    f"{_f(g['completed_p95_mm_max'], '.2f')} | "
+                    f"{_f(100 * g['coverage_median'] if g['coverage_median'] is not None else None, '.1f')}% | "
+                    f"{_f(g['speed_mm_s_median'], '.1f')} |")
+    rows += ["", f"`{d['command']}`, noise {d['noise_px']} px: {sum(g['n'] for g in d['summary'].values())} episodes."]
+    return "\n".join(rows)
 
 
 def bench_table() -> str:
@@ -95,7 +116,8 @@ def vision_table() -> str:
     return (BENCH / "vision.md").read_text().strip()
 
 
-BLOCKS = {"paper-table": paper_table, "accuracy-table": accuracy_table, "bench-table": bench_table, "vision-table": vision_table}
+BLOCKS = {"paper-table": paper_table, "accuracy-table": accuracy_table, "tangency-table": tangency_table, "bench-table": bench_table, "vision-table": vision_table}
+
 
 
 def resolution_table() -> str:

@@ -211,4 +211,8 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
         "max_mm_median": pct([r["max_mm"] for r in rows], 50),
         "coverage_median": pct([r["coverage"] for r in rows], 50),
         "speed_mm_s_median": pct([r["speed_mm_s"] for r in rows], 50),
+        # Among the episodes the controller called completed: how good they really were.
+        "completed_p95_mm_max": pct([r["p95_mm"] for r in rows if r["status"] == "completed"], 100),
+        "completed_share_p95_le_0.5": (float(np.mean([r["p95_mm"] <= 0.5 for r in rows if r["status"] == "completed"]))
+                                       if any(r["status"] == "completed" for r in rows) else None),
     }
