@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import os
-import threading
 from pathlib import Path
 
 import pandas as pd
@@ -145,7 +144,7 @@ def test_an_episode_that_raises_is_an_error_row():
 
 
 class KillWorker(WorkerPlugin):
-    """Kill the worker process shortly after a task whose key contains ``match`` starts: once
+    """Kill the worker process as a task whose key contains ``match`` starts: once
     (when ``marker`` does not exist yet), or every time (``marker`` None)."""
 
     def __init__(self, match: str, marker: str | None) -> None:
@@ -158,7 +157,7 @@ class KillWorker(WorkerPlugin):
             if os.path.exists(self.marker):
                 return
             Path(self.marker).touch()
-        threading.Timer(0.05, os._exit, args=(1,)).start()
+        os._exit(1)  # at once: a timer raced short plant episodes, which could finish first
 
 
 def test_a_killed_worker_loses_no_episode(client, tmp_path):

@@ -170,7 +170,7 @@ def test_bad_pairing_keys_name_the_key(key, value):
         load_scene("circle", {key: value})
 
 
-@pytest.mark.parametrize("name", ["circle_tilted", "ellipse_tilted", "knot"])
+@pytest.mark.parametrize("name", ["circle_tilted", "knot"])
 def test_new_scenes_complete_on_the_plant(name):
     from stereo_servo.robot import load_pinocchio_arm
 
@@ -181,3 +181,21 @@ def test_new_scenes_complete_on_the_plant(name):
     st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
     assert run.final_status is Status.COMPLETED
     assert st["p95_mm"] < 0.5 and st["coverage"] > 0.97
+
+
+def test_long_tangency_zones_are_not_claimed_as_verified():
+    """The elongated ellipse hugs the epipolar planes over ~20% of its image at each of its two
+    tangencies (more than ``max_zone_fraction``): the interpolated pairing there is a guess the
+    images cannot check, so the controller says so, although the guess is good here."""
+    from stereo_servo.robot import load_pinocchio_arm
+
+    sc = load_scene("ellipse_tilted")
+    r0 = load_pinocchio_arm().tip_position(sc.initial_q)
+    cfg = controller_config(sc)
+    run = simulate(sc.rig, sc.model_rig, sc.contour, r0, config=cfg, duration_s=sc.settings["episode"]["duration_s"])
+    st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
+    assert run.final_status is Status.AMBIGUOUS
+    assert st["p95_mm"] < 0.5 and st["coverage"] > 0.97  # it did follow; it just cannot prove it
+    lenient = dataclasses.replace(cfg, max_zone_fraction=0.5)
+    run = simulate(sc.rig, sc.model_rig, sc.contour, r0, config=lenient, duration_s=sc.settings["episode"]["duration_s"])
+    assert run.final_status is Status.COMPLETED  # the zone length alone made the difference
