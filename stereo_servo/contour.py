@@ -5,12 +5,20 @@ sampling for rendering and ground truth, and the 3-D distance from points to the
 Kinds: ``line`` (segment), ``circle``, ``ellipse``, ``helix`` and ``points`` (a smooth
 cubic spline through listed points, open or closed).
 
+The registry :data:`CONTOUR_KINDS` maps a scene's ``contour.kind`` to its class. Each class
+declares its scene keys (``scene_keys``: key → (type, default, description), the same
+tuples as :mod:`stereo_servo.scene`'s schema) and builds itself from its validated settings
+(:meth:`Contour.from_settings`); :func:`register_contour` adds a kind, and the scene loader,
+its errors and the README's key reference follow the registry.
+
 Imports numpy and scipy only.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Any
+
 import numpy as np
 
 from .errors import ModelError
@@ -23,7 +31,13 @@ __all__ = [
     "Helix",
     "Spline",
     "CONTOUR_KINDS",
+    "REQUIRED",
+    "register_contour",
+    "unregister_contour",
 ]
+
+REQUIRED = object()
+"""Marks a scene key without a default (the scene schema's ``REQUIRED``)."""
 
 
 def _unit(v: np.ndarray, what: str) -> np.ndarray:
@@ -54,6 +68,16 @@ class Contour(ABC):
 
     kind: str = ""
     closed: bool = False
+    #: the kind's scene keys: key → (type, default or REQUIRED, description); the types are
+    #: the scene schema's ("float", "int", "str", "bool", "vec3", "vec2", "vecn", "vec3list").
+    scene_keys: dict[str, tuple[str, Any, str]] = {}
+
+    @classmethod
+    def from_settings(cls, settings: dict[str, Any]) -> "Contour":
+        """The contour from its validated ``[contour]`` settings (every key of
+        :attr:`scene_keys` present, defaults filled; ``kind`` and ``tube_radius_m`` too).
+        Raise :class:`ModelError` (or ValueError) on values the curve cannot take."""
+        raise NotImplementedError(f"{cls.__name__} does not say how it is built from a scene")
 
     def __init__(self) -> None:
         # Dense parameter table t ↔ s for curves without closed-form arc length.
@@ -127,6 +151,14 @@ class Line(Contour):
 
     kind = "line"
     closed = False
+    scene_keys = {
+        "start_m": ("vec3", REQUIRED, "first end [m]"),
+        "end_m": ("vec3", REQUIRED, "second end [m]"),
+    }
+
+    @classmethod
+    def from_settings(cls, settings: dict[str, Any]) -> "Line":
+        return cls(settings["start_m"], settings["end_m"])
 
     def __init__(self, start: np.ndarray, end: np.ndarray) -> None:
         self.start = np.asarray(start, dtype=float).reshape(3)
@@ -150,6 +182,16 @@ class Ellipse(Contour):
 
     kind = "ellipse"
     closed = True
+    scene_keys = {
+        "center_m": ("vec3", REQUIRED, "centre [m]"),
+        "semi_axes_m": ("vec2", REQUIRED, "semi-axes (a, b) [m]"),
+        "normal": ("vec3", REQUIRED, "normal of the ellipse's plane"),
+        "major_axis": ("vec3", None, "direction of the a semi-axis (projected into the plane)"),
+    }
+
+    @classmethod
+    def from_settings(cls, settings: dict[str, Any]) -> "Ellipse":
+        return cls(settings["center_m"], settings["semi_axes_m"], settings["normal"], settings["major_axis"])
 
     def __init__(
         self,
@@ -176,6 +218,15 @@ class Circle(Ellipse):
     """Circle of ``radius`` [m] about ``center`` in the plane ⟂ ``normal``."""
 
     kind = "circle"
+    scene_keys = {
+        "center_m": ("vec3", REQUIRED, "centre [m]"),
+        "radius_m": ("float", REQUIRED, "radius [m]"),
+        "normal": ("vec3", REQUIRED, "normal of the circle's plane"),
+    }
+
+    @classmethod
+    def from_settings(cls, settings: dict[str, Any]) -> "Circle":
+        return cls(settings["center_m"], settings["radius_m"], settings["normal"])
 
     def __init__(self, center: np.ndarray, radius: float, normal: np.ndarray) -> None:
         if radius <= 0:
@@ -190,6 +241,17 @@ class Helix(Contour):
 
     kind = "helix"
     closed = False
+    scene_keys = {
+        "center_m": ("vec3", REQUIRED, "middle of the helix [m]"),
+        "radius_m": ("float", REQUIRED, "radius [m]"),
+        "pitch_m": ("float", REQUIRED, "rise per turn [m]"),
+        "turns": ("float", REQUIRED, "number of turns"),
+        "axis": ("vec3", [0.0, 0.0, 1.0], "helix axis"),
+    }
+
+    @classmethod
+    def from_settings(cls, settings: dict[str, Any]) -> "Helix":
+        return cls(settings["center_m"], settings["radius_m"], settings["pitch_m"], settings["turns"], settings["axis"])
 
     def __init__(
         self,
@@ -221,6 +283,14 @@ class Spline(Contour):
     (periodic), parametrised by chord length between the points."""
 
     kind = "points"
+    scene_keys = {
+        "points_m": ("vec3list", REQUIRED, "points the smooth curve passes through [m]"),
+        "closed": ("bool", False, "close the curve (periodic spline)"),
+    }
+
+    @classmethod
+    def from_settings(cls, settings: dict[str, Any]) -> "Spline":
+        return cls(np.array(settings["points_m"]), closed=settings["closed"])
 
     def __init__(self, points: np.ndarray, closed: bool = False) -> None:
         from scipy.interpolate import CubicSpline
@@ -247,4 +317,44 @@ class Spline(Contour):
         return self._cs(np.asarray(t, dtype=float))
 
 
-CONTOUR_KINDS = {"line": Line, "circle": Circle, "ellipse": Ellipse, "helix": Helix, "points": Spline}
+# ---------------------------------------------------------------------------------------
+# The registry: contour.kind → class. Its order is the order of the README's key reference
+# and of the "allowed:" lists in the scene errors.
+# ---------------------------------------------------------------------------------------
+CONTOUR_KINDS: dict[str, type[Contour]] = {}
+
+_RESERVED_KEYS = ("kind", "tube_radius_m")  # the [contour] keys every kind shares (scene.py)
+
+
+def register_contour(cls: type[Contour]) -> type[Contour]:
+    """Add a contour class to :data:`CONTOUR_KINDS` under its ``kind``; usable as a class
+    decorator. The class must set ``kind``, ``scene_keys`` and ``from_settings``."""
+    kind = getattr(cls, "kind", "")
+    if not (isinstance(cls, type) and issubclass(cls, Contour)):
+        raise TypeError(f"a contour kind must be a Contour subclass, got {cls!r}")
+    if not isinstance(kind, str) or not kind:
+        raise ValueError(f"{cls.__name__} has no kind name")
+    if kind in CONTOUR_KINDS and CONTOUR_KINDS[kind] is not cls:
+        raise ValueError(f"contour kind {kind!r} is already registered ({CONTOUR_KINDS[kind].__name__})")
+    if "from_settings" not in vars(cls):
+        raise ValueError(f"{cls.__name__} must define from_settings (how it is built from a scene)")
+    keys = vars(cls).get("scene_keys")
+    if not isinstance(keys, dict):
+        raise ValueError(f"{cls.__name__} must declare its own scene_keys")
+    for k, spec in keys.items():
+        if k in _RESERVED_KEYS:
+            raise ValueError(f"{cls.__name__}.scene_keys must not redefine the shared key {k!r}")
+        if not (isinstance(spec, tuple) and len(spec) == 3 and isinstance(spec[0], str) and isinstance(spec[2], str)):
+            raise ValueError(f"{cls.__name__}.scene_keys[{k!r}] must be (type, default, description)")
+    CONTOUR_KINDS[kind] = cls
+    return cls
+
+
+def unregister_contour(kind: str) -> None:
+    """Remove a kind from :data:`CONTOUR_KINDS` (tests, plugins)."""
+    CONTOUR_KINDS.pop(kind, None)
+
+
+for _cls in (Line, Circle, Ellipse, Helix, Spline):
+    register_contour(_cls)
+del _cls

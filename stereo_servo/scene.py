@@ -16,6 +16,7 @@ from __future__ import annotations
 import copy
 import difflib
 import tomllib
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from .camera import CameraSpec, StereoRig, look_at_rotation, rotation_about
-from .contour import CONTOUR_KINDS, Circle, Contour, Ellipse, Helix, Line, Spline
+from .contour import CONTOUR_KINDS, REQUIRED, Contour
 from .errors import ModelError, SceneError
 from .robots import DEFAULT_ROBOT, ROBOTS
 from .data import scene_files, scenes_dir
@@ -35,7 +36,8 @@ __all__ = ["Scene", "load_scene", "list_scenes", "resolve_scene_path", "SCHEMA",
 # Schema: key → (type, default, description). ``REQUIRED`` marks keys without a default.
 # Types: "float", "int", "str", "bool", "vec3", "vec2", "ivec2", "vec3list", "table".
 # ---------------------------------------------------------------------------------------
-REQUIRED = object()
+# REQUIRED is the contour module's marker (imported above), shared with the contour classes'
+# own ``scene_keys``.
 
 _CAMERA_KEYS: dict[str, tuple[str, Any, str]] = {
     "name": ("str", REQUIRED, "camera name (also the MuJoCo camera's name)"),
@@ -61,38 +63,29 @@ _MODEL_ERROR_KEYS: dict[str, tuple[str, Any, str]] = {
     "principal_px": ("vec2", [0.0, 0.0], "principal-point error [px]"),
 }
 
-_CONTOUR_KEYS: dict[str, dict[str, tuple[str, Any, str]]] = {
-    "line": {
-        "start_m": ("vec3", REQUIRED, "first end [m]"),
-        "end_m": ("vec3", REQUIRED, "second end [m]"),
-    },
-    "circle": {
-        "center_m": ("vec3", REQUIRED, "centre [m]"),
-        "radius_m": ("float", REQUIRED, "radius [m]"),
-        "normal": ("vec3", REQUIRED, "normal of the circle's plane"),
-    },
-    "ellipse": {
-        "center_m": ("vec3", REQUIRED, "centre [m]"),
-        "semi_axes_m": ("vec2", REQUIRED, "semi-axes (a, b) [m]"),
-        "normal": ("vec3", REQUIRED, "normal of the ellipse's plane"),
-        "major_axis": ("vec3", None, "direction of the a semi-axis (projected into the plane)"),
-    },
-    "helix": {
-        "center_m": ("vec3", REQUIRED, "middle of the helix [m]"),
-        "radius_m": ("float", REQUIRED, "radius [m]"),
-        "pitch_m": ("float", REQUIRED, "rise per turn [m]"),
-        "turns": ("float", REQUIRED, "number of turns"),
-        "axis": ("vec3", [0.0, 0.0, 1.0], "helix axis"),
-    },
-    "points": {
-        "points_m": ("vec3list", REQUIRED, "points the smooth curve passes through [m]"),
-        "closed": ("bool", False, "close the curve (periodic spline)"),
-    },
-}
-_CONTOUR_COMMON = {
-    "kind": ("str", REQUIRED, "one of: " + ", ".join(CONTOUR_KINDS)),
-    "tube_radius_m": ("float", 0.0012, "radius of the rendered tube [m]"),
-}
+class _ContourKeys(Mapping):
+    """kind → that kind's scene keys, read live from the registry
+    :data:`stereo_servo.contour.CONTOUR_KINDS` (each class's ``scene_keys``)."""
+
+    def __getitem__(self, kind: str) -> dict[str, tuple[str, Any, str]]:
+        return CONTOUR_KINDS[kind].scene_keys
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(list(CONTOUR_KINDS))
+
+    def __len__(self) -> int:
+        return len(CONTOUR_KINDS)
+
+
+_CONTOUR_KEYS: Mapping[str, dict[str, tuple[str, Any, str]]] = _ContourKeys()
+
+
+def _contour_common() -> dict[str, tuple[str, Any, str]]:
+    """The [contour] keys every kind shares (``kind`` lists the registered kinds)."""
+    return {
+        "kind": ("str", REQUIRED, "one of: " + ", ".join(CONTOUR_KINDS)),
+        "tube_radius_m": ("float", 0.0012, "radius of the rendered tube [m]"),
+    }
 
 SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
     "": {
@@ -359,15 +352,7 @@ def _make_contour(path: str, c: dict) -> Contour:
 def _contour_of_kind(path: str, c: dict) -> Contour:
     kind = c["kind"]
     try:
-        if kind == "line":
-            return Line(c["start_m"], c["end_m"])
-        if kind == "circle":
-            return Circle(c["center_m"], c["radius_m"], c["normal"])
-        if kind == "ellipse":
-            return Ellipse(c["center_m"], c["semi_axes_m"], c["normal"], c["major_axis"])
-        if kind == "helix":
-            return Helix(c["center_m"], c["radius_m"], c["pitch_m"], c["turns"], c["axis"])
-        return Spline(np.array(c["points_m"]), closed=c["closed"])
+        return CONTOUR_KINDS[kind].from_settings(c)
     except ModelError as exc:
         raise _err(path, "contour", str(exc)) from None
     except (ValueError, ArithmeticError) as exc:  # the curve's own maths on absurd values (scipy, numpy)
@@ -452,7 +437,7 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     kind = craw.get("kind")
     if not isinstance(kind, str) or kind not in _CONTOUR_KEYS:
         raise _err(path, "contour.kind", f"unknown contour kind {kind!r}; allowed: {', '.join(_CONTOUR_KEYS)}")
-    settings["contour"] = _check_table(path, "contour", craw, {**_CONTOUR_COMMON, **_CONTOUR_KEYS[kind]})
+    settings["contour"] = _check_table(path, "contour", craw, {**_contour_common(), **_CONTOUR_KEYS[kind]})
 
     # model errors, one sub-table per camera name
     meraw = raw.get("model_error", {})
@@ -652,7 +637,7 @@ def reference_table() -> str:
     for table in ("rig",):
         add(f"{table}.", SCHEMA[table])
     add("rig.camera[i].", _CAMERA_KEYS)
-    add("contour.", _CONTOUR_COMMON)
+    add("contour.", _contour_common())
     for kind, keys in _CONTOUR_KEYS.items():
         add(f"contour.({kind}) ", keys)
     add("model_error.CAMERA.", _MODEL_ERROR_KEYS)
