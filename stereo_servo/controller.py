@@ -270,6 +270,10 @@ class ControlStep:
         falsified: per image, the falsified arc-length intervals [(lo, hi), ...] (merged,
             wrapped into [0, L_i] for closed curves), for an overlay.
         visited_fraction: per image, the fraction of the contour's length falsified.
+        confidence: how far the images confirm the pairing of the two set-points at this step,
+            in [0, 1]: the conditioning (sine of the contour-to-epipolar-line angle) of a
+            matched pair, 0 for one interpolated or extrapolated across a tangency zone, NaN
+            while no pair is formed (approaching, a terminal status, ``pairing = "frontier"``).
     """
 
     t: float
@@ -281,6 +285,7 @@ class ControlStep:
     r_model: np.ndarray
     falsified: tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]
     visited_fraction: tuple[float, float]
+    confidence: float = math.nan
 
 
 # --- eq. (3), (4), (7) ----------------------------------------------------------------
@@ -1113,6 +1118,11 @@ class StereoServoController:
             return Status.COMPLETED
         return yd
 
+    def _confidence(self, status: Status) -> float:
+        if status is not Status.FOLLOWING or self.pairing is None:
+            return math.nan
+        return float(self.pairing.conditioning) if self.pairing.mode == "matched" else 0.0
+
     def _result(self, t: float, y: np.ndarray, yd: np.ndarray | None, u: np.ndarray, status: Status, r_model: np.ndarray) -> ControlStep:
         if yd is None:
             yd = y.copy()
@@ -1127,4 +1137,5 @@ class StereoServoController:
             r_model=r_model,
             falsified=(f.projections[0].as_tuple(), f.projections[1].as_tuple()),
             visited_fraction=f.visited_fraction(),
+            confidence=self._confidence(status),
         )

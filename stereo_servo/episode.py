@@ -169,7 +169,7 @@ class _Log:
     #: Shapes of one row; ``"n"`` is the arm's number of joints.
     FIELDS = {
         "t": (), "q": ("n",), "dq": ("n",), "q_cmd": ("n",), "tip": (3,), "y": (4,), "visible": (2,),
-        "yd": (4,), "e": (4,), "u": (3,), "distance": (), "status": (),
+        "yd": (4,), "e": (4,), "u": (3,), "distance": (), "status": (), "confidence": (),
     }
 
     def __init__(self, capacity: int, n_joints: int) -> None:
@@ -303,10 +303,10 @@ def run_episode(
                 y = np.concatenate([o.center_px for o in obs])
                 step = controller.step(y, t)
                 u = np.asarray(step.u, float)
-                yd, e, cstat = step.yd, step.e, step.status
+                yd, e, cstat, conf = step.yd, step.e, step.status, step.confidence
             else:
                 y = np.concatenate([o.center_px if o.visible else np.full(2, np.nan) for o in obs])
-                u, yd, e, cstat = np.zeros(3), np.full(4, np.nan), np.full(4, np.nan), None
+                u, yd, e, cstat, conf = np.zeros(3), np.full(4, np.nan), np.full(4, np.nan), None, np.nan
                 lost_since = t if lost_since is None else lost_since
             t3 = time.perf_counter()
             if not np.all(np.isfinite(u)):
@@ -320,7 +320,8 @@ def run_episode(
             t4 = time.perf_counter()
 
             log.append(t=t, q=world.q, dq=world.dq, q_cmd=q_cmd, tip=tip, y=y, visible=visible, yd=yd, e=e, u=u,
-                       distance=dist, status=(list(Status).index(cstat) if cstat is not None else -1))
+                       distance=dist, status=(list(Status).index(cstat) if cstat is not None else -1),
+                       confidence=conf)
             if writer is not None:  # the worker renders the views from q unless they are whole frames here
                 whole = readout.size is None and writer.scale == 1.0
                 writer.submit(d.qpos, obs, _overlay_step(step) if visible.all() else None, polylines, t, dist,
@@ -387,6 +388,9 @@ def run_episode(
         traceback=error_trace,
         roi=readout.stats(),
         video=video_stats,
+        # The share of the contour followed without the images confirming the pairing (set
+        # when M(t) is exhausted; AMBIGUOUS above controller.max_unverified_fraction).
+        unverified_fraction=getattr(controller, "unverified_fraction", None),
         settings=scene.settings,
     )
     result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)

@@ -58,7 +58,8 @@ class PlantRun:
         e: (n, 4) [px]; u: (n, 3) [m/s]; distance: (n,) 3-D distance of r to the contour [m];
         s_contour: (n,) arc length on the 3-D contour of the nearest point to r [m];
         status: (n,) Status values (strings); contours: the two image polylines;
-        contour_3d: the dense 3-D contour polyline; final_status: the last status.
+        contour_3d: the dense 3-D contour polyline; final_status: the last status;
+        confidence: (n,) the controller's per-step pairing confidence (see ``ControlStep``).
     """
 
     t: np.ndarray
@@ -73,6 +74,7 @@ class PlantRun:
     contours: tuple[Polyline, Polyline]
     contour_3d: Polyline
     final_status: Status
+    confidence: np.ndarray | None = None
 
     @property
     def speed(self) -> np.ndarray:
@@ -148,7 +150,7 @@ def simulate(
     dt = 1.0 / rate_hz
     n = int(round(duration_s * rate_hz)) + 1
     r = np.asarray(r0, dtype=float).copy()
-    rec = {k: [] for k in ("t", "r", "y", "yd", "e", "u", "d", "s", "status")}
+    rec = {k: [] for k in ("t", "r", "y", "yd", "e", "u", "d", "s", "status", "confidence")}
     status = Status.APPROACHING
     for k in range(n):
         t = k * dt
@@ -158,7 +160,8 @@ def simulate(
         st = ctrl.step(y, t)
         near = c3.nearest(r)
         for key, val in (("t", t), ("r", r.copy()), ("y", y), ("yd", st.yd), ("e", st.e), ("u", st.u),
-                         ("d", near.distance), ("s", near.s), ("status", st.status.value)):
+                         ("d", near.distance), ("s", near.s), ("status", st.status.value),
+                         ("confidence", st.confidence)):
             rec[key].append(val)
         status = st.status
         if (stop_on_terminal and status.terminal) or (stop_on_stuck and status is Status.STUCK):
@@ -168,4 +171,5 @@ def simulate(
         t=np.array(rec["t"]), r=np.array(rec["r"]), y=np.array(rec["y"]), yd=np.array(rec["yd"]),
         e=np.array(rec["e"]), u=np.array(rec["u"]), distance=np.array(rec["d"]), s_contour=np.array(rec["s"]),
         status=np.array(rec["status"]), contours=contours, contour_3d=c3, final_status=status,
+        confidence=np.array(rec["confidence"], float),
     )

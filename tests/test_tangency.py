@@ -115,6 +115,17 @@ def test_tilted_circle_follows_within_target(rigs, config, model, p95_max):
     assert st["speed_mm_s"] >= 12.0  # not bought by crawling (the paper: ~15 mm/s)
 
 
+def test_confidence_is_logged_per_step(rigs, config):
+    true_rig, model_rig = rigs["exact"]
+    run = simulate(true_rig, model_rig, TILTED, _r0(), config=config, duration_s=40.0)
+    following = run.status == "following"
+    assert np.all(np.isnan(run.confidence[run.status == "approaching"]))
+    c = run.confidence[following]
+    assert np.all((c >= 0) & (c <= 1))
+    assert np.any(c == 0.0) and np.any(c > 0.9)  # zones at the tangencies, matched elsewhere
+    assert 0.03 < np.mean(c == 0.0) < 0.3
+
+
 def test_frontier_rule_no_longer_claims_completion_on_the_tilted_circle(rigs, config):
     """The equal-lead rule leaves the contour by mm near the tangencies; it must not end
     `completed` (the old false success), since nothing confirmed its pairing there."""
