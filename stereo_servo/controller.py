@@ -177,10 +177,11 @@ class ControllerConfig:
         min_conditioning: sine of the smallest angle between an image contour and the epipolar
             lines at which the epipolar match is trusted, in (0, 1).
         max_exit_jump_mm: a tangency zone counts as verified when its observed pairing
-            uncertainty stays below this [mm], > 0: the larger of the exit jump (the matched
-            pairing on leaving it against where the interpolation was heading) and the drift
-            (how far the interpolation's far anchor moved while the tip crossed, weighted by
-            its share in each set-point), converted with G_q's depth per pixel at the tip.
+            uncertainty stays below this [mm], > 0: the largest of the exit jump (the matched
+            pairing on leaving it against where the interpolation was heading), the drift (how
+            wrong the interpolation's far anchor was while the tip crossed, weighted by its
+            share in each set-point) and the inconsistency with the weak in-zone matches
+            (:class:`~stereo_servo.pairing.Zone`), converted with G_q's depth per pixel at the tip.
         max_unverified_fraction: the largest fraction of image 1's contour followed through
             unverified zones that still ends ``completed`` (beyond it: AMBIGUOUS), in [0, 1).
         max_zone_fraction: a tangency zone longer than this fraction of image 1's contour is
@@ -684,7 +685,7 @@ class StereoServoController:
             return n1, n2
         o = 1 - m
         nm = (n1, n2)[m]
-        delta = ec.theta_pixel(1, y[2:]) - ec.theta_pixel(0, y[:2])
+        delta = ec.epipolar_error(y)
         target = float(ec.theta(m, nm.s)) + (delta if m == 0 else -delta)
         sm = float(ec.slope(m, nm.s))
         best = None
@@ -734,7 +735,6 @@ class StereoServoController:
             raise ControllerError(f"the model G_q cannot be inverted at y = {y.tolist()}: {exc}") from exc
         if self._t_progress is None:
             self._t_progress = t
-        self._last_t_step = t
 
         if self._phase.terminal:
             return self._result(t, y, self._terminal_yd, np.zeros(3), self._phase, r_model)
@@ -991,9 +991,11 @@ class StereoServoController:
         """Image-1 arc length [px] followed without the images confirming the pairing.
 
         ``"epipolar"`` pairing: the tangency zones that were extrapolated, are still open, began
-        at contact (entry unconfirmed), or whose evidence exceeds ``max_exit_jump_mm`` (G_q's depth per pixel of image-2 shift at
-        the tip y converts it). ``"frontier"`` pairing has no evidence at all where the contour
-        is ill-conditioned: all of image 1 below ``min_conditioning`` counts."""
+        at contact (entry unconfirmed), are longer than ``max_zone_fraction`` of the contour, or
+        whose evidence (:attr:`~stereo_servo.pairing.Zone.evidence_px`, converted by G_q's depth
+        per pixel of image-2 shift at the tip y) exceeds ``max_exit_jump_mm``. ``"frontier"``
+        pairing has no evidence at all where the contour is ill-conditioned: all of image 1
+        below ``min_conditioning`` counts."""
         c = self.config
         if self.tracker is None:
             cond = self.epipolar.conditioning(0, np.linspace(0.0, self.contours[0].length, 2000))

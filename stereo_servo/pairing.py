@@ -19,21 +19,23 @@ The rule here, in three facts:
    contour i it is a function θ_i(s_i), stored on a 1-px grid.
 2. **The tip measures G_q's local epipolar error for free.** The tip's two pixels always
    correspond, on the contour or off it, so δ = θ_2(y_2) − θ_1(y_1) is the model's epipolar
-   error where the tip is (0 for an exact model). It is smooth over the image, so it is low-pass
-   filtered (noise) and used for set-points a few pixels away.
+   error where the tip is (0 for an exact model). It is smooth along the contour, so it is fitted
+   over the recent travel (a span the data choose, see :meth:`CorrespondenceTracker._delta_model`)
+   and used for set-points a few pixels away.
 3. **Matching where it is conditioned, interpolating where it is not.** Where both image
    tangents cross the epipolar lines at a sine of at least ``min_conditioning``, the partner of
    s_1 is the root of θ_2(s_2) = θ_1(s_1) + δ near the predicted s_2 whose slope has the same
    sign in both images (a true pair moves across the epipolar planes the same way in both
-   images; the other root is the ghost branch). Inside an ill-conditioned zone (a tangency) the
+   images; the other root is the ghost branch), smoothed by a weighted local cubic fit of the
+   neighbouring matches. Inside an ill-conditioned zone (a tangency) the
    partner is a cubic Hermite interpolation of the map between the last conditioned pair behind
    and the first conditioned pair beyond the zone (matched past the image-2 tangency by the slope
-   sign), with slopes ds_2/ds_1 = θ_1'/θ_2' at both ends. The map is smooth and monotone, so an
+   sign), with slopes ds_2/ds_1 = (θ_1' + δ')/θ_2' at both ends. The map is smooth and monotone, so an
    interpolation over a short zone errs far less than the ill-conditioned matching would.
 
-Each answer carries how it was obtained (``matched``, ``interpolated``, ``extrapolated``) and an
-estimate of its uncertainty [px along image 2], so the controller can refuse to call a traversal
-``completed`` on evidence the images do not give.
+Each answer carries how it was obtained (``matched``, ``interpolated``, ``extrapolated``) and its
+conditioning, and each zone the evidence of how well it was paired (:class:`Zone`), so the
+controller can refuse to call a traversal ``completed`` on evidence the images do not give.
 """
 
 from __future__ import annotations
@@ -88,6 +90,12 @@ class EpipolarCoordinate:
 
     def theta_pixel(self, i: int, pixel: np.ndarray) -> float:
         return float(self.theta_pixels(i, np.asarray(pixel, float).reshape(1, 2))[0])
+
+    def epipolar_error(self, y: np.ndarray) -> float:
+        """δ = θ_2(y_2) − θ_1(y_1) [rad] of a corresponding pixel pair y = [u1, v1, u2, v2]:
+        G_q's epipolar error there (0 for an exact model)."""
+        y = np.asarray(y, float)
+        return self.theta_pixel(1, y[2:]) - self.theta_pixel(0, y[:2])
 
     def _table(self, i: int, span: float) -> dict[str, np.ndarray | float | bool]:
         c = self.contours[i]
@@ -170,13 +178,11 @@ class Pairing:
             tangency zone between conditioned pairs), ``"extrapolated"`` (no conditioned pair
             ahead within reach: the map's last slope carried on).
         conditioning: the smaller conditioning of the two images at the pair, in [0, 1].
-        uncertainty_px: estimated error of s2 [px].
     """
 
     s2: float
     mode: str
     conditioning: float
-    uncertainty_px: float
 
 
 @dataclass(frozen=True)
@@ -227,13 +233,14 @@ class CorrespondenceTracker:
         min_conditioning: sine of the smallest angle between an image contour and the epipolar
             lines at which θ-matching is trusted.
         max_zone_px: how far ahead along image 1 a conditioned pair is looked for [px].
-        delta_span_px: the tip's δ is fitted by a straight line in s_1 over this much travel [px].
+        delta_span_px: the shortest span of travel in s_1 over which the tip's δ is fitted [px].
         max_history: the most δ samples kept.
         delta_levels: how many doublings of ``delta_span_px`` δ's fit may use.
         exit_factor: the pair beyond a zone that anchors the interpolation must be conditioned
             at least ``exit_factor × min_conditioning`` in both images.
         noise_px: the assumed error of the image contours across the epipolar lines [px]
-            (enters the uncertainty of a matched pair as noise / conditioning).
+            (a match's error is noise / conditioning: it weighs the smoothing and the in-zone
+            consistency check).
     """
 
     def __init__(self, coord: EpipolarCoordinate, *, min_conditioning: float = 0.2, max_zone_px: float = 200.0,
@@ -251,17 +258,14 @@ class CorrespondenceTracker:
         self.sample_conditioning = float(sample_conditioning)
         self._hist: list[tuple[float, float]] = []
         self._dm_key = -1
-        self._dm = (0.0, 0.0, 0.0)
-        self._curv = 0.0
+        self._dm = (0.0, 0.0, 0.0, 0.0)
         self.noise_px = float(noise_px)
         self.dirs = (1, 1)
-        self.delta: float | None = None
         self.anchor: tuple[float, float, float] | None = None  # (s1, s2, ds2/ds1 in progress units)
         self.last: tuple[float, float] | None = None
         self.zones: list[Zone] = []
         self._last_exit: tuple[float, float, float] | None = None
         self._zone: dict | None = None
-        self._last_mode = "matched"
 
     def start(self, s1: float, s2: float, directions: tuple[int, int]) -> None:
         """Begin a pass at the corresponding pair (s1, s2) (the tip's feet at contact)."""
@@ -297,19 +301,15 @@ class CorrespondenceTracker:
     def observe_tip(self, y: np.ndarray, s1: float) -> float:
         """Record the tip's epipolar error δ [rad] (its two pixels y (4,) correspond) at its
         foot s1 on image contour 1; returns δ's local fit at s1."""
-        d = self.coord.theta_pixel(1, y[2:]) - self.coord.theta_pixel(0, y[:2])
-        self._hist.append((float(s1), float(d)))
+        self._hist.append((float(s1), self.coord.epipolar_error(y)))
         if len(self._hist) > 4 * self.max_history:
             del self._hist[: -self.max_history]
-        self._hist_arr = None
-        self.delta = self.delta_at(s1)
-        return self.delta
+        return self.delta_at(s1)
 
-    def delta_model(self) -> tuple[float, float, float]:
+    def delta_model(self) -> tuple[float, float, float, float]:
         """Cached :meth:`_delta_model` (one fit per new δ sample)."""
         key = len(self._hist)
         if self._dm_key != key:
-            self._curv = 0.0
             self._dm = self._delta_model()
             self._dm_key = key
         return self._dm
@@ -317,12 +317,12 @@ class CorrespondenceTracker:
     def delta_extrapolation_error(self, s1: float | np.ndarray) -> float | np.ndarray:
         """A scale [rad] of δ's extrapolation error at s1: the fit's quadratic term, which the
         tangent-line extrapolation leaves out."""
-        s_now = self.delta_model()[0]
-        return abs(self._curv) * (np.asarray(s1) - s_now) ** 2
+        s_now, _, _, curv = self.delta_model()
+        return abs(curv) * (np.asarray(s1) - s_now) ** 2
 
-    def _delta_model(self) -> tuple[float, float, float]:
-        """(s_now, δ(s_now), dδ/ds_1) from the tip's δ history: a quadratic fit in s_1 evaluated
-        at the newest sample (no time lag), over a span chosen by the data.
+    def _delta_model(self) -> tuple[float, float, float, float]:
+        """(s_now, δ(s_now), dδ/ds_1, d²δ/ds_1²/2) from the tip's δ history: a quadratic fit in
+        s_1 evaluated at the newest sample (no time lag), over a span chosen by the data.
 
         Longer spans average more measurement noise, shorter ones follow a model error that
         varies along the contour. Spans double from ``delta_span_px``; the longest is kept whose
@@ -331,14 +331,14 @@ class CorrespondenceTracker:
         sample-to-sample differences of δ. An exact model (δ ≡ 0 plus noise) ends on the longest
         span; a strongly varying δ (a 20° model error) on the shortest."""
         if not self._hist:
-            return 0.0, 0.0, 0.0
+            return 0.0, 0.0, 0.0, 0.0
         h = np.array(self._hist[-self.max_history:])
         s_now = float(h[-1, 0])
         S = h[:, 0] - s_now
         D = h[:, 1]
         near = np.abs(S) <= self.delta_span_px
         if np.count_nonzero(near) < 8 or np.ptp(S[near]) < 0.3 * self.delta_span_px:
-            return s_now, float(D[-min(len(D), 5):].mean()), 0.0
+            return s_now, float(D[-min(len(D), 5):].mean()), 0.0, 0.0
         dd = np.diff(D[near])
         sigma = 1.4826 * float(np.median(np.abs(dd - np.median(dd)))) / math.sqrt(2.0) if len(dd) > 4 else 0.0
         best, lo, hi = None, -math.inf, math.inf
@@ -355,16 +355,15 @@ class CorrespondenceTracker:
             lo, hi = max(lo, c[0] - half), min(hi, c[0] + half)
             if lo > hi and best is not None:
                 break
-            best = (float(c[0]), float(c[1]) / span)
-            self._curv = float(c[2]) / span**2
+            best = (float(c[0]), float(c[1]) / span, float(c[2]) / span**2)
             span *= 2.0
         if best is None:
-            return s_now, float(D[-min(len(D), 5):].mean()), 0.0
-        return s_now, best[0], best[1]
+            return s_now, float(D[-min(len(D), 5):].mean()), 0.0, 0.0
+        return s_now, *best
 
     def delta_at(self, s1: float) -> float:
         """δ [rad] predicted at arc length s1 on image 1 (the local fit's tangent line)."""
-        s_now, d0, d1 = self.delta_model()
+        s_now, d0, d1, _ = self.delta_model()
         return d0 + d1 * (s1 - s_now)
 
     # --- the map ------------------------------------------------------------------------
@@ -393,13 +392,13 @@ class CorrespondenceTracker:
                 best = s2
         return best
 
-    def _smoothed(self, s1: float, guess: float, slope: float) -> tuple[float, float] | None:
+    def _smoothed(self, s1: float, guess: float, slope: float) -> float | None:
         """The map at s1 from a weighted local cubic fit s_2(s_1) to epipolar matches over
         ±``smooth_px`` around s1 (weights cond² × tricube kernel: a match's error is the
         contours' cross-curve error over its conditioning). In a tangency zone the matches are
         weightless and the fit interpolates between both sides; elsewhere it averages the
-        measured contours' sub-pixel errors over neighbouring matches. Returns (s2, the fit's
-        standard error [px]), or None without support on both sides of s1."""
+        measured contours' sub-pixel errors over neighbouring matches. Returns s2, or None
+        without support on both sides of s1."""
         c = self.coord
         d1, d2 = self.dirs
         # The window scales with the contour's image (a small, tightly curved image has a
@@ -415,7 +414,7 @@ class CorrespondenceTracker:
             return None
         c1 = c.conditioning(0, xs)
         sgn = np.sign(c.slope(0, xs) * d1)
-        s_now, d0, dd = self.delta_model()
+        s_now, d0, dd, _ = self.delta_model()
         targets = c.theta(0, xs) + d0 + dd * (xs - s_now)
         guesses = guess + d1 * d2 * slope * (xs - s1)
         reach = 2.0 + 0.05 * np.abs(xs - s1)
@@ -454,11 +453,7 @@ class CorrespondenceTracker:
         A = np.stack([np.ones_like(X), X / H, (X / H) ** 2, (X / H) ** 3], axis=1)
         sw = np.sqrt(Wt)
         coef, *_ = np.linalg.lstsq(A * sw[:, None], Y * sw, rcond=None)
-        res = Y - A @ coef
-        dof = max(len(X) - 4, 1)
-        s2e = float(np.sum(Wt * res**2) / Wt.sum() * len(X) / dof)
-        cov = np.linalg.pinv((A * Wt[:, None]).T @ A) * s2e * Wt.sum() / len(X)
-        return float(coef[0]), float(math.sqrt(max(cov[0, 0], 0.0)))
+        return float(coef[0])
 
     def _exit_pair(self, s1: float) -> tuple[float, float, float] | None:
         """The first conditioned pair at or ahead of s1 along image 1, matched in image 2 ahead
@@ -558,13 +553,13 @@ class CorrespondenceTracker:
         guess = l2 + d1 * d2 * base[2] * (s1 - l1)
         if self.smooth_px > 0 and min(float(c.conditioning(0, s1)), float(c.conditioning(1, guess))) >= self.min_conditioning:
             sm = self._smoothed(s1, guess, base[2])
-            if sm is not None and float(c.conditioning(1, sm[0])) >= self.min_conditioning:
-                s2, se = sm
+            if sm is not None and float(c.conditioning(1, sm)) >= self.min_conditioning:
+                s2 = sm
                 cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2)))
                 m = self._slope_ratio(s1, s2)
                 self.anchor = (s1, s2, m if m is not None else base[2])
                 self.last = (s1, s2)
-                return Pairing(s2, "matched", cond, se)
+                return Pairing(s2, "matched", cond)
         s2 = None
         if float(c.conditioning(0, s1)) >= self.min_conditioning:
             s2 = self._match(s1, guess, reach=10.0 + 0.5 * abs(s1 - l1))
@@ -574,7 +569,7 @@ class CorrespondenceTracker:
                 self.anchor = (s1, s2, m)
                 self.last = (s1, s2)
                 cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2)))
-                return Pairing(s2, "matched", cond, self.noise_px / cond)
+                return Pairing(s2, "matched", cond)
         # Ill-conditioned here: interpolate between the anchor behind and the exit ahead.
         a1, a2, ma = base
         ex = self._exit_pair(s1)
@@ -583,7 +578,7 @@ class CorrespondenceTracker:
         if ex is None:
             s2 = a2 + d2 * ma * x
             self.last = (s1, s2)
-            return Pairing(s2, "extrapolated", cond, 0.05 * abs(x) + self.noise_px / self.min_conditioning)
+            return Pairing(s2, "extrapolated", cond)
         z1, zc, mc = ex
         self._last_exit = ex
         self._last_exit_weight = 1.0
@@ -593,14 +588,9 @@ class CorrespondenceTracker:
             s2 = zc
         else:
             tt = min(max(x / X, 0.0), 1.0)
-            h00, h10 = 2 * tt**3 - 3 * tt**2 + 1, tt**3 - 2 * tt**2 + tt
+            h10 = tt**3 - 2 * tt**2 + tt
             h01, h11 = -2 * tt**3 + 3 * tt**2, tt**3 - tt**2
             self._last_exit_weight = h01
-            y = h00 * 0.0 + h10 * X * ma + h01 * Y + h11 * X * mc
-            s2 = a2 + d2 * y
+            s2 = a2 + d2 * (h10 * X * ma + h01 * Y + h11 * X * mc)  # h00's term: the anchor itself, 0 here
         self.last = (s1, s2)
-        # Uncertainty: how far the Hermite curve strays from the chord (a bound on the cubic's
-        # own error scale) plus the end points' matching noise.
-        chord = a2 + d2 * (Y * min(max(x / X, 0.0), 1.0) if X > 1e-9 else Y)
-        unc = 0.25 * abs(s2 - chord) + self.noise_px / self.min_conditioning
-        return Pairing(s2, "interpolated", cond, unc)
+        return Pairing(s2, "interpolated", cond)
