@@ -102,31 +102,22 @@ def episode_metrics(scene: "Scene", log: dict[str, np.ndarray], *, status: str) 
         out.update(time_to_contact_s=None, following_error_mm=None, mean_speed_mm_s=None, coverage=0.0,
                    false_completion=false_completion(status, None, 0.0))
         return out
-    s, _ = scene.contour.nearest(tip)
-    s = np.atleast_1d(s)
-    contact = np.flatnonzero(dist < CONTACT_M)
+    st = following_stats(scene.contour, t, tip, dist)  # the one definition of the following figures
     out["initial_distance_mm"] = float(dist[0] * 1e3)
     out["final_distance_mm"] = float(dist[-1] * 1e3)
     # Approach speed: mean tip speed before contact (the paper: almost constant v_max).
     v = np.linalg.norm(np.diff(tip, axis=0), axis=1) / np.diff(t) if len(t) > 1 else np.zeros(0)
-    if len(contact) == 0:
+    if st["contact_s"] is None:
         out.update(time_to_contact_s=None, following_error_mm=None, mean_speed_mm_s=None,
-                   coverage=coverage(scene.contour, s, dist),
-                   approach_speed_mm_s=float(np.mean(v) * 1e3) if len(v) else None)
+                   coverage=st["coverage"], approach_speed_mm_s=float(np.mean(v) * 1e3) if len(v) else None)
         out["false_completion"] = false_completion(status, None, out["coverage"])
         return out
-    i0 = int(contact[0])
-    after = dist[i0:] * 1e3
-    out["time_to_contact_s"] = float(t[i0])
+    i0 = int(np.flatnonzero(dist < CONTACT_M)[0])
+    out["time_to_contact_s"] = st["contact_s"]
     out["approach_speed_mm_s"] = float(np.mean(v[: max(i0, 1)]) * 1e3) if len(v) else None
-    out["following_error_mm"] = {
-        "rms": float(np.sqrt(np.mean(after**2))),
-        "p95": float(np.percentile(after, 95)),
-        "max": float(np.max(after)),
-    }
-    T = float(t[-1] - t[i0])
-    out["following_time_s"] = T
-    out["mean_speed_mm_s"] = float(arc_progress(scene.contour, s[i0:]).sum() / T * 1e3) if T > 0 else None
-    out["coverage"] = coverage(scene.contour, s, dist)
-    out["false_completion"] = false_completion(status, out["following_error_mm"]["p95"], out["coverage"])
+    out["following_error_mm"] = {"rms": st["rms_mm"], "p95": st["p95_mm"], "max": st["max_mm"]}
+    out["following_time_s"] = float(t[-1] - t[i0])
+    out["mean_speed_mm_s"] = st["speed_mm_s"]
+    out["coverage"] = st["coverage"]
+    out["false_completion"] = false_completion(status, st["p95_mm"], st["coverage"])
     return out
