@@ -23,7 +23,7 @@ from pathlib import Path
 
 from stereo_servo.episode import controller_config
 from stereo_servo.family import make_family, run_case, summarize
-from stereo_servo.scene import load_scene
+from stereo_servo.scene import load_scene, parse_override
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,10 +46,14 @@ def main(argv: list[str] | None = None) -> int:
         sc = load_scene(name)
         rigs[model] = (sc.rig, sc.model_rig)
     cfg = controller_config(load_scene("circle"))
+    fields = {f.name: f for f in dataclasses.fields(cfg)}
     for item in args.set:
-        key, _, val = item.partition("=")
-        cur = getattr(cfg, key)
-        cfg = dataclasses.replace(cfg, **{key: type(cur)(val) if not isinstance(cur, str) else val})
+        key, val = parse_override(item)  # TOML values, as the scene's --set (true/false, numbers, bare strings)
+        if key not in fields:
+            ap.error(f"--set {item}: unknown ControllerConfig field {key!r}; allowed: {', '.join(fields)}")
+        if isinstance(getattr(cfg, key), float) and isinstance(val, int) and not isinstance(val, bool):
+            val = float(val)
+        cfg = dataclasses.replace(cfg, **{key: val})
     rows = []
     t0 = time.time()
     for fam in ("closed", "knot", "line", "spline"):
