@@ -554,6 +554,10 @@ def _trace_all(w: np.ndarray, keep: np.ndarray, cfg: VisionConfig):
     ridge = keep & (dist >= cv2.dilate(dist, np.ones((3, 3), np.uint8))) & (dist > 0)
     floor = cfg.contour_min_half_width_px
     half_guess = max(float(np.median(dist[ridge])) if ridge.any() else floor, floor)
+    if keep.all() or not half_guess <= min(H, W) / 4:  # the colour fills the view: no thin tube
+        raise VisionError(f"the contour's colour covers {100 * keep.mean():.0f}% of the {W}×{H} image "
+                          f"as a band {2 * half_guess:.3g} px wide: not a thin tube (the contour must be "
+                          "a curve well inside the view, not a surface filling it)")
     seed_ok = ridge & (np.abs(dist - half_guess) <= cfg.contour_seed_tol_px)
     tracker = _Tracker(w, half_guess + cfg.contour_half_width_pad_px, cfg)
     consumed = np.zeros((H, W), bool)
@@ -669,7 +673,10 @@ def extract_contour(
     touches = bool(keep[0].any() or keep[-1].any() or keep[:, 0].any() or keep[:, -1].any())
     w = _weights_from_hsv(hsv, config.contour, config.chroma_weight)
     w[~(cv2.dilate(keep.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0)] = 0.0
-    paths, masses = _trace_all(w, keep, config)
+    try:
+        paths, masses = _trace_all(w, keep, config)
+    except VisionError as exc:
+        raise VisionError(f"camera '{camera}': {exc}" if camera is not None else str(exc)) from None
     if not paths:
         return ContourObservation(pieces=(), mask_area_px=area, touches_border=touches, camera=camera)
     width = float(np.median(masses))
