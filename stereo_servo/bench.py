@@ -66,7 +66,7 @@ __all__ = [
 ]
 
 #: The parts of a control step, in the order they run (as in the episode's ``timing_ms``).
-PHASES = ("render", "vision", "control", "ik", "log", "physics")
+from .loop import PHASES  # noqa: E402  (one definition: the loop's phases)
 
 #: Targets on the reference machine (2 cores, CPU rendering, 640×480): issue 11's for the step
 #: (which reads windows), issue 6's for the controller's scaling and the memory.
@@ -218,123 +218,18 @@ def measure_roi_render2(scene, frames: int = 200, warmup: int = 5, size: int | N
     return {**_render_summary(times, "roi_render2"), "roi_px": size, "samples_s": np.asarray(times)}
 
 
-# --- per-step instrumentation of run_episode --------------------------------------------------
-class _Marks:
-    """Timestamps (tag, perf_counter) in the order the episode produced them."""
-
-    def __init__(self) -> None:
-        self.events: list[tuple[str, float]] = []
-        self.add = self.events.append
-
-    def per_step(self) -> dict[str, np.ndarray]:
-        """Per-step durations [s] of each phase (steps that ran a full cycle through physics)."""
-        ev = self.events
-        starts = [i for i, (tag, _) in enumerate(ev) if tag == "R0"]
-        rows = []
-        for a, b in zip(starts[:-1], starts[1:]):
-            t_end = ev[b][1]
-            first: dict[str, float] = {}
-            last: dict[str, float] = {}
-            for tag, tt in ev[a:b]:
-                first.setdefault(tag, tt)
-                last[tag] = tt
-            t0 = ev[a][1]
-            # Phase boundaries, each falling back to the previous one when a phase did not run
-            # (e.g. no controller or IK call while the tip is not seen).
-            b_vis = first.get("V0", last.get("R1", t0))  # render ends where vision starts (noise included)
-            b_ctrl = last.get("V1", b_vis)
-            b_ik = first.get("I0", last.get("C1", b_ctrl))
-            b_log = last.get("I1", b_ik)
-            b_phys = first.get("P0", t_end)
-            rows.append((b_vis - t0, b_ctrl - b_vis, b_ik - b_ctrl, b_log - b_ik, b_phys - b_log, t_end - b_phys))
-        arr = np.asarray(rows, dtype=float).reshape(-1, len(PHASES))
-        out = {k: arr[:, i] for i, k in enumerate(PHASES)}
-        out["step"] = arr.sum(axis=1)
-        return out
-
-
-@contextmanager
-def _instrumented_episode(marks: _Marks):
-    """Replace :mod:`stereo_servo.episode`'s collaborators by timestamping subclasses."""
-    import mujoco
-
-    from . import episode
-
-    add = marks.add
-    clock = time.perf_counter
-
-    class Renderer(episode.StereoRenderer):
-        def render(self):
-            add(("R0", clock()))
-            out = super().render()
-            add(("R1", clock()))
-            return out
-
-        def render_windows(self, windows):  # a step's start too; a fall-back full frame is not (vision)
-            add(("R0", clock()))
-            out = super().render_windows(windows)
-            add(("R1", clock()))
-            return out
-
-    class Tracker(episode.TipTracker):
-        def update(self, image):
-            add(("V0", clock()))
-            out = super().update(image)
-            add(("V1", clock()))
-            return out
-
-        def update_window(self, *a, **k):
-            add(("V0", clock()))
-            out = super().update_window(*a, **k)
-            add(("V1", clock()))
-            return out
-
-    real_capture = episode.capture_contours
-
-    def capture(*a, **k):
-        add(("V0", clock()))
-        return real_capture(*a, **k)
-
-    class Controller(episode.StereoServoController):
-        def step(self, y, t):
-            out = super().step(y, t)
-            add(("C1", clock()))
-            return out
-
-    class IK(episode.DifferentialIK):
-        def solve(self, *a, **k):
-            add(("I0", clock()))
-            try:
-                return super().solve(*a, **k)
-            finally:
-                add(("I1", clock()))
-
-    real_step = mujoco.mj_step
-
-    class _Mujoco:
-        """``mujoco`` with a timestamping ``mj_step``."""
-
-        def __getattr__(self, name: str) -> Any:
-            return getattr(mujoco, name)
-
-        @staticmethod
-        def mj_step(m, d, *a):
-            add(("P0", clock()))
-            real_step(m, d, *a)
-
-    saved = {n: getattr(episode, n) for n in
-             ("StereoRenderer", "TipTracker", "capture_contours", "StereoServoController", "DifferentialIK", "mujoco")}
-    try:
-        episode.StereoRenderer = Renderer
-        episode.TipTracker = Tracker
-        episode.capture_contours = capture
-        episode.StereoServoController = Controller
-        episode.DifferentialIK = IK
-        episode.mujoco = _Mujoco()
-        yield
-    finally:
-        for n, v in saved.items():
-            setattr(episode, n, v)
+# --- per-step phase times of run_episode ---------------------------------------------------------
+def _per_step(step_time_s: np.ndarray, warmup: int) -> dict[str, np.ndarray]:
+    """Per-step durations [s] of each phase, from an episode's log (the loop's
+    :class:`~stereo_servo.loop.PhaseTimer`): the steps after ``warmup`` that ran a full cycle
+    through physics (a phase that did not run, e.g. the controller while the tip is not seen,
+    counts 0)."""
+    arr = np.asarray(step_time_s, dtype=float)[warmup:]
+    arr = arr[np.isfinite(arr[:, -1])]  # reached the physics
+    arr = np.nan_to_num(arr, nan=0.0)
+    out = {k: arr[:, i] for i, k in enumerate(PHASES)}
+    out["step"] = arr.sum(axis=1)
+    return out
 
 
 @contextmanager
@@ -386,16 +281,14 @@ def measure_steps(
     episodes = []
     video_bytes = 0
     while timed < frames and len(episodes) < max_episodes:
-        marks = _Marks()
-        with tempfile.TemporaryDirectory(prefix="stereo_servo_bench_") as tmp, _video_env(video), \
-                _instrumented_episode(marks):
+        with tempfile.TemporaryDirectory(prefix="stereo_servo_bench_") as tmp, _video_env(video):
             res = run_episode(sc, out_dir=tmp if video else None, video=video, figure=False,
                               max_steps=frames - timed + warmup)
             mp4 = Path(tmp) / "video.mp4"
             video_bytes += mp4.stat().st_size if video and mp4.exists() else 0
         if res.status == "error":
             raise RuntimeError(f"benchmark episode failed: {res.metrics.get('error')}\n{res.metrics.get('traceback')}")
-        steps = {k: v[warmup:] for k, v in marks.per_step().items()}
+        steps = _per_step(res.log["step_time_s"], warmup)
         n = len(steps["step"])
         episodes.append({"status": res.status, "steps": res.metrics["steps"], "timed_steps": n,
                          "timing_mean_ms": res.metrics["timing_ms"], "realtime_factor": res.metrics["realtime_factor"]})
@@ -576,13 +469,12 @@ def controller_scaling(
 _CHILD = r"""
 import json, os, resource, sys, tempfile
 os.environ.pop("STEREO_SERVO_NO_VIDEO", None)
-from stereo_servo import episode
 from stereo_servo.episode import run_episode
 scene, overrides, full = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3] == "1"
-if full:  # no controller status ends the episode: it runs (and streams video) for duration_s
-    episode._ENDS_EPISODE = ()
+# full: no controller outcome ends the episode: it runs (and streams video) for duration_s
+stop_on = (lambda outcome: False) if full else None
 with tempfile.TemporaryDirectory(prefix="stereo_servo_mem_") as tmp:
-    res = run_episode(scene, overrides=overrides, out_dir=tmp, video=True, figure=False)
+    res = run_episode(scene, overrides=overrides, out_dir=tmp, video=True, figure=False, stop_on=stop_on)
     size = os.path.getsize(os.path.join(tmp, "video.mp4")) if os.path.exists(os.path.join(tmp, "video.mp4")) else 0
 from stereo_servo.controller import Status
 idx = int(res.log["status"][-1]) if len(res.log["status"]) else None

@@ -288,6 +288,12 @@ class ControlStep:
     visited_fraction: tuple[float, float]
     confidence: float = math.nan
 
+    @property
+    def info(self) -> dict[str, object]:
+        """What the log and the overlay read, by key (:class:`stereo_servo.loop.Command`)."""
+        return {"yd": self.yd, "e": self.e, "sd": self.sd, "r_model": self.r_model, "falsified": self.falsified,
+                "visited_fraction": self.visited_fraction, "confidence": self.confidence}
+
 
 # --- eq. (3), (4), (7) ----------------------------------------------------------------
 def encoded_error(y: np.ndarray, yd: np.ndarray) -> np.ndarray:
@@ -467,7 +473,7 @@ class StereoServoController:
     def __init__(
         self,
         model_rig: StereoRig,
-        contour_images: tuple[Polyline, Polyline],
+        contour_images: tuple[Polyline, Polyline] | None = None,
         config: ControllerConfig | None = None,
     ) -> None:
         if not isinstance(model_rig, StereoRig):
@@ -476,8 +482,14 @@ class StereoServoController:
         self.config = config if config is not None else ControllerConfig()
         if not isinstance(self.config, ControllerConfig):
             raise ControllerError(f"config must be a ControllerConfig, got {type(self.config).__name__}")
-        if len(contour_images) != 2:
-            raise ControllerError(f"need exactly 2 contour images, got {len(contour_images)}")
+        self.contours: tuple[Polyline, Polyline] | None = None
+        if contour_images is not None:
+            self.start(contour_images)
+
+    def start(self, contour_images: tuple[Polyline, Polyline]) -> None:
+        """Begin an episode on the contour's two t = 0 images (M(0) = G_1(C) × G_2(C))."""
+        if contour_images is None or len(contour_images) != 2:
+            raise ControllerError(f"need exactly 2 contour images, got {contour_images!r:.80}")
         polys = []
         for n, c in enumerate(contour_images, start=1):
             if not isinstance(c, Polyline):
@@ -722,17 +734,15 @@ class StereoServoController:
     # --- the step ----------------------------------------------------------------------
     def step(self, y: np.ndarray, t: float) -> ControlStep:
         """One control step: measured tip pixels y = [u1, v1, u2, v2] at time t [s]."""
+        if self.contours is None:
+            raise ControllerError("start(contour_images) must be called before step()")
         y = np.asarray(y, dtype=float)
         if y.shape != (4,) or not np.all(np.isfinite(y)):
             raise ControllerError(f"tip pixels y must be 4 finite numbers [u1, v1, u2, v2], got {y!r}")
         t = float(t)
         if not math.isfinite(t):
             raise ControllerError(f"time must be finite, got {t}")
-        try:
-            r_model = model_left_inverse(self.rig, y)
-            Jq = self.rig.jacobian(r_model)
-        except ModelError as exc:
-            raise ControllerError(f"the model G_q cannot be inverted at y = {y.tolist()}: {exc}") from exc
+        r_model, Jq = self._model_jacobian(y)
         if self._t_progress is None:
             self._t_progress = t
 
@@ -802,6 +812,15 @@ class StereoServoController:
         self._last_u = u
         self._last_t = t
         return self._result(t, y, yd, u, status, r_model)
+
+    def _model_jacobian(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(G_q^-1(y) [m], J_q there (4×3) [px/m]): the model the law inverts (eq. 10). A
+        controller that estimates J_q online (``chang_adaptive``) overrides this one method."""
+        try:
+            r_model = model_left_inverse(self.rig, y)
+            return r_model, self.rig.jacobian(r_model)
+        except ModelError as exc:
+            raise ControllerError(f"the model G_q cannot be inverted at y = {y.tolist()}: {exc}") from exc
 
     def _contact(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint, t: float) -> Status:
         """First time within ε in both images: check the pair, start the chain, pick a heading."""

@@ -18,32 +18,28 @@ A failing episode ends with an explicit status and keeps everything it logged.
 from __future__ import annotations
 
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 from . import _gl  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 
-import mujoco
 import numpy as np
 
-from .controller import ControllerConfig, StereoServoController, Status
-from .errors import IKError, StereoServoError, VisionError
+from .controller import ControllerConfig, Status
+from .controllers import build_controller
+from .errors import StereoServoError
 from .ik import DifferentialIK
+from .loop import PHASES, PhaseTimer, StepRecord, run_loop
 from .metrics import episode_metrics
+from .plants import ArmPlant
 from .records import OutputDir, VideoWriter, video_disabled, write_json
-from .render import StereoRenderer
-from .roi import RoiReadout, roi_size
 from .robot import load_pinocchio_arm
 from .scene import Scene, load_scene
-from .vision import DEFAULT_VISION_CONFIG, TipTracker, capture_contours
-from .world import World, build_world
+from .sensors import RenderedSensor
+from .world import build_world
 
 __all__ = ["EpisodeResult", "run_episode", "EPISODE_STATUSES", "PHASES", "controller_config"]
-
-#: The phases of a control step, in order (columns of the log's ``step_time_s``).
-PHASES = ("render", "vision", "control", "ik", "log", "physics")
 
 #: Every way an episode can end.
 EPISODE_STATUSES = (
@@ -54,88 +50,27 @@ EPISODE_STATUSES = (
     "stuck",  # the controller saw no progress for its stall time with the error above ε
     "ghost",  # the controller detected convergence onto a ghost (e = 0 off the contour)
     "degenerate",  # the contour lies (nearly) in an epipolar plane: the views cannot locate it
+    "ambiguous",  # M(t) exhausted, but too much of it followed through unverified tangency zones
     "interrupted",  # Ctrl-C
     "error",  # any other exception (its message is in metrics["error"])
 )
 
-#: Controller statuses that end an episode (the episode status has the same name).
-_ENDS_EPISODE = tuple(s for s in Status if s.ends_episode)  # one definition: Status.ends_episode
 
-
-def _noisy(images, sigma: float, rng: np.random.Generator):
-    """Add Gaussian pixel noise of ``sigma`` grey levels (none when 0)."""
-    if sigma <= 0:
-        return images
-    return tuple(np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8) for img in images)
-
-
-def _overlay_step(step):
-    """What the video's overlay reads of a ControlStep, copied (the frame is drawn later)."""
+def _overlay_step(cmd):
+    """What the video's overlay reads of a command, copied (the frame is drawn later)."""
     from types import SimpleNamespace
 
-    return SimpleNamespace(yd=np.array(step.yd, float), falsified=step.falsified, status=step.status)
-
-
-@contextmanager
-def _arm_clear(world: World, clear: bool = True):
-    """The survey pose of ``vision.capture = "survey"``: the arm moved out of both cameras'
-    views (its base shifted far away; joints, velocities and servo targets untouched) for the
-    duration of the block, then moved back, as a cell would capture the contour before the
-    arm goes in. Nothing of the episode's physics changes."""
-    if not clear:
-        yield
-        return
-    m, d = world.model, world.data
-    root = int(m.jnt_bodyid[m.dof_jntid[world.dof_adr[0]]])
-    while m.body_parentid[root] != 0:
-        root = int(m.body_parentid[root])
-    saved = m.body_pos[root].copy()
-    try:
-        m.body_pos[root] = saved + np.array([0.0, 0.0, -100.0])  # 100 m under the floor
-        mujoco.mj_kinematics(m, d)
-        yield
-    finally:
-        m.body_pos[root] = saved
-        mujoco.mj_forward(m, d)
-
-
-def _check_captured(camera: str, obs, closed: bool, survey: bool) -> None:
-    """The contour's image at t = 0 must be one curve, closed like the contour; otherwise
-    say what is wrong and the likely cause (never the controller's pairing)."""
-    n = len(obs.pieces)
-    if n == 1 and obs.pieces[0].closed == closed:
-        return
-    what = (f"splits into {n} pieces" if n != 1 else "is an open curve though the contour is closed" if closed
-            else "is a closed curve though the contour is open")
-    if survey:
-        cause = ("with the arm moved clear: something else hides part of it, it leaves the view, "
-                 "or it crosses itself where the vision cannot follow it")
-    else:
-        cause = ("part of it is hidden, most likely by the arm at its start pose, or leaves the view; "
-                 "capture it with the arm moved clear (vision.capture = \"survey\") or start the tip elsewhere")
-    raise VisionError(f"camera '{camera}': the contour's image at t = 0 {what}: {cause}; "
-                      "the controller needs one whole curve per image")
+    info = cmd.info
+    yd = info.get("yd")
+    return SimpleNamespace(yd=np.array(yd if yd is not None else np.full(4, np.nan), float),
+                           falsified=info.get("falsified", ((), ())), status=cmd.status)
 
 
 def controller_config(scene: Scene) -> ControllerConfig:
-    """The controller's settings from the scene (mm → m, ε mm → px)."""
-    c = scene.settings["controller"]
-    return ControllerConfig(
-        k=c["k"],
-        v_max=c["v_max_mm_s"] * 1e-3,
-        epsilon_px=scene.epsilon_px,
-        tangent_weight=c["tangent_weight"],
-        open_approach=c["open_approach"],
-        window_px=c["window_px"],
-        stuck_time_s=c["stuck_time_s"],
-        min_epipolar_angle_deg=c["min_epipolar_angle_deg"],
-        avoid_ghosts=c["avoid_ghosts"],
-        pairing=c["pairing"],
-        min_conditioning=c["min_conditioning"],
-        max_exit_jump_mm=c["max_exit_jump_mm"],
-        max_unverified_fraction=c["max_unverified_fraction"],
-        max_zone_fraction=c["max_zone_fraction"],
-    )
+    """Chang's controller settings from the scene (mm → m, ε mm → px)."""
+    from .controllers.chang import config_from_settings
+
+    return config_from_settings(scene.settings["controller"], scene.epsilon_px)
 
 
 @dataclass
@@ -199,6 +134,8 @@ def run_episode(
     figure: bool = True,
     progress: bool = False,
     max_steps: int | None = None,
+    timer: PhaseTimer | None = None,
+    stop_on: Callable[[Status], bool] | None = None,
 ) -> EpisodeResult:
     """Run one closed-loop episode.
 
@@ -212,6 +149,10 @@ def run_episode(
             variable ``STEREO_SERVO_NO_VIDEO`` is set).
         progress: show a progress bar (tqdm).
         max_steps: stop after this many control steps (status ``timeout``).
+        timer: times the loop's phases (default: a :class:`~stereo_servo.loop.PhaseTimer`,
+            whose per-step times are the log's ``step_time_s``).
+        stop_on: which controller outcomes end the episode (default:
+            :attr:`Status.ends_episode`; the benchmark's ``lambda s: False`` runs to ``duration_s``).
     """
     if not isinstance(scene, Scene):
         scene = load_scene(scene, overrides)
@@ -227,145 +168,72 @@ def run_episode(
     n_steps = int(np.floor(ep["duration_s"] * rate + 1e-9))
     if max_steps is not None:
         n_steps = min(n_steps, max_steps)
-    rng = np.random.default_rng(ep["seed"])
-    sigma = scene.settings["vision"]["noise_sigma"]
 
     wall0 = time.perf_counter()
     world = build_world(scene)
-    m, d = world.model, world.data
     arm = load_pinocchio_arm(robot=scene.robot)
-    n_joints = arm.model.nq
-    ik = DifferentialIK(arm, dt=dt_c, q_ref=world.q, tool_axis=scene.tool_axis)
-    # Velocity feed-forward folded into the servo target: force = kp (ctrl − q) − kv q̇, so a
-    # target q_cmd + (kv/kp) q̇_cmd removes the servos' steady lag at constant joint speed.
-    kp = m.actuator_gainprm[:, 0].copy()
-    kv = -m.actuator_biasprm[:, 2].copy()
-    lead = kv / kp
-    q_cmd = world.q
-    dq_cmd = np.zeros(n_joints)
-
-    log = _Log(n_steps + 1, n_joints)
-    # Per-step wall time of each phase [s]: render, vision, control, ik, log, physics.
-    step_times = np.full((n_steps + 1, len(PHASES)), np.nan)
-    trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
-
-    status = "timeout"
-    error_msg: str | None = None
-    error_trace: str | None = None
+    plant = ArmPlant(world, DifferentialIK(arm, dt=dt_c, q_ref=world.q, tool_axis=scene.tool_axis), dt_c, n_sub)
+    controller = build_controller(scene)
+    log = _Log(n_steps + 1, arm.model.nq)
+    timer = timer if timer is not None else PhaseTimer(n_steps + 1)
     writer = None
-    controller = None
-    lost_since: float | None = None
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=n_steps, desc=scene.name, unit="step", leave=False, disable=None)  # off without a TTY
 
-    rset = scene.settings["render"]
-    renderer = StereoRenderer(world, samples=rset["samples"])
-    # Region-of-interest readout after t = 0 (render.roi), or full frames every step.
-    readout = RoiReadout(renderer, trackers, roi_size(scene.settings, scene.resolution) if rset["roi"] else None,
-                         noise=lambda images: _noisy(images, sigma, rng))
+    status_index = {s: i for i, s in enumerate(Status)}
+    sensor = RenderedSensor(scene, world, np.random.default_rng(ep["seed"]))
+    contour = scene.contour
+
+    def on_step(rec: StepRecord) -> None:
+        m, cmd = rec.measurement, rec.command
+        dist = float(contour.distance(rec.tip))
+        if cmd is not None:
+            info = cmd.info
+            yd, e, conf = info.get("yd", np.nan), info.get("e", np.nan), info.get("confidence", np.nan)
+            st = status_index[cmd.status]
+        else:
+            yd = e = conf = np.nan
+            st = -1
+        log.append(t=rec.t, q=plant.q, dq=plant.dq, q_cmd=plant.q_cmd, tip=rec.tip, y=m.y, visible=m.visible,
+                   yd=yd, e=e, u=(cmd.u if cmd is not None else np.zeros(3)), distance=dist, status=st,
+                   confidence=conf)
+        if writer is not None:  # the worker renders the views from q unless they are whole frames here
+            whole = sensor.whole_frames and writer.scale == 1.0
+            writer.submit(world.data.qpos, m.detail, _overlay_step(cmd) if cmd is not None else None,
+                          rec.contours, rec.t, dist, images=rec.frames if whole else None)
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cmd.status.value if cmd else "tip not seen"))
+
+    def stop_when(outcome: Status) -> bool:  # held on the contour once completed, if asked to
+        if outcome is Status.COMPLETED and not ep["stop_at_completion"]:
+            return False
+        return stop_on(outcome) if stop_on is not None else outcome.ends_episode
+
     video_stats = None
     try:
         if video:  # composed, rendered (render.video_scale) and encoded in a worker thread
             from .video import VideoPipeline
 
-            writer = VideoPipeline(world, out / "video.mp4", fps=rate, scale=rset["video_scale"],
+            writer = VideoPipeline(world, out / "video.mp4", fps=rate, scale=scene.settings["render"]["video_scale"],
                                    temp_path=outdir.temp("video.mp4"))
-        for k in range(n_steps + 1):
-            t = k * dt_c
-            t0 = time.perf_counter()
-            images = readout.render()
-            t1 = time.perf_counter()
-            if controller is None:  # t = 0: capture the contours (M(0)) before the tip moves
-                still = images
-                survey = scene.settings["vision"]["capture"] == "survey"
-                if survey or rset["capture_samples"] != rset["samples"]:
-                    with _arm_clear(world, survey), StereoRenderer(world, samples=rset["capture_samples"]) as capture:
-                        still = _noisy(capture.render(), sigma, rng)
-                contours = capture_contours({c.name: img for c, img in zip(scene.rig.cameras, still)},
-                                            DEFAULT_VISION_CONFIG, closed_hint=scene.contour.closed)
-                polylines = []
-                for c in scene.rig.cameras:
-                    obs = contours[c.name]
-                    _check_captured(c.name, obs, scene.contour.closed, survey)
-                    polylines.append(obs.pieces[0].polyline())
-                controller = StereoServoController(scene.model_rig, tuple(polylines), controller_config(scene))
-            obs, _ = readout.measure(images)
-            visible = np.array([o.visible for o in obs])
-            t2 = time.perf_counter()
+        end = run_loop(sensor, controller, plant, steps=n_steps, dt=dt_c, on_step=on_step, stop_when=stop_when,
+                       tip_lost_timeout_s=ep["tip_lost_timeout_s"], timer=timer)
+    except KeyboardInterrupt:  # while the video pipeline started
+        from .loop import LoopEnd
 
-            tip = world.tip_position
-            dist = float(scene.contour.distance(tip))
-            if visible.all():
-                lost_since = None
-                y = np.concatenate([o.center_px for o in obs])
-                step = controller.step(y, t)
-                u = np.asarray(step.u, float)
-                yd, e, cstat, conf = step.yd, step.e, step.status, step.confidence
-            else:
-                y = np.concatenate([o.center_px if o.visible else np.full(2, np.nan) for o in obs])
-                u, yd, e, cstat, conf = np.zeros(3), np.full(4, np.nan), np.full(4, np.nan), None, np.nan
-                lost_since = t if lost_since is None else lost_since
-            t3 = time.perf_counter()
-            if not np.all(np.isfinite(u)):
-                raise StereoServoError(f"controller returned a non-finite command u = {u} at t = {t:.3f} s")
-
-            try:
-                dq_cmd = ik.solve(q_cmd, u) if visible.all() else np.zeros(n_joints)
-            except IKError as exc:
-                status, error_msg = "ik_failure", str(exc)
-                dq_cmd = np.zeros(n_joints)
-            t4 = time.perf_counter()
-
-            log.append(t=t, q=world.q, dq=world.dq, q_cmd=q_cmd, tip=tip, y=y, visible=visible, yd=yd, e=e, u=u,
-                       distance=dist, status=(list(Status).index(cstat) if cstat is not None else -1),
-                       confidence=conf)
-            if writer is not None:  # the worker renders the views from q unless they are whole frames here
-                whole = readout.size is None and writer.scale == 1.0
-                writer.submit(d.qpos, obs, _overlay_step(step) if visible.all() else None, polylines, t, dist,
-                              images=images if whole else None)
-            t5 = time.perf_counter()
-            if bar is not None:
-                bar.update(1)
-                bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cstat.value if cstat else "tip not seen"))
-
-            # End conditions, checked after logging this step.
-            if status == "ik_failure":
-                break
-            if cstat is Status.COMPLETED and not ep["stop_at_completion"]:
-                status = "completed"  # hold on the contour until duration_s
-            elif cstat in _ENDS_EPISODE:
-                status = cstat.value
-                break
-            if lost_since is not None and t - lost_since >= ep["tip_lost_timeout_s"]:
-                status = "tip_lost"
-                break
-            if k == n_steps:
-                break
-
-            # Joint targets integrated from the IK's velocities; servos track during substeps.
-            q_next = q_cmd + dq_cmd * dt_c
-            for i in range(n_sub):
-                a = (i + 1) / n_sub
-                d.ctrl[:] = (1 - a) * q_cmd + a * q_next + lead * dq_cmd
-                mujoco.mj_step(m, d)
-            q_cmd = q_next
-            t6 = time.perf_counter()
-            step_times[k] = (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4, t6 - t5)
-            if np.any(d.warning.number):
-                bad = [mujoco.mjtWarning(i).name for i in np.flatnonzero(d.warning.number)]
-                raise StereoServoError(f"MuJoCo warnings during the episode at t = {t:.3f} s: {bad}")
-    except KeyboardInterrupt:
-        status = "interrupted"
+        end = LoopEnd("interrupted", log.n)
     except Exception as exc:  # noqa: BLE001 - the episode ends "error" and keeps its log
         import traceback
 
-        status, error_msg = "error", f"{type(exc).__name__}: {exc}"
-        error_trace = traceback.format_exc()
+        from .loop import LoopEnd
+
+        end = LoopEnd("error", log.n, error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
     finally:
-        renderer.close()
+        sensor.close()
         if writer is not None:
             video_stats = writer.close()
         if bar is not None:
@@ -373,9 +241,10 @@ def run_episode(
 
     arrays = log.arrays()
     steps = int(len(arrays["t"]))
+    step_times = timer.times
     arrays["step_time_s"] = step_times[:steps]
     wall = time.perf_counter() - wall0
-    metrics = episode_metrics(scene, arrays, status=status)
+    metrics = episode_metrics(scene, arrays, status=end.status)
     metrics.update(
         steps=steps,
         wall_s=wall,
@@ -384,16 +253,16 @@ def run_episode(
         realtime_factor=(steps * dt_c / wall) if wall > 0 else None,
         timing_ms={k: (float(np.nanmedian(step_times[:steps, i])) * 1e3 if np.isfinite(step_times[:steps, i]).any() else None)
                    for i, k in enumerate(PHASES)},
-        error=error_msg,
-        traceback=error_trace,
-        roi=readout.stats(),
+        error=end.error,
+        traceback=end.traceback,
+        roi=sensor.stats(),
         video=video_stats,
         # The share of the contour followed without the images confirming the pairing (set
         # when M(t) is exhausted; AMBIGUOUS above controller.max_unverified_fraction).
         unverified_fraction=getattr(controller, "unverified_fraction", None),
         settings=scene.settings,
     )
-    result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)
+    result = EpisodeResult(scene=scene, status=end.status, metrics=metrics, log=arrays)
     if outdir is not None:
         _write_results(outdir, result, writer, figure)
     return result

@@ -14,6 +14,7 @@ __all__ = [
     "ControllerError",
     "IKError",
     "OutputError",
+    "PhysicsError",
 ]
 
 
@@ -55,3 +56,8 @@ class IKError(StereoServoError):
 
 class OutputError(StereoServoError):
     """The output directory cannot be created or written (checked before an episode starts)."""
+
+
+class PhysicsError(StereoServoError):
+    """The physics became invalid during an episode (MuJoCo raised a warning: an unstable
+    simulation, contact buffers overflowed, bad values); the episode ends ``error``."""

@@ -17,7 +17,10 @@ import numpy as np
 
 from .camera import StereoRig
 from .controller import ControllerConfig, Status, StereoServoController
+from .loop import StepRecord, run_loop
+from .plants import KinematicPlant
 from .polyline import Polyline
+from .sensors import IdealSensor
 
 __all__ = ["PlantRun", "image_contours", "simulate"]
 
@@ -128,6 +131,8 @@ def simulate(
     stop_on_stuck: bool = True,
     noise_px: float = 0.0,
     seed: int = 0,
+    controller=None,
+    settings: dict | None = None,
 ) -> PlantRun:
     """Run the controller on the plant ṙ = u from ``r0`` [m].
 
@@ -135,10 +140,15 @@ def simulate(
     ``dense(spacing)``). ``contours`` overrides the generated image polylines. ``noise_px`` adds
     white Gaussian noise of that standard deviation [px] to each measured tip coordinate
     (``seed`` seeds it), a stand-in for the sub-pixel noise of segmentation.
+
+    ``controller`` is Chang's with ``config`` (None), a registered ``controller.kind`` (a name,
+    built from the ``[controller]`` table ``settings``; ``config`` gives ε in px), or any object
+    with ``start(contours)`` and ``step(y, t)`` (:class:`stereo_servo.loop.Controller`).
+    The sensor is :class:`~stereo_servo.sensors.IdealSensor`, the plant
+    :class:`~stereo_servo.plants.KinematicPlant`, run by :func:`stereo_servo.loop.run_loop`.
     """
     if not (noise_px >= 0 and np.isfinite(noise_px)):
         raise ValueError(f"noise_px must be a finite number ≥ 0, got {noise_px}")
-    rng = np.random.default_rng(seed)
     closed = bool(contour.closed)
     dense = np.asarray(contour.dense(2e-4))
     c3 = Polyline(dense, closed=closed)
@@ -146,27 +156,36 @@ def simulate(
         contours = image_contours(
             true_rig, contour.dense(5e-4), closed, spacing_px=spacing_px, start_shift=start_shift, reverse=reverse
         )
-    ctrl = StereoServoController(model_rig, contours, config)
+    if controller is None:
+        ctrl = StereoServoController(model_rig, config=config)
+    elif isinstance(controller, str):
+        from .controllers import default_settings, get_controller_kind
+
+        ctrl = get_controller_kind(controller).build(model_rig, default_settings(controller, **(settings or {})),
+                                                     (config or ControllerConfig()).epsilon_px)
+    else:
+        ctrl = controller
     dt = 1.0 / rate_hz
     n = int(round(duration_s * rate_hz)) + 1
-    r = np.asarray(r0, dtype=float).copy()
+    plant = KinematicPlant(r0)
+    sensor = IdealSensor(true_rig, lambda: plant.r, contours, noise_px, np.random.default_rng(seed))
     rec = {k: [] for k in ("t", "r", "y", "yd", "e", "u", "d", "s", "status", "confidence")}
-    status = Status.APPROACHING
-    for k in range(n):
-        t = k * dt
-        y = true_rig.project(r)
-        if noise_px > 0:
-            y = y + rng.normal(0.0, noise_px, 4)
-        st = ctrl.step(y, t)
-        near = c3.nearest(r)
-        for key, val in (("t", t), ("r", r.copy()), ("y", y), ("yd", st.yd), ("e", st.e), ("u", st.u),
-                         ("d", near.distance), ("s", near.s), ("status", st.status.value),
-                         ("confidence", st.confidence)):
+
+    def on_step(step: StepRecord) -> None:
+        cmd = step.command
+        info = cmd.info
+        near = c3.nearest(step.tip)
+        for key, val in (("t", step.t), ("r", step.tip), ("y", step.measurement.y),
+                         ("yd", info.get("yd", np.full(4, np.nan))), ("e", info.get("e", np.full(4, np.nan))),
+                         ("u", np.asarray(cmd.u, float)), ("d", near.distance), ("s", near.s),
+                         ("status", cmd.status.value), ("confidence", info.get("confidence", np.nan))):
             rec[key].append(val)
-        status = st.status
-        if (stop_on_terminal and status.terminal) or (stop_on_stuck and status is Status.STUCK):
-            break
-        r = r + st.u * dt
+
+    def stop_when(status: Status) -> bool:
+        return (stop_on_terminal and status.terminal) or (stop_on_stuck and status is Status.STUCK)
+
+    end = run_loop(sensor, ctrl, plant, steps=n - 1, dt=dt, on_step=on_step, stop_when=stop_when, catch=False)
+    status = end.last_command.status if end.last_command is not None else Status.APPROACHING
     return PlantRun(
         t=np.array(rec["t"]), r=np.array(rec["r"]), y=np.array(rec["y"]), yd=np.array(rec["yd"]),
         e=np.array(rec["e"]), u=np.array(rec["u"]), distance=np.array(rec["d"]), s_contour=np.array(rec["s"]),

@@ -27,6 +27,7 @@ from .camera import CameraSpec, StereoRig, look_at_rotation, rotation_about
 from .contour import CONTOUR_KINDS, REQUIRED, Contour
 from .errors import ModelError, SceneError
 from .robots import DEFAULT_ROBOT, ROBOTS
+from .controllers import COMMON_KEYS, CONTROLLERS, DEFAULT_CONTROLLER
 from .data import scene_files, scenes_dir
 
 __all__ = ["Scene", "load_scene", "list_scenes", "resolve_scene_path", "SCHEMA", "parse_override"]
@@ -80,6 +81,31 @@ class _ContourKeys(Mapping):
 _CONTOUR_KEYS: Mapping[str, dict[str, tuple[str, Any, str]]] = _ContourKeys()
 
 
+class _ControllerKeys(Mapping):
+    """The ``[controller]`` keys of every kind, read live from the controller registry
+    (:data:`stereo_servo.controllers.CONTROLLERS`): the common keys, then each kind's own (a
+    scene is checked against the common keys and its own kind's only)."""
+
+    def _all(self) -> dict[str, tuple[str, Any, str]]:
+        out = dict(COMMON_KEYS)
+        for kind in CONTROLLERS.values():
+            for k, v in kind.scene_keys.items():
+                out.setdefault(k, v)
+        return out
+
+    def for_kind(self, kind: str) -> dict[str, tuple[str, Any, str]]:
+        return {**COMMON_KEYS, **CONTROLLERS[kind].scene_keys}
+
+    def __getitem__(self, key: str) -> tuple[str, Any, str]:
+        return self._all()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._all())
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+
 def _contour_common() -> dict[str, tuple[str, Any, str]]:
     """The [contour] keys every kind shares (``kind`` lists the registered kinds)."""
     return {
@@ -104,22 +130,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "initial_q_rad": ("vecn", None, "start joint configuration [rad] (one value per arm joint: 6 for the UR5, 7 for the Panda)"),
         "tool_axis": ("vec3", [1.0, 0.0, 0.0], "world direction of the tool (the flange's +z) to keep"),
     },
-    "controller": {
-        "k": ("float", 20.0, "gain k of the saturated law (eq. 10) [1/s]"),
-        "v_max_mm_s": ("float", 50.0, "maximum tip speed v_max [mm/s]"),
-        "epsilon_mm": ("float", 0.02, "falsifier radius ε on the image plane [mm] (converted to px by the pixel size)"),
-        "tangent_weight": ("float", 0.1, "weight γ ∈ (0, 1] of the along-contour error components in the law (1: the paper's law)"),
-        "open_approach": ("str", "end", "open contours: approach the nearer end pair (`end`) or eq. 4's nearest point (`nearest`)"),
-        "window_px": ("float", 30.0, "length of the local set-point search window beyond the falsified chain [px]"),
-        "stuck_time_s": ("float", 2.0, "no progress for this long ends the episode `stuck` [s]"),
-        "min_epipolar_angle_deg": ("float", 5.0, "contact with the contour closer than this to an epipolar plane ends `degenerate` [deg]"),
-        "avoid_ghosts": ("bool", True, "approach: prefer the nearest pair whose orientations agree (whole-curve correspondence)"),
-        "pairing": ("str", "epipolar", "how image 2's set-point is paired with image 1's: `epipolar` (G_q's epipolar coordinate, corrected by the tip's own epipolar error, interpolated across tangencies) or `frontier` (equal pixel leads, for comparison)"),
-        "min_conditioning": ("float", 0.2, "sine of the smallest contour-to-epipolar-line angle at which the epipolar match is trusted, in (0, 1)"),
-        "max_exit_jump_mm": ("float", 1.5, "a tangency zone is verified when its observed pairing uncertainty (the exit jump, or the drift of the pair past it while crossing), in G_q's depth per pixel, stays below this [mm]"),
-        "max_unverified_fraction": ("float", 0.05, "more of the contour than this followed through unverified zones ends `ambiguous`, not `completed`"),
-        "max_zone_fraction": ("float", 0.15, "a tangency zone longer than this fraction of the contour's image is unverified (its interpolated pairing cannot be checked)"),
-    },
+    "controller": _ControllerKeys(),  # the common keys and the kind's own (the registry)
     "vision": {
         "noise_sigma": ("float", 0.0, "Gaussian pixel noise added to rendered images [grey levels]"),
         "capture": ("str", "start", "where the t = 0 contour capture (M(0)) is taken: `start` (the arm at its start pose, possibly hiding part of the contour) or `survey` (the arm moved clear of both views for the capture, then back)"),
@@ -406,6 +417,22 @@ def load_scene(
     return scene_from_dict(raw, spath, name_default=p.stem, check_reach=check_reach)
 
 
+def _check_controller(path: str, raw: dict) -> dict:
+    """The ``[controller]`` table: ``kind`` (default ``chang``) chooses which keys are allowed
+    besides the common ones; an unknown key names the kind and its keys."""
+    kind = raw.get("kind", DEFAULT_CONTROLLER)
+    if not isinstance(kind, str) or kind not in CONTROLLERS:
+        raise _err(path, "controller.kind", f"unknown controller kind {kind!r}; allowed: {', '.join(CONTROLLERS)}")
+    keys = SCHEMA["controller"].for_kind(kind)
+    for k in raw:
+        if k not in keys:
+            other = [n for n, c in CONTROLLERS.items() if k in c.scene_keys]
+            if other:
+                raise _err(path, f"controller.{k}", f"not a key of controller.kind = {kind!r} "
+                           f"(it belongs to {', '.join(repr(o) for o in other)}); allowed: {', '.join(sorted(keys))}")
+    return _check_table(path, "controller", raw, keys)
+
+
 def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "scene", check_reach: bool = True) -> Scene:
     """Validate a scene given as a nested dict (the parsed TOML)."""
     top_keys = set(SCHEMA[""]) | _TABLES
@@ -419,6 +446,9 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
             raise _err(path, table, "expected a table")
         sub = dict(sub)
         cams = sub.pop("camera", None) if table == "rig" else None
+        if table == "controller":
+            settings[table] = _check_controller(path, sub)
+            continue
         settings[table] = _check_table(path, table, sub, SCHEMA[table])
         if table == "rig":
             if not isinstance(cams, list) or len(cams) != 2 or not all(isinstance(c, dict) for c in cams):
@@ -451,26 +481,10 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     }
 
     # value checks
-    c, e = settings["controller"], settings["episode"]
-    for key in ("k", "v_max_mm_s", "epsilon_mm", "window_px", "stuck_time_s"):
-        if c[key] <= 0:
-            raise _err(path, f"controller.{key}", f"must be > 0, got {c[key]}")
-    if not 0 < c["tangent_weight"] <= 1:
-        raise _err(path, "controller.tangent_weight", f"must be in (0, 1], got {c['tangent_weight']}")
-    if c["open_approach"] not in ("end", "nearest"):
-        raise _err(path, "controller.open_approach", f"must be 'end' or 'nearest', got {c['open_approach']!r}")
-    if c["pairing"] not in ("epipolar", "frontier"):
-        raise _err(path, "controller.pairing", f"must be 'epipolar' or 'frontier', got {c['pairing']!r}")
-    if not 0 < c["min_conditioning"] < 1:
-        raise _err(path, "controller.min_conditioning", f"must be in (0, 1), got {c['min_conditioning']}")
-    if not c["max_exit_jump_mm"] > 0:
-        raise _err(path, "controller.max_exit_jump_mm", f"must be > 0, got {c['max_exit_jump_mm']}")
-    if not 0 < c["max_zone_fraction"] <= 1:
-        raise _err(path, "controller.max_zone_fraction", f"must be in (0, 1], got {c['max_zone_fraction']}")
-    if not 0 <= c["max_unverified_fraction"] < 1:
-        raise _err(path, "controller.max_unverified_fraction", f"must be in [0, 1), got {c['max_unverified_fraction']}")
-    if not 0 <= c["min_epipolar_angle_deg"] < 90:
-        raise _err(path, "controller.min_epipolar_angle_deg", f"must be in [0, 90), got {c['min_epipolar_angle_deg']}")
+    e = settings["episode"]
+    kind = CONTROLLERS[settings["controller"]["kind"]]
+    for key, msg in (kind.check(settings["controller"]) if kind.check is not None else ()):
+        raise _err(path, f"controller.{key}", f"{msg} (controller.kind = {kind.name!r})")
     for key in ("duration_s", "control_rate_hz", "physics_dt_s"):
         if e[key] <= 0:
             raise _err(path, f"episode.{key}", f"must be > 0, got {e[key]}")
@@ -540,7 +554,7 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         contour=contour,
         settings=settings,
     )
-    if settings["controller"]["window_px"] < 2 * scene.epsilon_px:
+    if "window_px" in settings["controller"] and settings["controller"]["window_px"] < 2 * scene.epsilon_px:
         raise _err(path, "controller.window_px", f"must be at least 2 ε = {2 * scene.epsilon_px:.3g} px, "
                    f"got {settings['controller']['window_px']}")
     _check_view(path, scene, settings["rig"]["margin_px"])
@@ -641,6 +655,10 @@ def reference_table() -> str:
     for kind, keys in _CONTOUR_KEYS.items():
         add(f"contour.({kind}) ", keys)
     add("model_error.CAMERA.", _MODEL_ERROR_KEYS)
-    for table in ("arm", "controller", "vision", "episode", "render"):
+    add("arm.", SCHEMA["arm"])
+    add("controller.", COMMON_KEYS)
+    for kind, entry in CONTROLLERS.items():
+        add(f"controller.({kind}) ", entry.scene_keys)
+    for table in ("vision", "episode", "render"):
         add(f"{table}.", SCHEMA[table])
     return "\n".join(rows)

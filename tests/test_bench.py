@@ -10,8 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from stereo_servo import bench, episode
-from stereo_servo.bench import PHASES, _Marks, fit_exponent, run_bench
+from stereo_servo import bench
+from stereo_servo.bench import PHASES, fit_exponent, run_bench
 
 
 @pytest.fixture(scope="module")
@@ -74,28 +74,31 @@ def test_figures_positive_and_consistent(tiny):
     assert mem["long"]["steps"] > mem["short"]["steps"]
 
 
-def test_episode_module_restored(tiny):
-    """The instrumentation leaves the episode module as it found it."""
-    from stereo_servo.render import StereoRenderer
-
-    assert episode.StereoRenderer is StereoRenderer
-    assert episode.mujoco.__name__ == "mujoco"
-
-
-def test_marks_partition_each_step():
-    m = _Marks()
-    t = 0.0
-    for _ in range(3):  # R0 R1 V0 V1 V0 V1 C1 I0 I1 P0 P0 → phases 1, 2, 3, 4, 5, 6 (time units)
-        for tag, dt in (("R0", 0), ("R1", 1), ("V0", 0), ("V1", 1), ("V0", 0), ("V1", 1), ("C1", 2), ("I0", 1),
-                        ("I1", 4), ("P0", 5), ("P0", 3)):
-            t += dt
-            m.add((tag, t))
-        t += 3
-    m.add(("R0", t + 0.0))
-    per = m.per_step()
-    assert len(per["step"]) == 3
+def test_per_step_phases_come_from_the_loop_timer():
+    """The benchmark reads the loop's own phase times: warm-up rows and the last row (no
+    physics) are dropped, a phase that did not run counts 0, the step is the phases' sum."""
+    nan = np.nan
+    times = np.array([[9, 9, 9, 9, 9, 9],  # warm-up
+                      [1, 2, 3, 4, 5, 6],
+                      [1, 2, nan, nan, 5, 6],  # the tip not seen: no controller, no IK
+                      [1, 2, 3, 4, 5, nan]])  # the last step: no physics
+    per = bench._per_step(times, warmup=1)
+    assert len(per["step"]) == 2
     np.testing.assert_allclose([per[k][0] for k in PHASES], [1, 2, 3, 4, 5, 6])
-    np.testing.assert_allclose(per["step"], 21)
+    np.testing.assert_allclose(per["step"], [21, 14])
+
+
+def test_phase_timer_partitions_a_step():
+    from stereo_servo.loop import PhaseTimer
+
+    clock = iter([0.0, 1.0, 3.0, 6.0, 10.0, 15.0, 21.0]).__next__
+    timer = PhaseTimer(2, clock=clock)
+    timer.begin()
+    for phase in range(6):
+        timer.lap(phase)
+    timer.commit(0)
+    np.testing.assert_allclose(timer.times[0], [1, 2, 3, 4, 5, 6])
+    assert np.isnan(timer.times[1]).all()
 
 
 def test_fit_exponent():

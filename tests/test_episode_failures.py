@@ -9,6 +9,7 @@ import pytest
 
 import stereo_servo.episode as episode_mod
 from stereo_servo.cli import main as cli_main
+import stereo_servo.render as render_mod
 from stereo_servo.render import StereoRenderer
 
 
@@ -34,7 +35,7 @@ def patched_renderer(monkeypatch, edit):
             img = super().render_camera(name, window)
             return edit(self.k, (img.copy(), img.copy()))[self.cameras.index(name)]
 
-    monkeypatch.setattr(episode_mod, "StereoRenderer", Edited)
+    monkeypatch.setattr(render_mod, "StereoRenderer", Edited)  # the rendered sensor builds it at the start
 
 
 def paint_out(img, channel_hi, others_lo):

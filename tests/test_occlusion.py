@@ -9,7 +9,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereo_servo.episode import _arm_clear, run_episode
+from stereo_servo.episode import run_episode
+from stereo_servo.sensors import arm_clear
 from stereo_servo.errors import SceneError
 from stereo_servo.render import StereoRenderer
 from stereo_servo.scene import load_scene
@@ -32,7 +33,7 @@ def test_survey_capture_sees_the_whole_contour_and_leaves_the_arm_as_it_was():
     scene = load_scene("circle", [IN_FRONT, "vision.capture=survey"], check_reach=False)
     world = build_world(scene)
     q, tip = world.q, world.tip_position
-    with _arm_clear(world), StereoRenderer(world) as r:
+    with arm_clear(world), StereoRenderer(world) as r:
         clear = dict(zip(r.cameras, r.render()))
     np.testing.assert_array_equal(world.q, q)
     np.testing.assert_array_equal(world.tip_position, tip)

@@ -152,7 +152,9 @@ def test_windows_fall_back_to_a_full_frame_when_the_tip_is_lost(monkeypatch):
                 img[red] = 40
             return img
 
-    monkeypatch.setattr(episode_mod, "StereoRenderer", Hiding)
+    import stereo_servo.render as render_mod
+
+    monkeypatch.setattr(render_mod, "StereoRenderer", Hiding)  # the rendered sensor builds it
     r = episode_mod.run_episode("line", overrides=["episode.duration_s=0.8"], video=False, figure=False)
     vis = r.log["visible"][:, 0]
     assert not vis[10:13].any() and vis[13:].all() and vis[:10].all()

@@ -94,7 +94,7 @@ def test_resume_reruns_exactly_the_deleted_rows(client, tmp_path):
 
 def test_unknown_key_exits_2_before_starting_workers(tmp_path, monkeypatch, capsys):
     spec = tmp_path / "bad.toml"
-    spec.write_text('scenes = ["circle"]\n[grid]\n"controller.kind" = ["chang", "pbvs"]\n')
+    spec.write_text('scenes = ["circle"]\n[grid]\n"controller.kind" = ["chang", "no_such_law"]\n')
 
     def no_workers(*a, **k):
         raise AssertionError("workers were started")
@@ -103,8 +103,12 @@ def test_unknown_key_exits_2_before_starting_workers(tmp_path, monkeypatch, caps
     out = tmp_path / "out"
     assert cli.main(["sweep", str(spec), "-o", str(out), "--plant"]) == 2
     err = capsys.readouterr().err
-    assert "controller.kind: unknown key" in err and "circle.toml" in err
+    assert "controller.kind: unknown controller kind 'no_such_law'; allowed:" in err and "chang" in err and "circle.toml" in err
     assert not (out / "results.parquet").exists()
+    spec.write_text('scenes = ["circle"]\n[grid]\n"controller.gain" = [1.0, 2.0]\n')
+    assert cli.main(["sweep", str(spec), "-o", str(out), "--plant"]) == 2
+    err = capsys.readouterr().err
+    assert "controller.gain: unknown key" in err and "circle.toml" in err
 
 
 @pytest.mark.parametrize("spec, match", [

@@ -1,0 +1,122 @@
+"""The controller registry: every control law a scene can name in ``controller.kind``.
+
+A controller kind is one module that defines its controller (an object with
+``start(contours)`` and ``step(y, t)``, see :class:`stereo_servo.loop.Controller`) and one
+:func:`register_controller` line here. The scene loader reads each kind's own
+``[controller]`` keys from the registry (next to the keys every kind shares:
+:data:`COMMON_KEYS`), names the kind in its errors, and the README's key reference is generated
+from it.
+
+Built in: ``chang`` (the paper's law with the epipolar pairing; the default).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterable, Mapping
+
+from ..errors import StereoServoError
+
+__all__ = [
+    "CONTROLLERS",
+    "COMMON_KEYS",
+    "DEFAULT_CONTROLLER",
+    "ControllerKind",
+    "register_controller",
+    "unregister_controller",
+    "get_controller_kind",
+    "build_controller",
+    "default_settings",
+]
+
+#: Scene keys of the ``[controller]`` table that every kind reads (type, default, meaning).
+COMMON_KEYS: dict[str, tuple[str, Any, str]] = {
+    "kind": ("str", "chang", "the controller, one of the registry `stereo_servo.controllers.CONTROLLERS` (built in: see below)"),
+    "k": ("float", 20.0, "gain k of the saturated law (eq. 10) [1/s]"),
+    "v_max_mm_s": ("float", 50.0, "maximum tip speed v_max [mm/s]"),
+    "epsilon_mm": ("float", 0.02, "falsifier radius ε on the image plane [mm] (converted to px by the pixel size)"),
+    "stuck_time_s": ("float", 2.0, "no progress for this long ends the episode `stuck` [s]"),
+}
+
+DEFAULT_CONTROLLER = "chang"
+
+#: ``build(model_rig, settings, epsilon_px)`` → a controller, not yet started. ``settings`` is
+#: the scene's validated ``[controller]`` table (the common keys and the kind's own, defaults
+#: filled in); ``epsilon_px`` is ε converted to pixels with the model camera's pixel size.
+Builder = Callable[[Any, Mapping[str, Any], float], Any]
+#: ``check(settings)`` → the (key, message) pairs of the values this kind rejects (none: valid).
+Checker = Callable[[Mapping[str, Any]], Iterable[tuple[str, str]]]
+
+
+@dataclass(frozen=True)
+class ControllerKind:
+    """One registered controller kind.
+
+    Attributes:
+        name: the value of ``controller.kind``.
+        description: one line for the README and ``stereo-servo list``.
+        scene_keys: this kind's own ``[controller]`` keys, key → (type, default, meaning).
+        build: see :data:`Builder`.
+        check: see :data:`Checker` (value checks beyond the types; ``None``: none).
+    """
+
+    name: str
+    description: str
+    build: Builder
+    scene_keys: dict[str, tuple[str, Any, str]] = field(default_factory=dict)
+    check: Checker | None = None
+
+
+#: kind → its entry, in the order messages list them.
+CONTROLLERS: dict[str, ControllerKind] = {}
+
+
+def register_controller(kind: ControllerKind, *, replace: bool = False) -> ControllerKind:
+    """Add a controller kind; its keys must not shadow :data:`COMMON_KEYS`."""
+    if not replace and kind.name in CONTROLLERS:
+        raise StereoServoError(f"controller kind {kind.name!r} is already registered")
+    clash = set(kind.scene_keys) & set(COMMON_KEYS)
+    if clash:
+        raise StereoServoError(f"controller kind {kind.name!r}: keys {sorted(clash)} are common to every kind")
+    CONTROLLERS[kind.name] = kind
+    return kind
+
+
+def unregister_controller(name: str) -> None:
+    """Remove a kind (tests that register their own)."""
+    CONTROLLERS.pop(name, None)
+
+
+def get_controller_kind(name: str) -> ControllerKind:
+    """The entry for ``name``; the error lists the registered kinds."""
+    try:
+        return CONTROLLERS[name]
+    except (KeyError, TypeError):
+        raise StereoServoError(f"unknown controller kind {name!r}; allowed: {', '.join(CONTROLLERS)}") from None
+
+
+def default_settings(kind: str, **values: Any) -> dict[str, Any]:
+    """A ``[controller]`` table of ``kind`` with every key at its default, then ``values``
+    (for building a controller without a scene, e.g. on the kinematic plant)."""
+    entry = get_controller_kind(kind)
+    keys = {**COMMON_KEYS, **entry.scene_keys}
+    unknown = set(values) - set(keys)
+    if unknown:
+        raise StereoServoError(f"controller.kind = {kind!r} has no keys {sorted(unknown)}; allowed: {', '.join(keys)}")
+    out = {k: v[1] for k, v in keys.items()}
+    out.update(kind=kind, **values)
+    for key, msg in (entry.check(out) if entry.check is not None else ()):
+        raise StereoServoError(f"controller.{key}: {msg} (controller.kind = {kind!r})")
+    return out
+
+
+def build_controller(scene) -> Any:
+    """The scene's controller (``controller.kind``), built on its model rig G_q, not started."""
+    c = scene.settings["controller"]
+    return get_controller_kind(c["kind"]).build(scene.model_rig, c, scene.epsilon_px)
+
+
+# --- built-in kinds (one line each) -----------------------------------------------------------
+from . import chang  # noqa: E402
+
+register_controller(chang.KIND)

@@ -1,0 +1,88 @@
+"""``controller.kind = "chang"``: the paper's correspondence-free law (the default).
+
+The implementation is :class:`stereo_servo.controller.StereoServoController`; this module is its
+registry entry: its scene keys, their value checks and the scene → :class:`ControllerConfig`
+conversion (mm → m, ε mm → px).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Iterable, Mapping
+
+from . import ControllerKind
+
+__all__ = ["KIND", "SCENE_KEYS", "config_from_settings", "check"]
+
+#: Chang's own ``[controller]`` keys (the common ones are in :data:`..COMMON_KEYS`).
+SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
+    "tangent_weight": ("float", 0.1, "weight γ ∈ (0, 1] of the along-contour error components in the law (1: the paper's law)"),
+    "open_approach": ("str", "end", "open contours: approach the nearer end pair (`end`) or eq. 4's nearest point (`nearest`)"),
+    "window_px": ("float", 30.0, "length of the local set-point search window beyond the falsified chain [px]"),
+    "min_epipolar_angle_deg": ("float", 5.0, "contact with the contour closer than this to an epipolar plane ends `degenerate` [deg]"),
+    "avoid_ghosts": ("bool", True, "approach: prefer the nearest pair whose orientations agree (whole-curve correspondence)"),
+    "pairing": ("str", "epipolar", "how image 2's set-point is paired with image 1's: `epipolar` (G_q's epipolar coordinate, corrected by the tip's own epipolar error, interpolated across tangencies) or `frontier` (equal pixel leads, for comparison)"),
+    "min_conditioning": ("float", 0.2, "sine of the smallest contour-to-epipolar-line angle at which the epipolar match is trusted, in (0, 1)"),
+    "max_exit_jump_mm": ("float", 1.5, "a tangency zone is verified when its observed pairing uncertainty (the exit jump, or the drift of the pair past it while crossing), in G_q's depth per pixel, stays below this [mm]"),
+    "max_unverified_fraction": ("float", 0.05, "more of the contour than this followed through unverified zones ends `ambiguous`, not `completed`"),
+    "max_zone_fraction": ("float", 0.15, "a tangency zone longer than this fraction of the contour's image is unverified (its interpolated pairing cannot be checked)"),
+}
+
+
+def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
+    """The (key, message) of each value Chang's controller rejects."""
+    for key in ("k", "v_max_mm_s", "epsilon_mm", "window_px", "stuck_time_s"):
+        if not c[key] > 0:
+            yield key, f"must be > 0, got {c[key]}"
+    if not 0 < c["tangent_weight"] <= 1:
+        yield "tangent_weight", f"must be in (0, 1], got {c['tangent_weight']}"
+    if c["open_approach"] not in ("end", "nearest"):
+        yield "open_approach", f"must be 'end' or 'nearest', got {c['open_approach']!r}"
+    if c["pairing"] not in ("epipolar", "frontier"):
+        yield "pairing", f"must be 'epipolar' or 'frontier', got {c['pairing']!r}"
+    if not 0 < c["min_conditioning"] < 1:
+        yield "min_conditioning", f"must be in (0, 1), got {c['min_conditioning']}"
+    if not c["max_exit_jump_mm"] > 0:
+        yield "max_exit_jump_mm", f"must be > 0, got {c['max_exit_jump_mm']}"
+    if not 0 < c["max_zone_fraction"] <= 1:
+        yield "max_zone_fraction", f"must be in (0, 1], got {c['max_zone_fraction']}"
+    if not 0 <= c["max_unverified_fraction"] < 1:
+        yield "max_unverified_fraction", f"must be in [0, 1), got {c['max_unverified_fraction']}"
+    if not 0 <= c["min_epipolar_angle_deg"] < 90:
+        yield "min_epipolar_angle_deg", f"must be in [0, 90), got {c['min_epipolar_angle_deg']}"
+
+
+def config_from_settings(c: Mapping[str, Any], epsilon_px: float):
+    """The :class:`~stereo_servo.controller.ControllerConfig` of a scene's ``[controller]`` table."""
+    from ..controller import ControllerConfig
+
+    return ControllerConfig(
+        k=c["k"],
+        v_max=c["v_max_mm_s"] * 1e-3,
+        epsilon_px=epsilon_px,
+        tangent_weight=c["tangent_weight"],
+        open_approach=c["open_approach"],
+        window_px=c["window_px"],
+        stuck_time_s=c["stuck_time_s"],
+        min_epipolar_angle_deg=c["min_epipolar_angle_deg"],
+        avoid_ghosts=c["avoid_ghosts"],
+        pairing=c["pairing"],
+        min_conditioning=c["min_conditioning"],
+        max_exit_jump_mm=c["max_exit_jump_mm"],
+        max_unverified_fraction=c["max_unverified_fraction"],
+        max_zone_fraction=c["max_zone_fraction"],
+    )
+
+
+def build(model_rig, c: Mapping[str, Any], epsilon_px: float):
+    from ..controller import StereoServoController
+
+    return StereoServoController(model_rig, config=config_from_settings(c, epsilon_px))
+
+
+KIND = ControllerKind(
+    name="chang",
+    description="Chang's encoded error, falsifier and saturated law, image 2's set-point paired through epipolar tangencies",
+    build=build,
+    scene_keys=SCENE_KEYS,
+    check=check,
+)

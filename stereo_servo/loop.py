@@ -1,0 +1,279 @@
+"""One control loop over three stages: a :class:`Sensor`, a :class:`Controller`, a :class:`Plant`.
+
+Per step k (t = k·dt)::
+
+    frames = sensor.acquire()                    # render (or project)      phase "render"
+    k = 0: controller.start(sensor.capture(frames))  # the t = 0 contour images, M(0)
+    m = sensor.measure(frames)                   # the tip's pixels          phase "vision"
+    cmd = controller.step(m.y, t)                # u, status, info           phase "control"
+    plant.command(cmd.u)  (plant.hold() unseen)  # differential IK           phase "ik"
+    on_step(StepRecord)                          # log, video, progress      phase "log"
+    ... end conditions ...
+    plant.advance(dt)                            # servos + physics, ṙ = u   phase "physics"
+
+The rendered episode (:mod:`stereo_servo.episode`), the kinematic plant
+(:func:`stereo_servo.plant.simulate`) and the benchmark all run this loop; they differ in the
+stages and the ``on_step`` hook. Timing is the :class:`PhaseTimer` the loop is given (nothing
+patches module globals). Which controller outcomes end a run has one definition,
+:attr:`Status.ends_episode`, which ``stop_when`` defaults to.
+
+The stages cross the boundaries with typed exceptions: :class:`~stereo_servo.errors.IKError`
+from ``plant.command`` ends the run ``ik_failure`` (after the step is logged),
+:class:`~stereo_servo.errors.PhysicsError` from ``plant.advance`` and any other exception end it
+``error`` (``catch=True``) or propagate (``catch=False``), Ctrl-C ends it ``interrupted``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import traceback
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Protocol, runtime_checkable
+
+import numpy as np
+
+from .controller import Status
+from .errors import IKError, StereoServoError
+from .polyline import Polyline
+
+__all__ = [
+    "PHASES",
+    "Measurement",
+    "Sensor",
+    "Command",
+    "Controller",
+    "Plant",
+    "StepRecord",
+    "LoopEnd",
+    "PhaseTimer",
+    "run_loop",
+]
+
+#: The phases of a control step, in order (the columns of :attr:`PhaseTimer.times`).
+PHASES = ("render", "vision", "control", "ik", "log", "physics")
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What a sensor measured at one step.
+
+    Attributes:
+        y: the tip's pixels [u1, v1, u2, v2] (4,), NaN in an image that does not see it.
+        visible: (2,) whether each image sees the tip.
+        detail: the sensor's own per-camera observations (the video overlay reads them), or None.
+    """
+
+    y: np.ndarray
+    visible: np.ndarray
+    detail: Any = None
+
+    @property
+    def seen(self) -> bool:
+        """Both images see the tip (the controller runs only then)."""
+        return bool(np.all(self.visible))
+
+
+@runtime_checkable
+class Sensor(Protocol):
+    """Rendered images + vision, or the ideal projection of the true tip."""
+
+    def acquire(self) -> Any:
+        """This step's raw data (the two frames, say)."""
+
+    def capture(self, frames: Any) -> tuple[Polyline, Polyline]:
+        """The contour's image in each camera at t = 0, from ``frames`` (or its own capture)."""
+
+    def measure(self, frames: Any) -> Measurement:
+        """The tip's pixels in ``frames``."""
+
+
+@runtime_checkable
+class Command(Protocol):
+    """A controller's answer at one step: the tip velocity ``u`` [m/s] (3,), never NaN; the
+    outcome ``status``; and ``info``, a mapping the log and the overlay read by key (``yd``,
+    ``e``, ``confidence``, ``falsified``; a controller gives what it has)."""
+
+    u: np.ndarray
+    status: Status
+
+    @property
+    def info(self) -> Mapping[str, Any]: ...
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A control law on the model rig G_q: started with the t = 0 contour images, stepped
+    with the tip's pixels."""
+
+    def start(self, contours: tuple[Polyline, Polyline]) -> None: ...
+
+    def step(self, y: np.ndarray, t: float) -> Command: ...
+
+
+@runtime_checkable
+class Plant(Protocol):
+    """What moves the tip: differential IK + servos + MuJoCo, or ṙ = u."""
+
+    @property
+    def tip_position(self) -> np.ndarray:
+        """The true tip [m] (ground truth, for metrics only)."""
+
+    def command(self, u: np.ndarray) -> None:
+        """Take the tip velocity ``u`` [m/s] for the coming step (IKError when it cannot)."""
+
+    def hold(self) -> None:
+        """No command this step (the tip is not seen, or the IK failed)."""
+
+    def advance(self, dt: float) -> None:
+        """Move on by ``dt`` [s] (PhysicsError when the physics goes wrong)."""
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    """One step, as the ``on_step`` hook sees it (after the command, before the plant moves)."""
+
+    k: int
+    t: float
+    frames: Any
+    measurement: Measurement
+    command: Command | None  # None: the tip was not seen in both images
+    tip: np.ndarray  # the true tip [m], before this step's motion
+    contours: tuple[Polyline, Polyline]
+
+
+@dataclass
+class LoopEnd:
+    """How a run ended: ``status`` (an episode status: a controller outcome's name,
+    ``timeout``, ``tip_lost``, ``ik_failure``, ``interrupted`` or ``error``), ``steps`` logged,
+    and for failures the message and traceback."""
+
+    status: str
+    steps: int
+    last_command: Command | None = None
+    error: str | None = None
+    traceback: str | None = None
+    contours: tuple[Polyline, Polyline] | None = None
+
+
+class PhaseTimer:
+    """Per-step wall time [s] of each of :data:`PHASES` (a row per step that reached the plant's
+    motion; NaN otherwise). Give the loop a subclass to time differently."""
+
+    def __init__(self, steps: int, clock: Callable[[], float] = time.perf_counter) -> None:
+        self.times = np.full((steps, len(PHASES)), np.nan)
+        self._clock = clock
+        self._row = np.full(len(PHASES), np.nan)
+        self._t = 0.0
+
+    def begin(self) -> None:
+        self._row[:] = np.nan
+        self._t = self._clock()
+
+    def lap(self, phase: int) -> None:
+        now = self._clock()
+        self._row[phase] = now - self._t
+        self._t = now
+
+    def commit(self, k: int) -> None:
+        if k < len(self.times):
+            self.times[k] = self._row
+
+
+def _default_stop(status: Status) -> bool:
+    return status.ends_episode
+
+
+def run_loop(
+    sensor: Sensor,
+    controller: Controller,
+    plant: Plant,
+    *,
+    steps: int,
+    dt: float,
+    on_step: Callable[[StepRecord], None] | None = None,
+    stop_when: Callable[[Status], bool] = _default_stop,
+    tip_lost_timeout_s: float = math.inf,
+    timer: PhaseTimer | None = None,
+    catch: bool = True,
+) -> LoopEnd:
+    """Run steps k = 0 … ``steps`` (t = k·dt) of sensor → controller → plant.
+
+    Args:
+        on_step: called once per step with its :class:`StepRecord` (log it, draw it).
+        stop_when: which controller outcomes end the run (default: :attr:`Status.ends_episode`);
+            a terminal outcome that does not end it (held on the contour) still names the run.
+        tip_lost_timeout_s: the tip unseen in an image this long ends the run ``tip_lost``.
+        timer: records the phases' times (a :class:`PhaseTimer` of ``steps + 1`` rows).
+        catch: turn exceptions into ``error`` (with the message and traceback) instead of raising.
+    """
+    status = "timeout"
+    lost_since: float | None = None
+    cmd: Command | None = None
+    contours = None
+    k = -1
+    n_done = 0
+    lap = timer.lap if timer is not None else (lambda phase: None)
+    try:
+        for k in range(steps + 1):
+            t = k * dt
+            if timer is not None:
+                timer.begin()
+            frames = sensor.acquire()
+            lap(0)
+            if k == 0:  # t = 0: the contour images (M(0)) before the tip moves
+                contours = sensor.capture(frames)
+                controller.start(contours)
+            m = sensor.measure(frames)
+            lap(1)
+            tip = np.array(plant.tip_position, dtype=float)
+            if m.seen:
+                lost_since = None
+                cmd = controller.step(m.y, t)
+                u = np.asarray(cmd.u, dtype=float)
+                if u.shape != (3,) or not np.all(np.isfinite(u)):
+                    raise StereoServoError(f"controller returned a non-finite or malformed command u = {u} at t = {t:.3f} s")
+            else:
+                cmd = None
+                lost_since = t if lost_since is None else lost_since
+            lap(2)
+            ik_error: IKError | None = None
+            if cmd is not None:
+                try:
+                    plant.command(u)
+                except IKError as exc:
+                    ik_error = exc
+                    plant.hold()
+            else:
+                plant.hold()
+            lap(3)
+            if on_step is not None:
+                on_step(StepRecord(k=k, t=t, frames=frames, measurement=m, command=cmd, tip=tip, contours=contours))
+            n_done = k + 1
+            lap(4)
+
+            if ik_error is not None:
+                return LoopEnd("ik_failure", n_done, cmd, error=str(ik_error), contours=contours)
+            if cmd is not None:
+                if stop_when(cmd.status):
+                    status = cmd.status.value
+                    break
+                if cmd.status.terminal:  # held on the contour: the run keeps the outcome's name
+                    status = cmd.status.value
+            if lost_since is not None and t - lost_since >= tip_lost_timeout_s:
+                status = "tip_lost"
+                break
+            if k == steps:
+                break
+            plant.advance(dt)
+            lap(5)
+            if timer is not None:
+                timer.commit(k)
+    except KeyboardInterrupt:
+        return LoopEnd("interrupted", n_done, cmd, contours=contours)
+    except Exception as exc:  # noqa: BLE001 - the run ends "error" and the caller keeps its log
+        if not catch:
+            raise
+        return LoopEnd("error", n_done, cmd, error=f"{type(exc).__name__}: {exc}",
+                       traceback=traceback.format_exc(), contours=contours)
+    return LoopEnd(status, n_done, cmd, contours=contours)

@@ -1,0 +1,170 @@
+"""The loop's sensors (:class:`stereo_servo.loop.Sensor`): what the controller is allowed to see.
+
+- :class:`RenderedSensor`: both cameras render the MuJoCo world (full frames, or after t = 0 a
+  window around the predicted tip, :mod:`stereo_servo.roi`), the vision pipeline segments the
+  tip in each, and at t = 0 the contours are captured from the images (M(0)).
+- :class:`IdealSensor`: the true rig's projection of the true tip (optionally with white pixel
+  noise) and given contour images: the paper's perfect measurements, for the kinematic plant.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .camera import StereoRig
+from .errors import VisionError
+from .loop import Measurement
+from .polyline import Polyline
+
+# MuJoCo, the renderer and OpenCV are imported by the rendered sensor only, so that the ideal
+# sensor (the kinematic plant's) stays numpy-only.
+
+__all__ = ["RenderedSensor", "IdealSensor", "add_pixel_noise", "arm_clear", "check_captured"]
+
+
+def add_pixel_noise(images, sigma: float, rng: np.random.Generator):
+    """Add Gaussian pixel noise of ``sigma`` grey levels (none when 0)."""
+    if sigma <= 0:
+        return images
+    return tuple(np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8) for img in images)
+
+
+@contextmanager
+def arm_clear(world, clear: bool = True):
+    """The survey pose of ``vision.capture = "survey"``: the arm moved out of both cameras'
+    views (its base shifted far away; joints, velocities and servo targets untouched) for the
+    duration of the block, then moved back, as a cell would capture the contour before the
+    arm goes in. Nothing of the episode's physics changes."""
+    if not clear:
+        yield
+        return
+    import mujoco
+
+    m, d = world.model, world.data
+    root = int(m.jnt_bodyid[m.dof_jntid[world.dof_adr[0]]])
+    while m.body_parentid[root] != 0:
+        root = int(m.body_parentid[root])
+    saved = m.body_pos[root].copy()
+    try:
+        m.body_pos[root] = saved + np.array([0.0, 0.0, -100.0])  # 100 m under the floor
+        mujoco.mj_kinematics(m, d)
+        yield
+    finally:
+        m.body_pos[root] = saved
+        mujoco.mj_forward(m, d)
+
+
+def check_captured(camera: str, obs, closed: bool, survey: bool) -> None:
+    """The contour's image at t = 0 must be one curve, closed like the contour; otherwise
+    say what is wrong and the likely cause (never the controller's pairing)."""
+    n = len(obs.pieces)
+    if n == 1 and obs.pieces[0].closed == closed:
+        return
+    what = (f"splits into {n} pieces" if n != 1 else "is an open curve though the contour is closed" if closed
+            else "is a closed curve though the contour is open")
+    if survey:
+        cause = ("with the arm moved clear: something else hides part of it, it leaves the view, "
+                 "or it crosses itself where the vision cannot follow it")
+    else:
+        cause = ("part of it is hidden, most likely by the arm at its start pose, or leaves the view; "
+                 "capture it with the arm moved clear (vision.capture = \"survey\") or start the tip elsewhere")
+    raise VisionError(f"camera '{camera}': the contour's image at t = 0 {what}: {cause}; "
+                      "the controller needs one whole curve per image")
+
+
+class RenderedSensor:
+    """Rendered frames of the scene's true cameras and the OpenCV pipeline.
+
+    Args:
+        scene: the scene (its rig, settings and contour's closedness).
+        world: the MuJoCo world the cameras render.
+        rng: the pixel-noise generator (``vision.noise_sigma``).
+    """
+
+    def __init__(self, scene, world, rng: np.random.Generator) -> None:
+        from .render import StereoRenderer
+        from .roi import RoiReadout, roi_size
+        from .vision import DEFAULT_VISION_CONFIG, TipTracker
+
+        self.scene = scene
+        self.world = world
+        self._rng = rng
+        self._sigma = scene.settings["vision"]["noise_sigma"]
+        rset = scene.settings["render"]
+        self._rset = rset
+        self.trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
+        self.renderer = StereoRenderer(world, samples=rset["samples"])
+        self.readout = RoiReadout(self.renderer, self.trackers,
+                                  roi_size(scene.settings, scene.resolution) if rset["roi"] else None,
+                                  noise=lambda images: add_pixel_noise(images, self._sigma, self._rng))
+
+    def acquire(self) -> tuple[np.ndarray, ...]:
+        return self.readout.render()
+
+    def capture(self, frames) -> tuple[Polyline, Polyline]:
+        """The contours from this first frame, or (``vision.capture = "survey"``, or other
+        ``render.capture_samples``) from a frame rendered for the capture."""
+        from .render import StereoRenderer
+        from .vision import DEFAULT_VISION_CONFIG, capture_contours
+
+        scene, rset = self.scene, self._rset
+        still = frames
+        survey = scene.settings["vision"]["capture"] == "survey"
+        if survey or rset["capture_samples"] != rset["samples"]:
+            with arm_clear(self.world, survey), StereoRenderer(self.world, samples=rset["capture_samples"]) as cap:
+                still = add_pixel_noise(cap.render(), self._sigma, self._rng)
+        contours = capture_contours({c.name: img for c, img in zip(scene.rig.cameras, still)},
+                                    DEFAULT_VISION_CONFIG, closed_hint=scene.contour.closed)
+        polylines = []
+        for c in scene.rig.cameras:
+            obs = contours[c.name]
+            check_captured(c.name, obs, scene.contour.closed, survey)
+            polylines.append(obs.pieces[0].polyline())
+        return polylines[0], polylines[1]
+
+    def measure(self, frames) -> Measurement:
+        obs, _ = self.readout.measure(frames)
+        visible = np.array([o.visible for o in obs])
+        y = np.concatenate([o.center_px if o.visible else np.full(2, np.nan) for o in obs])
+        return Measurement(y=y, visible=visible, detail=obs)
+
+    @property
+    def whole_frames(self) -> bool:
+        """Every step renders whole camera frames (no region-of-interest readout)."""
+        return self.readout.size is None
+
+    def stats(self):
+        return self.readout.stats()
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
+class IdealSensor:
+    """The true rig's projection y = G(r) of the plant's true tip (eq. 1), with white Gaussian
+    noise of ``noise_px`` [px] per coordinate (``rng``), and given contour images."""
+
+    def __init__(self, rig: StereoRig, tip: Callable[[], np.ndarray], contours: Sequence[Polyline],
+                 noise_px: float = 0.0, rng: np.random.Generator | None = None) -> None:
+        if not (noise_px >= 0 and np.isfinite(noise_px)):
+            raise ValueError(f"noise_px must be a finite number ≥ 0, got {noise_px}")
+        self.rig = rig
+        self._tip = tip
+        self._contours = (contours[0], contours[1])
+        self.noise_px = float(noise_px)
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+
+    def acquire(self) -> np.ndarray:
+        y = self.rig.project(self._tip())
+        if self.noise_px > 0:
+            y = y + self._rng.normal(0.0, self.noise_px, 4)
+        return y
+
+    def capture(self, frames) -> tuple[Polyline, Polyline]:
+        return self._contours
+
+    def measure(self, frames) -> Measurement:
+        return Measurement(y=np.asarray(frames, float), visible=np.ones(2, dtype=bool))
