@@ -120,3 +120,6 @@ def build_controller(scene) -> Any:
 from . import chang  # noqa: E402
 
 register_controller(chang.KIND)
+from . import pbvs  # noqa: E402
+
+register_controller(pbvs.KIND)
