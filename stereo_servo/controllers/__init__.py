@@ -123,3 +123,6 @@ register_controller(chang.KIND)
 from . import pbvs  # noqa: E402
 
 register_controller(pbvs.KIND)
+from . import ibvs_stereo  # noqa: E402
+
+register_controller(ibvs_stereo.KIND)
