@@ -126,3 +126,6 @@ register_controller(pbvs.KIND)
 from . import ibvs_stereo  # noqa: E402
 
 register_controller(ibvs_stereo.KIND)
+from . import chang_adaptive  # noqa: E402
+
+register_controller(chang_adaptive.KIND)
