@@ -8,6 +8,7 @@ import pytest
 
 from stereo_servo.camera import CameraSpec, StereoRig, look_at_rotation
 from stereo_servo.contour import Circle, Line
+from stereo_servo.controllers.chang.variants import NaiveRuleController, RateMatchedController
 from stereo_servo.controller import (
     ControllerConfig,
     Status,
@@ -23,10 +24,10 @@ RATE = 30.0  # [Hz]
 #: falsifier radius (~0.8 mm) as the paper's 0.02 mm at its ~0.5 m. PAPER is ε = 0.02 mm.
 CFG = ControllerConfig(epsilon_px=0.7273)
 PAPER = ControllerConfig()
-#: With leads matched to the images' arc-length rates along the tip's motion (rate_span_m): on
-#: the plant's perfect measurements it halves the 20°-model error; rendered images' noise
-#: makes it worse there, so it is off by default.
-CFG_RATE = ControllerConfig(epsilon_px=0.7273, rate_span_m=0.012)
+#: With leads matched to the images' arc-length rates along the tip's motion (an experiment
+#: variant, RateMatchedController): on the plant's perfect measurements it halves the 20°-model
+#: error; rendered images' noise makes it worse there, so it is not the default.
+RATE_SPAN_M = 0.012
 
 
 def rig(rot_deg: float = 0.0, z: float = 0.35) -> StereoRig:
@@ -73,8 +74,9 @@ def line_runs():
 
 @pytest.fixture(scope="module")
 def circle_runs():
-    return {rot: simulate(rig(rot), rig(0), CIRCLE, [0.7, -0.15, 0.2], config=CFG if rot == 0 else CFG_RATE,
-                          duration_s=60) for rot in (0.0, 20.0)}
+    return {rot: simulate(rig(rot), rig(0), CIRCLE, [0.7, -0.15, 0.2], config=CFG, duration_s=60,
+                          controller=None if rot == 0 else RateMatchedController(rig(0), config=CFG, rate_span_m=RATE_SPAN_M))
+            for rot in (0.0, 20.0)}
 
 
 @pytest.mark.parametrize("rot", [0.0, 20.0])
@@ -126,7 +128,8 @@ def test_naive_rule_deadlocks_where_frontier_rule_does_not():
     # Contact in the middle of the line (eq. 4's nearest point): unvisited contour on both sides.
     start = [0.6, 0.12, 0.2]
     mid = dict(open_approach="nearest")
-    naive = simulate(rig(), rig(), line_at(45), start, config=ControllerConfig(rule="naive", **mid), duration_s=30)
+    naive = simulate(rig(), rig(), line_at(45), start, duration_s=30,
+                     controller=NaiveRuleController(rig(), config=ControllerConfig(**mid)))
     ours = simulate(rig(), rig(), line_at(45), start, config=ControllerConfig(**mid), duration_s=30)
     assert naive.final_status is Status.STUCK
     assert naive.coverage(tol=3e-3) < 0.2

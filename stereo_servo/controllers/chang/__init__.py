@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any, Iterable, Mapping
 
-from . import ControllerKind
+from .. import ControllerKind
 
 __all__ = ["KIND", "SCENE_KEYS", "config_from_settings", "check"]
 
@@ -53,7 +53,7 @@ def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
 
 def config_from_settings(c: Mapping[str, Any], epsilon_px: float):
     """The :class:`~stereo_servo.controller.ControllerConfig` of a scene's ``[controller]`` table."""
-    from ..controller import ControllerConfig
+    from ...controller import ControllerConfig
 
     return ControllerConfig(
         k=c["k"],
@@ -74,7 +74,7 @@ def config_from_settings(c: Mapping[str, Any], epsilon_px: float):
 
 
 def build(model_rig, c: Mapping[str, Any], epsilon_px: float):
-    from ..controller import StereoServoController
+    from ...controller import StereoServoController
 
     return StereoServoController(model_rig, config=config_from_settings(c, epsilon_px))
 

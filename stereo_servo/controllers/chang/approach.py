@@ -1,0 +1,130 @@
+"""The approach (eq. 3, 4): the set-point pair the tip is driven to before contact, with
+ghost avoidance (a pair whose orientations agree with the whole-curve correspondence, or, for
+closed contours, the epipolar partner of the better-conditioned image's nearest point) and an
+open contour's end pair. Stateless: a function of the tip's pixels and the contour geometry."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...polyline import NearestPoint
+from .config import ControllerConfig
+from .geometry import CurveGeometry
+
+__all__ = ["Approach"]
+
+
+class Approach:
+    """Eq. (4)'s set-points for the tip's pixels y, on the contour pair ``geom``."""
+
+    def __init__(self, geom: CurveGeometry, config: ControllerConfig) -> None:
+        self.geom = geom
+        self.config = config
+        self.contours = geom.contours
+        self.closed = geom.closed
+        self.orientation = geom.orientation
+        self.epipolar = geom.epipolar
+
+    def candidates(self, i: int, y_i: np.ndarray, k: int = 4) -> list[NearestPoint]:
+        """The global nearest point and up to k local minima of the distance along image i."""
+        c = self.contours[i]
+        best = c.nearest(y_i)
+        q = c.vertices - y_i
+        d2 = np.einsum("ij,ij->i", q, q)
+        if c.closed:
+            prev, nxt = np.roll(d2, 1), np.roll(d2, -1)
+        else:
+            prev = np.concatenate([[np.inf], d2[:-1]])
+            nxt = np.concatenate([d2[1:], [np.inf]])
+        idx = np.flatnonzero((d2 <= prev) & (d2 < nxt))
+        if len(idx) > k:
+            idx = idx[np.argpartition(d2[idx], k)[:k]]
+        out = [best]
+        h = float(np.max(np.diff(c.s))) if len(c.s) > 1 else 0.0
+        for j in idx:
+            s = float(c.s[j])
+            npnt = c.nearest_in_range(y_i, s - 2 * h, s + 2 * h)
+            if all(abs(npnt.s - o.s) > 2 * self.config.epsilon_px for o in out):
+                out.append(npnt)
+        return out
+
+    def end_pair(self, y: np.ndarray) -> tuple[NearestPoint, NearestPoint]:
+        """An open contour's nearer end, as a set-point pair: the two images' curves
+        correspond as a whole, end to end (``self.orientation``), so their end points are a
+        true correspondence, the one pair the paper's assumption gives without any matching."""
+        c1, c2 = self.contours
+        pairs = []
+        for end1 in (0, 1):
+            end2 = end1 if self.orientation > 0 else 1 - end1
+            pair = []
+            for c, end, yi in ((c1, end1, y[:2]), (c2, end2, y[2:])):
+                j = 0 if end == 0 else len(c.vertices) - 1
+                p = c.vertices[j]
+                pair.append(NearestPoint(p.copy(), float(np.linalg.norm(yi - p)), min(j, c.n_segments - 1),
+                                         0.0 if end == 0 else c.length))
+            pairs.append(tuple(pair))
+        return min(pairs, key=lambda ab: ab[0].distance ** 2 + ab[1].distance ** 2)
+
+    def setpoints(self, y: np.ndarray) -> tuple[NearestPoint, NearestPoint]:
+        c1, c2 = self.contours
+        if not self.closed and self.config.open_approach == "end":
+            return self.end_pair(y)
+        n1, n2 = c1.nearest(y[:2]), c2.nearest(y[2:])
+        if not self.config.avoid_ghosts:  # the plain eq. (4)
+            return n1, n2
+        if self.closed and self.config.pairing == "epipolar":
+            return self.epipolar_partner(y, n1, n2)
+        if self.geom.consistent(n1, n2):
+            return n1, n2
+        pairs = sorted(
+            ((a, b) for a in self.candidates(0, y[:2]) for b in self.candidates(1, y[2:])),
+            key=lambda ab: ab[0].distance ** 2 + ab[1].distance ** 2,
+        )
+        for a, b in pairs:
+            if self.geom.consistent(a, b):
+                return a, b
+        return n1, n2
+
+    def epipolar_partner(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint) -> tuple[NearestPoint, NearestPoint]:
+        """Approach pair under G_q's epipolar coordinate (closed contours, ``pairing =
+        "epipolar"``): keep the better-conditioned image's nearest point and pair it with the
+        root of θ_other = θ_master ± δ (δ: the tip's own epipolar error) whose slope agrees with
+        the whole-curve orientation and that lies nearest the tip's image there. Eq. (4)'s two
+        independent nearest points can be a ghost pair (non-corresponding points on one
+        epipolar plane); this pair is, to G_q's accuracy corrected at the tip, a point of C."""
+        ec, mc = self.epipolar, self.config.min_conditioning
+        c = (float(ec.conditioning(0, n1.s)), float(ec.conditioning(1, n2.s)))
+        m = 0 if c[0] >= c[1] else 1
+        if c[m] < mc:
+            return n1, n2
+        o = 1 - m
+        nm = (n1, n2)[m]
+        delta = ec.epipolar_error(y)
+        target = float(ec.theta(m, nm.s)) + (delta if m == 0 else -delta)
+        sm = float(ec.slope(m, nm.s))
+        best = None
+        y_o = y[2 * o : 2 * o + 2]
+        for r, sl in ec.roots(o, target, 0.0, self.contours[o].length):
+            if sl * sm * self.orientation <= 0 or float(ec.conditioning(o, r)) < mc:
+                continue
+            npnt = self.contours[o].nearest_in_range(y_o, r, r)
+            if best is None or npnt.distance < best.distance:
+                best = npnt
+        if best is None:
+            return n1, n2
+        return (nm, best) if m == 0 else (best, nm)
+
+    def feet(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint) -> tuple[NearestPoint, NearestPoint]:
+        """Where the tip is on each image curve near the approached set-points. For eq. (4)'s
+        nearest points that is the set-points themselves; for an end pair it is the nearest
+        point within a few ε of the end: the two images locate a tube's ends only to a
+        fraction of a pixel along it, so an end pair is a correspondence only to that
+        accuracy, and contact is the tip on both curves at the ends."""
+        if self.closed or self.config.open_approach != "end":
+            return n1, n2
+        reach = 4.0 * self.config.epsilon_px
+        out = []
+        for c, n, yi in zip(self.contours, (n1, n2), (y[:2], y[2:])):
+            lo, hi = (0.0, reach) if n.s <= 0.0 else (c.length - reach, c.length)
+            out.append(c.nearest_in_range(yi, lo, hi))
+        return out[0], out[1]

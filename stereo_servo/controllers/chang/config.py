@@ -1,0 +1,145 @@
+"""Chang's controller parameters (:class:`ControllerConfig`) and the paper's ε."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+from ...errors import ControllerError
+
+__all__ = ["ControllerConfig", "PAPER_EPSILON_M", "epsilon_px_from_sensor"]
+
+#: The paper's ε: 0.02 mm on the image plane (at f = 12 mm) [m].
+PAPER_EPSILON_M = 2e-5
+
+
+def epsilon_px_from_sensor(pixel_size_m: float, epsilon_m: float = PAPER_EPSILON_M) -> float:
+    """ε in pixels from an image-plane ε [m] and the sensor's pixel size [m]."""
+    if not pixel_size_m > 0 or not epsilon_m > 0:
+        raise ControllerError(
+            f"pixel size and ε must be > 0 [m], got pixel_size_m={pixel_size_m}, epsilon_m={epsilon_m}"
+        )
+    return float(epsilon_m / pixel_size_m)
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Controller parameters (paper defaults: k = 20, v_max = 50 mm/s, ε = 0.02 mm on the
+    image plane, here ≈ 1.45 px for 13.75 µm pixels).
+
+    Attributes:
+        k: gain of the law (eq. 10) [1/s], > 0.
+        v_max: speed limit of the saturated law [m/s], > 0.
+        epsilon_px: falsification radius ε in each image [px], > 0.
+        window_px: length of the local set-point search window along each image contour
+            while following [px], ≥ 2 ε. Keeps y_d on the loop the tip is on.
+        min_epipolar_angle_deg: at contact, the contour's estimated angle to the epipolar plane
+            (from the two back-projected tangent planes under G_q) below which the contact is
+            DEGENERATE [deg], in [0, 90).
+        degeneracy_span_px: image arc length of the chords used for that estimate [px], > 0.
+        contact_px: the approach (eq. 3, 4: positioning) hands over to following (eq. 5-7)
+            once the tip is this close to the contour in both images [px], in (0, ε]; None
+            means ε / 4 but at least 0.35 px (above the sub-pixel noise of measured images)
+            and at most ε. Falsifying from the very first ε-contact would mark as visited the
+            part of the contour the tip passes while its depth is still settling.
+        stuck_time_s: no progress for this long means STUCK [s], > 0.
+        avoid_ghosts: during the approach, prefer the nearest pair of image points whose
+            orientations are consistent with the whole-curve correspondence (so the tip does
+            not settle on a ghost). With False the approach is the plain eq. (4).
+        ghost_end_fraction: following an open curve, one image reaching its end while the
+            other still has more than this fraction of its length ahead means a GHOST, in (0, 1].
+        open_approach: for an open contour, ``"end"`` approaches the nearer end pair (the
+            images' end points correspond by the whole-curve assumption, so the tip reaches a
+            true point of C and then follows it in one pass); ``"nearest"`` is eq. (4)'s nearest
+            point, after which the tip follows to the nearer end and travels back to the other
+            frontier.
+        tangent_weight: γ in (0, 1]: while following, the law weights each image's error
+            component along the contour's image by γ and the component across it by 1
+            (u = −η̂ Q J_q' W e, Q = (J_q' W J_q)^-1). The along-curve components only carry the
+            lead that drives the tip forwards; they are also the ones a non-corresponding
+            pair of set-points (unequal leads) puts into J_q's depth direction. γ = 1 is the
+            paper's law exactly.
+        max_condition: largest condition number of J_q' J_q accepted, > 1.
+        pairing: how image 2's set-point is paired with image 1's while following.
+            ``"epipolar"`` (default): the partner under the correspondence map of
+            :mod:`stereo_servo.pairing` (G_q's epipolar coordinate corrected by the tip's own
+            epipolar error, interpolated across tangency zones), so the pair corresponds in
+            3-D through epipolar tangencies. ``"frontier"``: each image's own nearest point past
+            its frontier (equal pixel leads; exact only for contours symmetric about the
+            plane bisecting the baseline; kept for comparison).
+        min_conditioning: sine of the smallest angle between an image contour and the epipolar
+            lines at which the epipolar match is trusted, in (0, 1).
+        max_exit_jump_mm: a tangency zone counts as verified when its observed pairing
+            uncertainty stays below this [mm], > 0: the largest of the exit jump (the matched
+            pairing on leaving it against where the interpolation was heading), the drift (how
+            wrong the interpolation's far anchor was while the tip crossed, weighted by its
+            share in each set-point) and the inconsistency with the weak in-zone matches
+            (:class:`~stereo_servo.pairing.Zone`), converted with G_q's depth per pixel at the tip.
+        max_unverified_fraction: the largest fraction of image 1's contour followed through
+            unverified zones that still ends ``completed`` (beyond it: AMBIGUOUS), in [0, 1).
+        max_zone_fraction: a tangency zone longer than this fraction of image 1's contour is
+            unverified whatever its exit evidence: over such a stretch the interpolated
+            correspondence is a guess the images cannot check (an 87 × 44 mm ellipse at 55° hugs
+            the epipolar planes over 23% of its image and ends 1.5 mm off with a clean exit),
+            in (0, 1].
+    """
+
+    k: float = 20.0  # [1/s]
+    v_max: float = 0.05  # [m/s]
+    epsilon_px: float = 1.4545  # [px]
+    window_px: float = 30.0  # [px]
+    min_epipolar_angle_deg: float = 5.0  # [deg]
+    degeneracy_span_px: float = 40.0  # [px]
+    contact_px: float | None = None  # [px]; None: ε / 4, at least 0.35 px (at most ε)
+    stuck_time_s: float = 2.0  # [s]
+    avoid_ghosts: bool = True
+    ghost_end_fraction: float = 0.2
+    open_approach: Literal["end", "nearest"] = "end"
+    tangent_weight: float = 0.1
+    max_condition: float = 1e10
+    pairing: Literal["epipolar", "frontier"] = "epipolar"
+    min_conditioning: float = 0.2
+    max_exit_jump_mm: float = 1.5  # [mm]
+    max_unverified_fraction: float = 0.05
+    max_zone_fraction: float = 0.15
+
+    def __post_init__(self) -> None:
+        def need(name: str, ok: bool, allowed: str) -> None:
+            if not ok:
+                raise ControllerError(
+                    f"controller parameter '{name}' = {getattr(self, name)!r} is invalid: "
+                    f"allowed {allowed}"
+                )
+
+        def pos(name: str) -> None:
+            v = getattr(self, name)
+            need(name, isinstance(v, (int, float)) and math.isfinite(v) and v > 0, "a finite number > 0")
+
+        for name in ("k", "v_max", "epsilon_px", "degeneracy_span_px", "stuck_time_s"):
+            pos(name)
+        need("window_px", math.isfinite(self.window_px) and self.window_px >= 2 * self.epsilon_px,
+             f"a finite number ≥ 2 ε = {2 * self.epsilon_px:.4g} px")
+        if self.contact_px is not None:
+            need("contact_px", math.isfinite(self.contact_px) and 0 < self.contact_px <= self.epsilon_px,
+                 f"None or a number in (0, ε = {self.epsilon_px:.4g}] px")
+        need("min_epipolar_angle_deg", 0 <= self.min_epipolar_angle_deg < 90, "[0, 90) degrees")
+        need("ghost_end_fraction", 0 < self.ghost_end_fraction <= 1, "(0, 1]")
+        need("open_approach", self.open_approach in ("end", "nearest"), "'end' or 'nearest'")
+        need("tangent_weight", isinstance(self.tangent_weight, (int, float)) and 0 < self.tangent_weight <= 1,
+             "a number in (0, 1]")
+        need("max_condition", self.max_condition > 1, "a number > 1")
+        need("pairing", self.pairing in ("epipolar", "frontier"), "'epipolar' or 'frontier'")
+        need("max_exit_jump_mm", isinstance(self.max_exit_jump_mm, (int, float)) and self.max_exit_jump_mm > 0,
+             "a number > 0 [mm]")
+        need("max_unverified_fraction", isinstance(self.max_unverified_fraction, (int, float))
+             and 0 <= self.max_unverified_fraction < 1, "a number in [0, 1)")
+        need("max_zone_fraction", isinstance(self.max_zone_fraction, (int, float)) and 0 < self.max_zone_fraction <= 1,
+             "a number in (0, 1]")
+        need("min_conditioning", isinstance(self.min_conditioning, (int, float)) and 0 < self.min_conditioning < 1,
+             "a number in (0, 1)")
+
+    @classmethod
+    def for_camera(cls, pixel_size_m: float, epsilon_m: float = PAPER_EPSILON_M, **overrides) -> "ControllerConfig":
+        """The paper's settings with ε converted to pixels for a sensor's pixel size [m]."""
+        return cls(epsilon_px=epsilon_px_from_sensor(pixel_size_m, epsilon_m), **overrides)

@@ -1,0 +1,319 @@
+"""Following (eq. 5–7): contact, the falsifier on the tip's local feet, and the set-point rule.
+
+The rule (:meth:`Follower.select`): the order-consistent admissible pairs of M(t) lie beyond the
+falsified chain's frontier in both images; image 1's set-point is its nearest point in the window
+just beyond its frontier, and image 2's is its partner under the correspondence map of
+:mod:`stereo_servo.pairing` (``pairing = "epipolar"``) or its own nearest point past its frontier
+(``"frontier"``). When M(t) is exhausted the verdict is COMPLETED, or AMBIGUOUS when too much of
+the contour was crossed through tangency zones the images did not confirm.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ...errors import ModelError
+from ...pairing import CorrespondenceTracker, Pairing
+from ...polyline import NearestPoint
+from ...status import Status
+from .config import ControllerConfig
+from .falsifier import Falsifier
+from .geometry import CurveGeometry
+from .law import Stall, model_left_inverse
+
+__all__ = ["FollowState", "Follower"]
+
+
+@dataclass
+class FollowState:
+    """What the follower carries from step to step.
+
+    Attributes:
+        heading: +1 / −1, the direction along image 1's s (image 2: heading · orientation).
+        turned: an open contour's heading has turned back (or needs no turn: end approach).
+        sd: the set-points' arc lengths on each image contour [px], (2,).
+        feet: the tip's local foot point on each image near the frontier, (NearestPoint, unwrapped s).
+        grown: chain growth [px] since the last progress.
+        tracker, pairing: the correspondence tracker and its last pairing (``pairing = "epipolar"``).
+        unverified_fraction: set when M(t) is exhausted (the verdict's figure).
+        contact_epipolar_angle_deg: the contour's angle to the epipolar plane at contact.
+        windows, dirs: the last step's set-point search windows and directions.
+    """
+
+    heading: int = 1
+    turned: bool = False
+    sd: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    feet: list | None = None
+    grown: float = 0.0
+    tracker: CorrespondenceTracker | None = None
+    pairing: Pairing | None = None
+    unverified_fraction: float | None = None
+    contact_epipolar_angle_deg: float | None = None
+    windows: list | None = None
+    dirs: tuple[int, int] | None = None
+
+
+class Follower:
+    """Eq. (5)–(7) on the contour pair ``geom``, with the falsifier M(t) and the stall clock."""
+
+    def __init__(self, geom: CurveGeometry, config: ControllerConfig, falsifier: Falsifier, stall: Stall) -> None:
+        self.geom = geom
+        self.config = config
+        self.falsifier = falsifier
+        self.stall = stall
+        self.state = FollowState()
+        self.rig = geom.rig
+        self.contours = geom.contours
+        self.closed = geom.closed
+        self.orientation = geom.orientation
+        self.epipolar = geom.epipolar
+
+    def contact(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint, t: float, last_u: np.ndarray) -> Status:
+        """First time within ε in both images: check the pair, start the chain, pick a heading
+        (``last_u``: the approach's last command, whose direction the closed contour keeps)."""
+        eps = self.config.epsilon_px
+        i1 = self.contours[0].interval_within(y[:2], eps, n1.s)
+        i2 = self.contours[1].interval_within(y[2:], eps, n2.s)
+        assert i1 is not None and i2 is not None
+        if not self.closed and self.config.open_approach == "end":
+            # Reached at an end pair: the chain starts at the ends (the few ε between the
+            # foot and the end are where the images' end points are uncertain).
+            i1 = (0.0, i1[1]) if n1.s < 0.5 * self.contours[0].length else (i1[0], self.contours[0].length)
+            i2 = (0.0, i2[1]) if n2.s < 0.5 * self.contours[1].length else (i2[0], self.contours[1].length)
+        agree, _ = self.geom.pair_geometry(
+            n1.point, self.geom.oriented_tangent(0, n1.s), n2.point, self.geom.oriented_tangent(1, n2.s)
+        )
+        angle = self.geom.epipolar_angle((n1.s, n2.s))
+        self.state.contact_epipolar_angle_deg = angle
+        if angle < self.config.min_epipolar_angle_deg:
+            self.falsifier.falsify(i1, i2, extend_chain=False)
+            return Status.DEGENERATE
+        if agree < 0.0:
+            self.falsifier.falsify(i1, i2, extend_chain=False)
+            return Status.GHOST
+        self.falsifier.falsify(i1, i2, extend_chain=True)
+        self.stall.t_progress = t
+        if self.closed:
+            # Keep moving the way the approach arrived (3-D direction of increasing s_1).
+            n_1 = self.geom.tangent_plane_normal(0, n1.point, self.geom.oriented_tangent(0, n1.s))
+            n_2 = self.geom.tangent_plane_normal(1, n2.point, self.geom.oriented_tangent(1, n2.s))
+            T = np.cross(n_1, n_2)
+            J = self.rig.jacobian(model_left_inverse(self.rig, np.concatenate([n1.point, n2.point])))
+            if float((J[:2] @ T) @ self.geom.oriented_tangent(0, n1.s)) < 0:
+                T = -T
+            self.state.heading = 1 if float(T @ last_u) >= 0 else -1
+        else:
+            f1 = n1.s / self.contours[0].length
+            f2 = n2.s / self.contours[1].length
+            f2 = f2 if self.orientation > 0 else 1.0 - f2
+            if self.config.open_approach == "end":
+                # From the end reached, towards the other one: one pass, no turn.
+                self.state.heading = 1 if 0.5 * (f1 + f2) < 0.5 else -1
+                self.state.turned = True
+            else:
+                # Toward the nearer end first, then back to the other frontier.
+                self.state.heading = 1 if 0.5 * (f1 + f2) >= 0.5 else -1
+        if self.config.pairing == "epipolar":
+            self.state.tracker = CorrespondenceTracker(self.epipolar, min_conditioning=self.config.min_conditioning)
+            self.state.tracker.start(n1.s, n2.s, self.dirs())
+            self.state.tracker.observe_tip(y, n1.s)
+        return Status.FOLLOWING
+
+    def dirs(self) -> tuple[int, int]:
+        return self.state.heading, self.state.heading * self.orientation
+
+    def unwrap(self, i: int, s: float, ref: float) -> float:
+        c = self.contours[i]
+        if not c.closed:
+            return s
+        return s + c.length * round((ref - s) / c.length)
+
+    def falsify_local(self, y: np.ndarray, t: float) -> None:
+        """Eq. (6) while following: the interval within ε of y_i around the tip's local foot
+        point on each image contour (near the chain, so a self-crossing image cannot jump)."""
+        chain = self.falsifier.chain
+        assert chain is not None
+        eps, W = self.config.epsilon_px, self.config.window_px
+        feet = []
+        for i, c in enumerate(self.contours):
+            a, b = chain[i]
+            # The tip is near the frontier it is heading for: search there only, so the cost
+            # does not grow with how much of the contour has been followed.
+            lo, hi = (b - W, b + W) if self.dirs()[i] > 0 else (a - W, a + W)
+            foot = c.nearest_in_range(y[2 * i : 2 * i + 2], lo, hi)
+            feet.append((foot, self.unwrap(i, foot.s, b if self.dirs()[i] > 0 else a)))
+        self.state.feet = feet
+        ivs = []
+        for i, c in enumerate(self.contours):
+            foot, s = feet[i]
+            if foot.distance >= eps:
+                return
+            iv = c.interval_within(y[2 * i : 2 * i + 2], eps, s)
+            if iv is None:
+                return
+            ivs.append(iv)
+        # The tip may reach an admissible pair a little ahead of the frontier (the window):
+        # the chain then closes the gap.
+        growth = self.falsifier.falsify(ivs[0], ivs[1], extend_chain=True, gap=W)
+        if growth > 0:
+            self.state.grown += growth
+        if self.state.grown > eps:
+            self.state.grown = 0.0
+            self.stall.t_progress = t
+            self.stall.best_err = math.inf
+
+    def remaining(self, i: int, direction: int) -> float:
+        """Image arc length still admissible ahead of the chain in ``direction``."""
+        c = self.contours[i]
+        a, b = self.falsifier.chain[i]  # type: ignore[index]
+        if c.closed:
+            return max(c.length - (b - a), 0.0)
+        return max(c.length - b, 0.0) if direction > 0 else max(a, 0.0)
+
+    def select(self, y: np.ndarray) -> tuple[Status, np.ndarray | None]:
+        """Eq. (7): y_d from the admissible set, respecting the whole-curve correspondence.
+
+        Why not the naive readings: with M(t) a set of *pairs*, each image's projection of M
+        stays the whole contour (no pair can be falsified in advance), so per-image argmins over
+        those projections return the tip's own foot points and the tip stops; a joint argmin
+        over all pairs picks non-corresponding pairs (one image on the tip, the other ε away)
+        whose least-squares triangulation lies off the contour, where the residual sits in J's
+        left null space and the tip stops; each image independently taking its nearest
+        unvisited point lets one image pull "ahead" while the other pulls "behind" (their 3-D
+        components cancel) and the tip deadlocks.
+
+        This rule: the true correspondence is monotone (orientation ``self.orientation``), and
+        the falsified chain [a_1, b_1] × [a_2, b_2] contains it from contact up to the
+        frontier. The pairs of M(t) consistent with that ordering lie beyond the frontier in
+        both images at once, a product set, so the joint argmin of eq. (7) over it is the
+        per-image nearest point in the window just beyond the frontier (same heading in both
+        images). When one side of an open contour is exhausted in both images the heading
+        turns back to the other frontier; when no admissible pair is left: COMPLETED.
+
+        Returns (FOLLOWING, y_d) or (the outcome, None) when M(t) is exhausted or a ghost is seen.
+        """
+        chain = self.falsifier.chain
+        assert chain is not None
+        W = self.config.window_px
+        # The order-consistent admissible set is a product (ahead in image 1) × (ahead in
+        # image 2): it is empty as soon as either factor is.
+        finishing: int | None = None
+        for _ in range(2):
+            dirs = self.dirs()
+            rem = [self.remaining(i, dirs[i]) for i in range(2)]
+            if min(rem) > 1e-9:
+                break
+            for i in range(2):
+                # One image done while the other has much left: the two images were traversed
+                # inconsistently, the tip followed a ghost.
+                if rem[i] <= 1e-9 and rem[1 - i] > self.config.ghost_end_fraction * self.contours[1 - i].length:
+                    return Status.GHOST, None
+            if self.config.pairing == "epipolar" and max(rem) > 2.0 * self.config.epsilon_px:
+                # One image is done, the other is not quite: the rest of the contour is
+                # foreshortened in the first (it runs along that camera's rays). Finish it with
+                # the done image's set-point held at its end; completion needs both.
+                finishing = 0 if rem[0] <= 1e-9 else 1
+                break
+            if self.closed or self.state.turned:
+                return self.verdict(y), None
+            self.state.heading = -self.state.heading
+            self.state.turned = True
+            self.stall.best_err = math.inf
+        else:
+            return self.verdict(y), None
+        yd = np.empty(4)
+        windows = []
+        for i, c in enumerate(self.contours):
+            a, b = chain[i]
+            if dirs[i] > 0:
+                lo, hi = b, (min(b + W, a + c.length) if c.closed else min(b + W, c.length))
+            else:
+                lo, hi = (max(a - W, b - c.length) if c.closed else max(a - W, 0.0)), a
+            if finishing == i:
+                lo = hi = (hi if dirs[i] > 0 else lo)
+            npnt = c.nearest_in_range(y[2 * i : 2 * i + 2], lo, hi)
+            yd[2 * i : 2 * i + 2] = npnt.point
+            self.state.sd[i] = npnt.s
+            windows.append((lo, hi))
+        if self.state.tracker is not None and finishing is None:
+            self.pair_setpoints(y, yd, windows, dirs)
+        self.state.windows, self.state.dirs = windows, dirs
+        return Status.FOLLOWING, yd
+
+    def unverified_px(self, y: np.ndarray) -> float:
+        """Image-1 arc length [px] followed without the images confirming the pairing.
+
+        ``"epipolar"`` pairing: the tangency zones that were extrapolated, are still open, began
+        at contact (entry unconfirmed), are longer than ``max_zone_fraction`` of the contour, or
+        whose evidence (:attr:`~stereo_servo.pairing.Zone.evidence_px`, converted by G_q's depth
+        per pixel of image-2 shift at the tip y) exceeds ``max_exit_jump_mm``. ``"frontier"``
+        pairing has no evidence at all where the contour is ill-conditioned: all of image 1
+        below ``min_conditioning`` counts."""
+        c = self.config
+        if self.state.tracker is None:
+            cond = self.epipolar.conditioning(0, np.linspace(0.0, self.contours[0].length, 2000))
+            return float(np.mean(cond < c.min_conditioning) * self.contours[0].length)
+        mm_per_px = self.depth_per_px(y) * 1e3
+        total = 0.0
+        zones = list(self.state.tracker.zones)
+        oz = self.state.tracker.open_zone()
+        if oz is not None:
+            zones.append(oz)
+        for z in zones:
+            if (z.extrapolated or z.unanchored or not math.isfinite(z.evidence_px)
+                    or z.evidence_px * mm_per_px > c.max_exit_jump_mm
+                    or z.length_px > c.max_zone_fraction * self.contours[0].length):
+                total += z.length_px
+        return total
+
+    def depth_per_px(self, y: np.ndarray) -> float:
+        """How far [m] G_q's triangulation moves when image 2's point shifts 1 px along its
+        epipolar line (image 1 fixed), at the tip's pixels y: the depth that a pairing error
+        of 1 px costs inside a tangency zone, where the contour runs along the epipolar lines."""
+        th = self.epipolar.theta_pixel
+        g = np.array([th(1, y[2:] + [0.5, 0.0]) - th(1, y[2:] - [0.5, 0.0]),
+                      th(1, y[2:] + [0.0, 0.5]) - th(1, y[2:] - [0.0, 0.5])])
+        if not np.linalg.norm(g) > 0:
+            return math.inf
+        t2 = np.array([-g[1], g[0]]) / np.linalg.norm(g)
+        try:
+            a = model_left_inverse(self.rig, y)
+            b = model_left_inverse(self.rig, np.concatenate([y[:2], y[2:] + t2]))
+        except ModelError:
+            return math.inf
+        return float(np.linalg.norm(b - a))
+
+    def verdict(self, y: np.ndarray) -> Status:
+        """M(t) is exhausted: COMPLETED when the pairing was confirmed over enough of the
+        contour, AMBIGUOUS otherwise."""
+        frac = self.unverified_px(y) / self.contours[0].length
+        self.state.unverified_fraction = frac
+        return Status.COMPLETED if frac <= self.config.max_unverified_fraction else Status.AMBIGUOUS
+
+    def pair_setpoints(self, y: np.ndarray, yd: np.ndarray, windows: list[tuple[float, float]],
+                        dirs: tuple[int, int]) -> None:
+        """Replace image 2's set-point by the partner of image 1's under the correspondence map
+        (:mod:`stereo_servo.pairing`), so the pair corresponds through epipolar tangencies."""
+        tr = self.state.tracker
+        assert tr is not None
+        if tr.dirs != dirs and self.state.feet is not None:  # an open contour turned back
+            tr.start(self.state.feet[0][1], self.state.feet[1][1], dirs)
+        if self.state.feet is not None:
+            tr.observe_tip(y, self.state.feet[0][1])
+        c1, c2 = self.contours
+        s1 = self.unwrap(0, self.state.sd[0], windows[0][0]) if c1.closed else float(self.state.sd[0])
+        pr = tr.partner(s1)
+        s2 = pr.s2
+        if not c2.closed:
+            s2 = min(max(s2, 0.0), c2.length)
+        self.state.pairing = pr
+        yd[2:] = c2.point_at(s2)
+        self.state.sd[1] = float(s2 % c2.length) if c2.closed else float(s2)
+
+    def confidence(self, status: Status) -> float:
+        if status is not Status.FOLLOWING or self.state.pairing is None:
+            return math.nan
+        return float(self.state.pairing.conditioning) if self.state.pairing.mode == "matched" else 0.0

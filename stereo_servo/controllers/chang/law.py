@@ -1,0 +1,116 @@
+"""The law: eq. (3)/(7)'s encoded error, eq. (10)'s saturated law at G_q⁻¹(y), the weight
+of the along-contour error components, and the stall detection both phases share."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...camera import StereoRig
+from ...errors import ControllerError, ModelError
+
+__all__ = ["encoded_error", "saturated_law", "model_left_inverse", "along_contour_weight", "Stall"]
+
+
+# --- eq. (3), (4), (7) ----------------------------------------------------------------
+def encoded_error(y: np.ndarray, yd: np.ndarray) -> np.ndarray:
+    """Eq. (3)/(7): e = [y1 - yd1; y2 - yd2] [px], (4,)."""
+    return np.asarray(y, dtype=float) - np.asarray(yd, dtype=float)
+
+
+# --- eq. (10) ----------------------------------------------------------------------------
+def saturated_law(
+    e: np.ndarray, Jq: np.ndarray, k: float, v_max: float, max_condition: float = 1e10, W: np.ndarray | None = None
+) -> np.ndarray:
+    """Eq. (10): u = -η̂ Q J_q' e with Q = (J_q' J_q)^-1 and
+    η̂ = v_max / max(‖Q J_q' e‖, v_max / k), so ‖u‖ ≤ v_max and u = -k Q J_q' e near e = 0.
+
+    ``Jq`` is J_q evaluated at G_q^-1(y) (4×3, px/m). With a weight ``W`` (4×4, symmetric
+    positive semi-definite) the law is u = -η̂ Q J_q' W e with Q = (J_q' W J_q)^-1 (see
+    ``ControllerConfig.tangent_weight``); ``W = None`` is the paper's law. Raises
+    :class:`ControllerError` when J_q' W J_q is singular (the tip on the baseline, or a camera
+    looking along its ray).
+    """
+    JW = Jq.T if W is None else Jq.T @ W
+    A = JW @ Jq
+    cond = np.linalg.cond(A)
+    if not np.isfinite(cond) or cond > max_condition:
+        raise ControllerError(f"J_q'J_q is singular (condition number {cond:.3g}): cannot invert it")
+    w = np.linalg.solve(A, JW @ e)  # Q J_q' e [m]
+    n = float(np.linalg.norm(w))
+    eta = v_max / max(n, v_max / k)
+    u = -eta * w
+    if not np.all(np.isfinite(u)):
+        raise ControllerError("the law produced a non-finite command")
+    return u
+
+
+def model_left_inverse(rig: StereoRig, y: np.ndarray) -> np.ndarray:
+    """G_q^-1(y): the model's estimate of the tip [m], a left inverse of G_q in front of the
+    cameras.
+
+    It is the least-squares triangulation (:meth:`StereoRig.triangulate`, the midpoint of the
+    rays' common perpendicular) whenever that point lies in front of both model cameras, which
+    is the only place a left inverse of G_q is pinned down. A poor model can put the
+    measurements' triangulation *behind* the cameras (true cameras verged 20° inwards while
+    G_q assumes parallel axes, with the contour beyond the vergence point: the measured
+    disparity has the wrong sign for G_q). J_q there has the wrong sign and the law would push
+    the tip away, so the estimate is then taken at the mirrored ray parameters,
+    (c_1 + |λ_1| d_1 + c_2 + |λ_2| d_2) / 2, in front of both cameras at the same distances.
+    Raises :class:`ModelError` when the rays are parallel (the point is at infinity, or on
+    the baseline).
+    """
+    c1, c2 = rig.cameras
+    d1, d2 = c1.ray(y[:2]), c2.ray(y[2:])
+    w = c1.position - c2.position
+    b = float(d1 @ d2)
+    den = 1.0 - b * b
+    if den < 1e-12:
+        raise ModelError("triangulation is singular: the two rays are parallel")
+    p, q = float(d1 @ w), float(d2 @ w)
+    lam1 = (b * q - p) / den
+    lam2 = (q - b * p) / den
+    if lam1 > 0 and lam2 > 0:
+        return 0.5 * (c1.position + lam1 * d1 + c2.position + lam2 * d2)
+    return 0.5 * (c1.position + abs(lam1) * d1 + c2.position + abs(lam2) * d2)
+
+
+def along_contour_weight(contours, sd: np.ndarray, gamma: float) -> np.ndarray | None:
+    """W (4×4) of the law u = −η̂ Q J_q' W e: per image, weight 1 across the contour's image
+    and ``gamma`` along it, at the set-points' arc lengths ``sd``; None for γ = 1 (the paper's law)."""
+    if gamma == 1.0:
+        return None
+    W = np.zeros((4, 4))
+    for i, c in enumerate(contours):
+        t_i = c.tangent_at(sd[i])
+        n_i = np.array([-t_i[1], t_i[0]])
+        W[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.outer(n_i, n_i) + gamma * np.outer(t_i, t_i)
+    return W
+
+
+@dataclass
+class Stall:
+    """No progress for ``stuck_time_s`` means STUCK: progress is the error dropping by more
+    than ε below its best (or the chain growing, :meth:`progressed`)."""
+
+    t_progress: float | None = None  # [s] last progress
+    best_err: float = math.inf  # [px] smallest ‖e‖ since then
+
+    def start(self, t: float) -> None:
+        if self.t_progress is None:
+            self.t_progress = t
+
+    def update(self, err: float, t: float, eps: float) -> None:
+        if err < self.best_err - eps:
+            self.best_err = err
+            self.t_progress = t
+
+    def progressed(self, t: float) -> None:
+        """Progress made otherwise (the falsified chain grew): restart the clock and the best error."""
+        self.t_progress = t
+        self.best_err = math.inf
+
+    def stalled(self, t: float, stuck_time_s: float) -> bool:
+        return self.t_progress is not None and t - self.t_progress > stuck_time_s
