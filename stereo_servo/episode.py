@@ -161,11 +161,11 @@ def run_episode(
     out = Path(out_dir) if out_dir is not None else None
     outdir = OutputDir(out).check() if out is not None else None  # before any simulation
     video = bool(video and out is not None and not video_disabled())
-    ep = scene.settings["episode"]
-    rate = ep["control_rate_hz"]
+    ep = scene.config.episode
+    rate = ep.control_rate_hz
     dt_c = 1.0 / rate
-    n_sub = max(1, int(round(dt_c / ep["physics_dt_s"])))
-    n_steps = int(np.floor(ep["duration_s"] * rate + 1e-9))
+    n_sub = max(1, int(round(dt_c / ep.physics_dt_s)))
+    n_steps = int(np.floor(ep.duration_s * rate + 1e-9))
     if max_steps is not None:
         n_steps = min(n_steps, max_steps)
 
@@ -184,7 +184,7 @@ def run_episode(
         bar = tqdm(total=n_steps, desc=scene.name, unit="step", leave=False, disable=None)  # off without a TTY
 
     status_index = {s: i for i, s in enumerate(Status)}
-    sensor = RenderedSensor(scene, world, np.random.default_rng(ep["seed"]))
+    sensor = RenderedSensor(scene, world, np.random.default_rng(ep.seed))
     contour = scene.contour
 
     def on_step(rec: StepRecord) -> None:
@@ -209,7 +209,7 @@ def run_episode(
             bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cmd.status.value if cmd else "tip not seen"))
 
     def stop_when(outcome: Status) -> bool:  # held on the contour once completed, if asked to
-        if outcome is Status.COMPLETED and not ep["stop_at_completion"]:
+        if outcome is Status.COMPLETED and not ep.stop_at_completion:
             return False
         return stop_on(outcome) if stop_on is not None else outcome.ends_episode
 
@@ -218,10 +218,10 @@ def run_episode(
         if video:  # composed, rendered (render.video_scale) and encoded in a worker thread
             from .video import VideoPipeline
 
-            writer = VideoPipeline(world, out / "video.mp4", fps=rate, scale=scene.settings["render"]["video_scale"],
+            writer = VideoPipeline(world, out / "video.mp4", fps=rate, scale=scene.config.render.video_scale,
                                    temp_path=outdir.temp("video.mp4"))
         end = run_loop(sensor, controller, plant, steps=n_steps, dt=dt_c, on_step=on_step, stop_when=stop_when,
-                       tip_lost_timeout_s=ep["tip_lost_timeout_s"], timer=timer)
+                       tip_lost_timeout_s=ep.tip_lost_timeout_s, timer=timer)
     except KeyboardInterrupt:  # while the video pipeline started
         from .loop import LoopEnd
 

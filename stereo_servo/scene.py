@@ -29,8 +29,9 @@ from .errors import ModelError, SceneError
 from .robots import DEFAULT_ROBOT, ROBOTS
 from .controllers import COMMON_KEYS, CONTROLLERS, DEFAULT_CONTROLLER
 from .data import scene_files, scenes_dir
+from .settings import SceneSettings, freeze_table
 
-__all__ = ["Scene", "load_scene", "list_scenes", "resolve_scene_path", "SCHEMA", "parse_override"]
+__all__ = ["Scene", "StartPose", "load_scene", "list_scenes", "resolve_scene_path", "resolve_start", "SCHEMA", "parse_override"]
 
 
 # ---------------------------------------------------------------------------------------
@@ -296,7 +297,22 @@ class Scene:
     model_rig: StereoRig  # G_q: what the controller believes
     contour: Contour
     settings: dict[str, Any] = field(repr=False)
-    initial_q: np.ndarray | None = None  # filled by load_scene (IK from the start tip)
+    config: SceneSettings | None = field(default=None, repr=False)  # the typed, frozen view of settings
+    check_reach: bool = field(default=True, repr=False)  # resolve_start also checks the contour's reach
+    _start: StartPose | None = field(default=None, init=False, repr=False, compare=False)
+
+    @property
+    def start(self) -> "StartPose":
+        """The start configuration, resolved once by :func:`resolve_start` (IK from
+        ``arm.initial_tip_m``, the view and reach checks) the first time it is asked for."""
+        if self._start is None:
+            self._start = resolve_start(self, check_reach=self.check_reach)
+        return self._start
+
+    @property
+    def initial_q(self) -> np.ndarray:
+        """The arm's start joint configuration [rad] (:attr:`start`)."""
+        return self.start.q
 
     @property
     def resolution(self) -> tuple[int, int]:
@@ -558,11 +574,50 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         raise _err(path, "controller.window_px", f"must be at least 2 ε = {2 * scene.epsilon_px:.3g} px, "
                    f"got {settings['controller']['window_px']}")
     _check_view(path, scene, settings["rig"]["margin_px"])
-    _resolve_arm(path, scene, check_reach)
+    scene.config = _typed(settings)
+    scene.check_reach = check_reach
     return scene
 
 
-def _resolve_arm(path: str, scene: Scene, check_reach: bool) -> None:
+def _typed(settings: dict[str, Any]) -> SceneSettings:
+    """The frozen, typed view of the resolved tables (built once, here)."""
+    kind = settings["contour"]["kind"]
+    return SceneSettings(
+        name=settings["name"],
+        description=settings["description"],
+        rig=freeze_table("RigSettings", SCHEMA["rig"], settings["rig"]),
+        cameras=tuple(freeze_table("CameraSettings", _CAMERA_KEYS, c) for c in settings["rig"]["camera"]),
+        arm=freeze_table("ArmSettings", SCHEMA["arm"], settings["arm"]),
+        controller=freeze_table(f"ControllerSettings_{settings['controller']['kind']}",
+                                SCHEMA["controller"].for_kind(settings["controller"]["kind"]), settings["controller"]),
+        vision=freeze_table("VisionSettings", SCHEMA["vision"], settings["vision"]),
+        episode=freeze_table("EpisodeSettings", SCHEMA["episode"], settings["episode"]),
+        render=freeze_table("RenderSettings", SCHEMA["render"], settings["render"]),
+        contour=freeze_table(f"ContourSettings_{kind}", {**_contour_common(), **_CONTOUR_KEYS[kind]}, settings["contour"]),
+        model_error={n: freeze_table("ModelErrorSettings", _MODEL_ERROR_KEYS, me)
+                     for n, me in settings["model_error"].items()},
+    )
+
+
+@dataclass(frozen=True)
+class StartPose:
+    """Where an episode starts: the arm's joint configuration ``q`` [rad] and its tip [m]."""
+
+    q: np.ndarray
+    tip_m: np.ndarray
+
+
+def resolve_start(scene: Scene, *, check_reach: bool = True) -> StartPose:
+    """The named step that turns a scene's start (``arm.initial_tip_m`` by IK, or
+    ``arm.initial_q_rad``) into a configuration, checks that the start tip is in both cameras'
+    views and (``check_reach``) that the arm reaches the whole contour with the tool along
+    ``arm.tool_axis``. Loading a scene does not do this; the episode, the plant runs and
+    :attr:`Scene.start` do, once. Raises :class:`SceneError` naming the file and the key."""
+    path = str(scene.path) if scene.path is not None else "<dict>"
+    return _resolve_arm(path, scene, check_reach)
+
+
+def _resolve_arm(path: str, scene: Scene, check_reach: bool) -> StartPose:
     """Initial configuration (IK from the start tip) and the contour reach check."""
     from .errors import IKError
     from .robot import load_pinocchio_arm
@@ -590,7 +645,6 @@ def _resolve_arm(path: str, scene: Scene, check_reach: bool) -> None:
             uv = cam.project(start)
             raise _err(path, "arm", f"the start tip {start.round(3).tolist()} m is outside camera '{cam.name}''s view "
                        f"(projects to ({uv[0]:.0f}, {uv[1]:.0f}) px in a {W}×{H} image, margin {margin:g} px)")
-    scene.initial_q = q0
     if check_reach:
         from .ik import reachable
 
@@ -605,6 +659,7 @@ def _resolve_arm(path: str, scene: Scene, check_reach: bool) -> None:
                 f"{axis.round(3).tolist()}, e.g. {pts[bad[0]].round(3).tolist()} m "
                 f"({100 * bad[0] / (len(pts) - 1):.0f}% along the curve)",
             )
+    return StartPose(q=q0, tip_m=start)
 
 
 def resolve_scene_path(source: str | Path) -> Path:

@@ -92,13 +92,13 @@ class RenderedSensor:
         self.scene = scene
         self.world = world
         self._rng = rng
-        self._sigma = scene.settings["vision"]["noise_sigma"]
-        rset = scene.settings["render"]
+        self._sigma = scene.config.vision.noise_sigma
+        rset = scene.config.render
         self._rset = rset
         self.trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
-        self.renderer = StereoRenderer(world, samples=rset["samples"])
+        self.renderer = StereoRenderer(world, samples=rset.samples)
         self.readout = RoiReadout(self.renderer, self.trackers,
-                                  roi_size(scene.settings, scene.resolution) if rset["roi"] else None,
+                                  roi_size(scene.settings, scene.resolution) if rset.roi else None,
                                   noise=lambda images: add_pixel_noise(images, self._sigma, self._rng))
 
     def acquire(self) -> tuple[np.ndarray, ...]:
@@ -112,9 +112,9 @@ class RenderedSensor:
 
         scene, rset = self.scene, self._rset
         still = frames
-        survey = scene.settings["vision"]["capture"] == "survey"
-        if survey or rset["capture_samples"] != rset["samples"]:
-            with arm_clear(self.world, survey), StereoRenderer(self.world, samples=rset["capture_samples"]) as cap:
+        survey = scene.config.vision.capture == "survey"
+        if survey or rset.capture_samples != rset.samples:
+            with arm_clear(self.world, survey), StereoRenderer(self.world, samples=rset.capture_samples) as cap:
                 still = add_pixel_noise(cap.render(), self._sigma, self._rng)
         contours = capture_contours({c.name: img for c, img in zip(scene.rig.cameras, still)},
                                     DEFAULT_VISION_CONFIG, closed_hint=scene.contour.closed)

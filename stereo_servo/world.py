@@ -73,15 +73,15 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
     W, H = scene.resolution
     spec.visual.global_.offwidth = max(640, W)
     spec.visual.global_.offheight = max(480, H)
-    spec.visual.quality.offsamples = scene.settings["render"]["samples"]  # multisample anti-aliasing
+    spec.visual.quality.offsamples = scene.config.render.samples  # multisample anti-aliasing
     spec.visual.quality.shadowsize = 4096
     spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
     spec.visual.headlight.diffuse = [0.35, 0.35, 0.35]
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
-    spec.option.timestep = scene.settings["episode"]["physics_dt_s"]
+    spec.option.timestep = scene.config.episode.physics_dt_s
     wb = spec.worldbody
 
-    if scene.settings["render"]["floor"]:
+    if scene.config.render.floor:
         tex = spec.add_texture(
             name="floor_grid",
             type=mujoco.mjtTexture.mjTEXTURE_2D,
@@ -101,7 +101,7 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
         pos=[1.5, 0.0, 2.0],
         dir=[-0.5, 0.0, -1.0],
         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
-        castshadow=bool(scene.settings["render"]["shadows"]),
+        castshadow=bool(scene.config.render.shadows),
         diffuse=[0.6, 0.6, 0.6],
         specular=[0.1, 0.1, 0.1],
     )

@@ -23,7 +23,7 @@ def write(tmp_path: Path, text: str) -> Path:
 def expect(tmp_path: Path, text: str, *patterns: str) -> str:
     p = write(tmp_path, text)
     with pytest.raises(SceneError) as info:
-        load_scene(p)
+        load_scene(p).start  # loading, then the named start step (IK, view and reach checks)
     msg = str(info.value)
     assert str(p) in msg
     for pat in patterns:

@@ -1,0 +1,58 @@
+"""Typed settings: frozen dataclasses built once by the loader from the one schema; loading
+runs no IK; the start configuration is resolved in one named step, once."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+import stereo_servo.ik as ik_mod
+from stereo_servo.errors import SceneError
+from stereo_servo.scene import SCHEMA, load_scene, resolve_start
+
+
+def test_every_table_is_a_frozen_typed_view_of_the_resolved_settings():
+    sc = load_scene("circle", ["episode.duration_s=12", "controller.window_px=25"])
+    cfg, raw = sc.config, sc.settings
+    assert cfg.episode.duration_s == 12.0 == raw["episode"]["duration_s"]
+    assert cfg.controller.kind == "chang" and cfg.controller.window_px == 25.0
+    for table in ("rig", "arm", "vision", "episode", "render"):
+        view = getattr(cfg, table)
+        assert {f.name for f in dataclasses.fields(view)} == set(SCHEMA[table])
+        for key in SCHEMA[table]:
+            v = raw[table][key]
+            assert getattr(view, key) == (tuple(v) if isinstance(v, list) else v), (table, key)
+    assert cfg.contour.kind == "circle" and isinstance(cfg.contour.center_m, tuple)
+    assert [c.name for c in cfg.cameras] == [c["name"] for c in raw["rig"]["camera"]]
+    assert set(cfg.model_error) == {c.name for c in cfg.cameras}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.episode.duration_s = 1.0
+    with pytest.raises(AttributeError):
+        cfg.episode.durration_s  # noqa: B018 - a misspelt name is an error, not a silent default
+
+
+def test_loading_runs_no_ik_and_the_start_is_resolved_once(monkeypatch):
+    calls = []
+    real = ik_mod.solve_tip_ik
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(ik_mod, "solve_tip_ik", counting)
+    sc = load_scene("circle")
+    assert calls == []  # no IK at load
+    q = sc.initial_q
+    assert len(calls) == 1
+    assert sc.initial_q is q and len(calls) == 1  # cached: resolved once
+    pose = resolve_start(sc, check_reach=False)
+    np.testing.assert_allclose(pose.q, q)
+    assert np.linalg.norm(pose.tip_m - np.array(sc.config.arm.initial_tip_m)) < 1e-4
+
+
+def test_an_unreachable_start_is_a_scene_error_at_the_start_step_naming_the_key():
+    sc = load_scene("circle", ["arm.initial_tip_m=[3.0, 0.0, 0.5]"])  # loads: no IK yet
+    with pytest.raises(SceneError, match=r"circle\.toml: arm\.initial_tip_m: the UR5 cannot reach it"):
+        sc.start
