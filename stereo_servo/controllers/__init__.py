@@ -7,7 +7,9 @@ A controller kind is one module that defines its controller (an object with
 :data:`COMMON_KEYS`), names the kind in its errors, and the README's key reference is generated
 from it.
 
-Built in: ``chang`` (the paper's law with the epipolar pairing; the default).
+Built in: ``chang`` (the paper's law with the epipolar pairing; the default), ``chang_adaptive``
+(the same with the image Jacobian estimated online), ``pbvs`` (Cartesian path following on the
+contour reconstructed under G_q) and ``ibvs_stereo`` (point-pair stereo IBVS on epipolar matches).
 """
 
 from __future__ import annotations
