@@ -38,23 +38,33 @@ def arc_progress(contour: Contour, s: np.ndarray) -> np.ndarray:
     return np.abs(ds)
 
 
-def coverage(contour: Contour, s: np.ndarray, dist: np.ndarray, within_m: float = CONTACT_M) -> float:
-    """Fraction of the arc length whose 1-mm bins were visited within ``within_m``; between
-    two consecutive samples that are both within, the bins in between count as visited."""
+def coverage(contour: Contour, s: np.ndarray, dist: np.ndarray, within_m: float = CONTACT_M,
+             bin_m: float = _BIN_M) -> float:
+    """Fraction of the arc length whose bins (``bin_m`` long at most, 1 mm by default) were
+    visited within ``within_m``; between two consecutive samples that are both within, the bins
+    in between count as visited (across the seam of a closed contour the shorter way).
+    ``contour`` is anything with ``length`` and ``closed`` (a contour, a polyline); ``s`` are the
+    samples' arc lengths on it [m], ``dist`` their distances to it [m]."""
     L = contour.length
-    n_bins = max(int(np.ceil(L / _BIN_M)), 1)
+    n_bins = max(int(np.ceil(L / bin_m)), 1)
     hit = np.zeros(n_bins, dtype=bool)
     ok = dist < within_m
     idx = np.flatnonzero(ok)
-    hit[np.minimum((s[idx] / L * n_bins).astype(int), n_bins - 1)] = True
+
+    def index(x):  # the bin of arc length x (a point on a boundary, to round-off, is in the upper bin)
+        return np.floor(np.asarray(x) / L * n_bins + 1e-9).astype(int)
+
+    def bins(lo: float, hi: float) -> np.ndarray:
+        ks = np.arange(index(lo), index(hi) + 1)
+        return ks % n_bins if contour.closed else np.minimum(ks, n_bins - 1)  # an open end is its last bin
+
+    hit[np.minimum(index(s[idx]), n_bins - 1) % n_bins] = True
     for i in idx:
         if i + 1 < len(s) and ok[i + 1]:
             a, b = s[i], s[i + 1]
             if contour.closed and abs(b - a) > L / 2:  # across the seam
                 a, b = (a, b + L) if b < a else (a + L, b)
-            lo, hi = sorted((a, b))
-            ks = np.arange(int(lo / L * n_bins), int(hi / L * n_bins) + 1) % n_bins
-            hit[ks] = True
+            hit[bins(*sorted((a, b)))] = True
     return float(hit.mean())
 
 

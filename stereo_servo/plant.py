@@ -90,28 +90,11 @@ class PlantRun:
         return int(idx[0]) if len(idx) else None
 
     def coverage(self, tol: float = 1e-3, bin_m: float = 5e-4) -> float:
-        """Fraction of the 3-D contour's arc length visited within ``tol`` [m] (bins of
-        ``bin_m``; a bin counts when a sample within ``tol`` projects into it, and the path
-        between consecutive such samples is taken as continuous)."""
-        L = self.contour_3d.length
-        nb = max(int(np.ceil(L / bin_m)), 1)
-        hit = np.zeros(nb, dtype=bool)
-        near = self.distance < tol
-        s = self.s_contour
-        idx = np.flatnonzero(near)
-        for k0, k1 in zip(idx[:-1], idx[1:]):
-            if k1 != k0 + 1:
-                continue
-            a, b = s[k0], s[k1]
-            if self.contour_3d.closed and abs(b - a) > L / 2:
-                a, b = (a, b + L) if b < a else (a + L, b)
-            lo, hi = sorted((a, b))
-            j = np.arange(int(lo // bin_m), int(hi // bin_m) + 1) % nb if self.contour_3d.closed else \
-                np.arange(int(lo // bin_m), min(int(hi // bin_m), nb - 1) + 1)
-            hit[j] = True
-        for k in idx:
-            hit[min(int(s[k] // bin_m), nb - 1)] = True
-        return float(hit.mean())
+        """Fraction of the 3-D contour's arc length visited within ``tol`` [m], in bins of at
+        most ``bin_m`` [m] (:func:`stereo_servo.metrics.coverage`, the episode's definition)."""
+        from .metrics import coverage
+
+        return coverage(self.contour_3d, self.s_contour, self.distance, tol, bin_m)
 
 
 def simulate(
