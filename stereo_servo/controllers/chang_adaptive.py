@@ -35,7 +35,14 @@ Guards (every one a scene key):
 - small motion (``min_motion_px``): a window closes only once the tip moved that far in the
   images (measured, and predicted by G_q); a stalled robot or a zero command says nothing
   about the cameras and never updates. A window that stays short too long, a time gap (the
-  tip was not seen, the plant held) or time going backwards restarts it.
+  tip was not seen, the plant held) or time going backwards restarts it. The threshold also
+  bounds the closed-loop bias of the estimate: the command sent at a window's start reacts
+  to that sample's noise, which Δy contains too, and the bias falls with the square of the
+  window's motion (kinematic plant, circle, exact G_q, 0.1 px noise: Ĵ drifts 37 % off the
+  true J with the default 0.5 px windows, 5 % with 1 px). The default is 0.5 px all the same:
+  it followed better where it mattered (the rendered circle with a 40° rotation error: p95
+  0.92 mm, 97 % covered; with 1 px windows 1.44 mm and 88 %, a false completion), and the law
+  tolerates a Jacobian off by that much; raise it for a noisier sensor.
 - bound (``max_update``): each update's ‖ΔA‖_F is scaled down to at most this.
 - outliers (``outlier_factor``): an innovation ρ = Δy − Ĵ v larger than this many times its
   running scale (an EMA of accepted innovations, at least 5 % of the motion) is rejected; the
