@@ -85,7 +85,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for key in ("video", "figure", "metrics", "log"):
         if result.files.get(key):
             print(f"{key:>8}: {result.files[key]}")
-    return 0 if m["status"] == "completed" else 1
+    return 0 if m["status"] in ("completed", "reached") else 1
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:

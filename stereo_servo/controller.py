@@ -56,6 +56,7 @@ traversal ``completed`` on evidence the images did not give (:attr:`Status.AMBIG
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -67,7 +68,8 @@ from .controllers.chang.config import PAPER_EPSILON_M, ControllerConfig, epsilon
 from .controllers.chang.falsifier import Falsifier
 from .controllers.chang.follow import Follower
 from .controllers.chang.geometry import CurveGeometry
-from .controllers.chang.law import Stall, along_contour_weight, encoded_error, model_left_inverse, saturated_law
+from .controllers.chang.law import (Stall, along_contour_weight, encoded_error, model_left_inverse, model_offset,
+                                    saturated_law)
 from .errors import ControllerError, ModelError
 from .polyline import Polyline
 from .status import Status
@@ -174,6 +176,9 @@ class StereoServoController:
             raise ControllerError("the two contour images must be both closed or both open")
         self.contours: tuple[Polyline, Polyline] = (polys[0], polys[1])
         self.closed = polys[0].closed
+        if self.config.target_camera is not None and self.config.open_approach != "nearest":
+            # From a target inside an open contour: to the nearer end, then back (no end pair).
+            self.config = dataclasses.replace(self.config, open_approach="nearest")
         self.geometry = CurveGeometry(self.rig, self.contours, self.config)
         self.orientation = self.geometry.orientation
         self.epipolar = self.geometry.epipolar
@@ -244,12 +249,22 @@ class StereoServoController:
         the falsifier starts the chain and None hands the step over to following."""
         cfg, st = self.config, self.follower.state
         eps = cfg.epsilon_px
-        n1, n2 = self.approach.setpoints(y)
-        f1, f2 = self.approach.feet(y, n1, n2)
-        yd = np.concatenate([n1.point, n2.point])
         r_c = cfg.contact_px if cfg.contact_px is not None else min(eps, max(0.25 * eps, 0.35))
-        if f1.distance < r_c and f2.distance < r_c:
-            self._phase = self.follower.contact(y, f1, f2, t, self._last_u)
+        target = self.approach.target is not None  # a set-point chosen in one image
+        if target:
+            n1, n2 = f1, f2 = self.approach.target_pair(y)
+        else:
+            n1, n2 = self.approach.setpoints(y)
+            f1, f2 = self.approach.feet(y, n1, n2)
+        yd = np.concatenate([n1.point, n2.point])
+        # A target is a point, not a curve to follow: it is reached when G_q also puts the tip
+        # within target_tolerance_m of it (a fraction of a pixel along an epipolar line is mm).
+        if f1.distance < r_c and f2.distance < r_c and (
+                not target or model_offset(encoded_error(y, yd), Jq) < cfg.target_tolerance_m):
+            if self.approach.target is not None and cfg.after_target == "hold":
+                self._phase = Status.REACHED
+            else:
+                self._phase = self.follower.contact(y, f1, f2, t, self._last_u)
             if not self._phase.terminal:
                 return None
             self._terminal_yd = yd

@@ -51,6 +51,7 @@ EPISODE_STATUSES = (
     "ghost",  # the controller detected convergence onto a ghost (e = 0 off the contour)
     "degenerate",  # the contour lies (nearly) in an epipolar plane: the views cannot locate it
     "ambiguous",  # M(t) exhausted, but too much of it followed through unverified tangency zones
+    "reached",  # the set-point chosen in one image was reached and held (controller.after_target = "hold")
     "interrupted",  # Ctrl-C
     "error",  # any other exception (its message is in metrics["error"])
 )
@@ -70,7 +71,8 @@ def controller_config(scene: Scene) -> ControllerConfig:
     """Chang's controller settings from the scene (mm → m, ε mm → px)."""
     from .controllers.chang import config_from_settings
 
-    return config_from_settings(scene.settings["controller"], scene.epsilon_px)
+    return config_from_settings(scene.settings["controller"], scene.epsilon_px,
+                                tuple(c.name for c in scene.model_rig.cameras))
 
 
 @dataclass

@@ -17,7 +17,8 @@ from .contour import Contour
 if TYPE_CHECKING:
     from .scene import Scene
 
-__all__ = ["episode_metrics", "coverage", "arc_progress", "following_stats", "false_completion", "CONTACT_M",
+__all__ = ["episode_metrics", "coverage", "arc_progress", "following_stats", "false_completion", "true_target_point",
+           "target_error_mm", "CONTACT_M",
            "FALSE_COMPLETION_P95_MM", "FALSE_COMPLETION_COVERAGE"]
 
 CONTACT_M = 1e-3  # [m]
@@ -102,12 +103,30 @@ def following_stats(contour: Contour, t: np.ndarray, r: np.ndarray, dist: np.nda
     return out
 
 
+def true_target_point(contour: Contour, camera, target_px) -> np.ndarray:
+    """Ground truth of a set-point chosen in one image: the 3-D contour point whose image in
+    the *true* ``camera`` is nearest ``target_px`` [m] (for tests and metrics only)."""
+    dense = np.asarray(contour.dense(1e-4))
+    uv = camera.project(dense)
+    return dense[int(np.argmin(np.linalg.norm(uv - np.asarray(target_px, float), axis=1)))]
+
+
+def target_error_mm(target_m: np.ndarray, tips: np.ndarray, approaching: np.ndarray) -> float | None:
+    """3-D distance [mm] at the end of the approach (the first step not ``approaching``) from
+    the tip to ``target_m``; None when the approach never ended."""
+    idx = np.flatnonzero(~np.asarray(approaching, bool))
+    if not len(idx):
+        return None
+    return float(np.linalg.norm(np.asarray(tips)[idx[0]] - target_m) * 1e3)
+
+
 def episode_metrics(scene: "Scene", log: dict[str, np.ndarray], *, status: str) -> dict[str, Any]:
     """The metrics written to ``metrics.json`` (lengths in mm, speeds in mm/s)."""
     t = log["t"]
     tip = log["tip"]
     dist = log["distance"]
     out: dict[str, Any] = {"status": status, "duration_s": float(t[-1]) if len(t) else 0.0}
+    out["target_error_mm"] = _episode_target_error(scene, log)
     if len(t) == 0:
         out.update(time_to_contact_s=None, following_error_mm=None, mean_speed_mm_s=None, coverage=0.0,
                    false_completion=false_completion(status, None, 0.0))
@@ -131,3 +150,16 @@ def episode_metrics(scene: "Scene", log: dict[str, np.ndarray], *, status: str) 
     out["coverage"] = st["coverage"]
     out["false_completion"] = false_completion(status, st["p95_mm"], st["coverage"])
     return out
+
+
+def _episode_target_error(scene: "Scene", log: dict[str, np.ndarray]) -> float | None:
+    """``target_error_mm`` of an episode with ``controller.target_camera`` (None without)."""
+    c = scene.settings["controller"]
+    if not c.get("target_camera") or not len(log["t"]):
+        return None
+    from .status import Status
+
+    cam = next(cam for cam in scene.rig.cameras if cam.name == c["target_camera"])  # the true camera
+    approaching = np.isin(log["status"], (-1, list(Status).index(Status.APPROACHING)))  # -1: tip not seen
+    return target_error_mm(true_target_point(scene.contour, cam, c["target_px"]), log["tip"], approaching)
+

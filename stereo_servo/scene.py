@@ -541,6 +541,14 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     if np.linalg.norm(arm["tool_axis"]) < 1e-9:
         raise _err(path, "arm.tool_axis", "must be a non-zero vector")
 
+    tc = settings["controller"].get("target_camera")
+    if tc:
+        if tc not in names:
+            raise _err(path, "controller.target_camera", f"unknown camera {tc!r}; allowed: {', '.join(names)}")
+        u, v = settings["controller"]["target_px"]
+        W, H = settings["rig"]["resolution"]
+        if not (0 <= u < W and 0 <= v < H):
+            raise _err(path, "controller.target_px", f"[{u:g}, {v:g}] is outside camera {tc!r}'s {W}×{H} image")
     cams = [_make_camera(path, i, cam, settings["rig"]) for i, cam in enumerate(settings["rig"]["camera"])]
     rig = StereoRig(tuple(cams))
     errors = []

@@ -25,6 +25,8 @@ class Status(str, Enum):
         tangency zones that the map crossed without a conditioned match, or whose observed
         pairing uncertainty exceeded ``max_exit_jump_mm``): the traversal may have left the contour
         there, so it is not reported as ``completed``; u = 0.
+    REACHED: the set-point chosen in one image (``controller.target_camera``/``target_px``) was
+        reached and, with ``after_target = "hold"``, the tip stays there; u = 0.
     """
 
     APPROACHING = "approaching"
@@ -34,11 +36,12 @@ class Status(str, Enum):
     GHOST = "ghost"
     DEGENERATE = "degenerate"
     AMBIGUOUS = "ambiguous"
+    REACHED = "reached"
 
     @property
     def terminal(self) -> bool:
         """The controller's last word (u = 0 from here on)."""
-        return self in (Status.COMPLETED, Status.GHOST, Status.DEGENERATE, Status.AMBIGUOUS)
+        return self in (Status.COMPLETED, Status.GHOST, Status.DEGENERATE, Status.AMBIGUOUS, Status.REACHED)
 
     @property
     def ends_episode(self) -> bool:

@@ -415,7 +415,8 @@ class _AdaptiveMixin:
 
 
 def build(model_rig, c: Mapping[str, Any], epsilon_px: float):
-    return __getattr__("AdaptiveChangController")(model_rig, config=chang.config_from_settings(c, epsilon_px),
+    names = tuple(cam.name for cam in model_rig.cameras)  # controller.target_camera → index
+    return __getattr__("AdaptiveChangController")(model_rig, config=chang.config_from_settings(c, epsilon_px, names),
                                    adaptive=adaptive_config_from_settings(c))
 
 

@@ -25,6 +25,9 @@ SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
     "max_exit_jump_mm": ("float", 1.5, "a tangency zone is verified when its observed pairing uncertainty (the exit jump, or the drift of the pair past it while crossing), in G_q's depth per pixel, stays below this [mm]"),
     "max_unverified_fraction": ("float", 0.05, "more of the contour than this followed through unverified zones ends `ambiguous`, not `completed`"),
     "max_zone_fraction": ("float", 0.15, "a tangency zone longer than this fraction of the contour's image is unverified (its interpolated pairing cannot be checked)"),
+    "target_camera": ("str", "", "a set-point chosen in one image: the camera (its name) whose pixel `target_px` picks the contour point the tip goes to (the contour point whose image there is nearest); that camera's error is taken to the fixed pixel, the other keeps the encoded error (`\"\"`: the paper's approach)"),
+    "target_px": ("vec2", None, "the target pixel [u, v] in `target_camera` [px]"),
+    "after_target": ("str", "follow", "at the target: `follow` the contour from there, or `hold` (the episode ends `reached`)"),
 }
 
 
@@ -49,11 +52,25 @@ def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
         yield "max_unverified_fraction", f"must be in [0, 1), got {c['max_unverified_fraction']}"
     if not 0 <= c["min_epipolar_angle_deg"] < 90:
         yield "min_epipolar_angle_deg", f"must be in [0, 90), got {c['min_epipolar_angle_deg']}"
+    if c["after_target"] not in ("follow", "hold"):
+        yield "after_target", f"must be 'follow' or 'hold', got {c['after_target']!r}"
+    if bool(c["target_camera"]) != (c["target_px"] is not None):
+        yield ("target_px" if c["target_camera"] else "target_camera",
+               "target_camera and target_px go together: give both (a camera name and [u, v]) or neither")
 
 
-def config_from_settings(c: Mapping[str, Any], epsilon_px: float):
-    """The :class:`~stereo_servo.controller.ControllerConfig` of a scene's ``[controller]`` table."""
+def config_from_settings(c: Mapping[str, Any], epsilon_px: float, camera_names: tuple[str, ...] = ()):
+    """The :class:`~stereo_servo.controller.ControllerConfig` of a scene's ``[controller]`` table
+    (``camera_names``: the rig's, in order, to turn ``target_camera`` into an index)."""
     from ...controller import ControllerConfig
+    from ...errors import ControllerError
+
+    target = None
+    if c.get("target_camera"):
+        if c["target_camera"] not in camera_names:
+            raise ControllerError(f"controller.target_camera {c['target_camera']!r} is not a camera of the rig; "
+                                  f"allowed: {', '.join(camera_names)}")
+        target = list(camera_names).index(c["target_camera"])
 
     return ControllerConfig(
         k=c["k"],
@@ -70,13 +87,17 @@ def config_from_settings(c: Mapping[str, Any], epsilon_px: float):
         max_exit_jump_mm=c["max_exit_jump_mm"],
         max_unverified_fraction=c["max_unverified_fraction"],
         max_zone_fraction=c["max_zone_fraction"],
+        target_camera=target,
+        target_px=tuple(c["target_px"]) if target is not None else None,
+        after_target=c["after_target"],
     )
 
 
 def build(model_rig, c: Mapping[str, Any], epsilon_px: float):
     from ...controller import StereoServoController
 
-    return StereoServoController(model_rig, config=config_from_settings(c, epsilon_px))
+    names = tuple(cam.name for cam in model_rig.cameras)
+    return StereoServoController(model_rig, config=config_from_settings(c, epsilon_px, names))
 
 
 KIND = ControllerKind(

@@ -24,6 +24,11 @@ class Approach:
         self.closed = geom.closed
         self.orientation = geom.orientation
         self.epipolar = geom.epipolar
+        #: The target camera's fixed set-point: its contour point nearest ``target_px``.
+        self.target: NearestPoint | None = None
+        if config.target_camera is not None:
+            m = config.target_camera
+            self.target = self.contours[m].nearest(np.asarray(config.target_px, dtype=float))
 
     def candidates(self, i: int, y_i: np.ndarray, k: int = 4) -> list[NearestPoint]:
         """The global nearest point and up to k local minima of the distance along image i."""
@@ -128,3 +133,37 @@ class Approach:
             lo, hi = (0.0, reach) if n.s <= 0.0 else (c.length - reach, c.length)
             out.append(c.nearest_in_range(yi, lo, hi))
         return out[0], out[1]
+
+    def target_pair(self, y: np.ndarray) -> tuple[NearestPoint, NearestPoint]:
+        """The set-point chosen in one image (``target_camera``, ``target_px``).
+
+        That camera's set-point is its contour point nearest the pixel, held fixed. The other
+        image's is a point of its own contour: the crossing of the fixed point's epipolar line
+        (G_q's θ, corrected by the epipolar error δ that the tip's own two pixels measure) with
+        its contour whose slope agrees with the whole-curve orientation. The other crossing is
+        the ghost (a non-corresponding point on the same epipolar plane). eq. (4)'s nearest
+        point alone would not do: it may sit on the ghost branch, and where the contour runs
+        along the epipolar lines it cannot see the depth at all (a depth offset moves both
+        images along their contours). The iteration's fixed point is the true target whatever
+        G_q's error: with the tip there, δ is the model's epipolar error at that very point, so
+        the crossing is the tip's own image. Without a consistent crossing under G_q the other
+        image takes eq. (4)'s nearest point."""
+        assert self.target is not None
+        m = self.config.target_camera
+        o = 1 - m
+        ec, tg = self.epipolar, self.target
+        nm = NearestPoint(tg.point, float(np.linalg.norm(y[2 * m : 2 * m + 2] - tg.point)), tg.segment, tg.s)
+        delta = ec.epipolar_error(y)
+        theta = float(ec.theta(m, nm.s)) + (delta if m == 0 else -delta)
+        sm = float(ec.slope(m, nm.s))
+        c_o = self.contours[o]
+        y_o = y[2 * o : 2 * o + 2]
+        consistent = [r for r, sl in ec.roots(o, theta, 0.0, c_o.length) if sl * sm * self.orientation > 0]
+        if not consistent:
+            n_o = c_o.nearest(y_o)
+        else:
+            r = min(consistent, key=lambda r: float(np.linalg.norm(c_o.point_at(r) - y_o)))
+            r = float(r % c_o.length) if c_o.closed else float(min(max(r, 0.0), c_o.length))
+            p = c_o.point_at(r)
+            n_o = NearestPoint(p, float(np.linalg.norm(y_o - p)), 0, r)
+        return (nm, n_o) if m == 0 else (n_o, nm)

@@ -83,6 +83,20 @@ class ControllerConfig:
             correspondence is a guess the images cannot check (an 87 × 44 mm ellipse at 55° hugs
             the epipolar planes over 23% of its image and ends 1.5 mm off with a clean exit),
             in (0, 1].
+        target_camera: a set-point chosen in one image: the index (0, 1) of the camera whose
+            fixed pixel ``target_px`` [u, v] chooses it, or None (the paper's approach). The tip
+            goes to the contour point whose image in that camera is nearest ``target_px``: that
+            camera's error is taken to the fixed contour pixel, the other camera keeps the
+            encoded error, restricted to the crossing of the pixel's epipolar line (under G_q,
+            corrected by the tip's own epipolar error) with its contour whose orientation agrees
+            with the whole-curve correspondence (the other crossing is the ghost). An open
+            contour is then followed as with ``open_approach = "nearest"``.
+        target_px: the target pixel [px] in ``target_camera`` (needed with it).
+        after_target: ``"follow"``: follow the contour from the target (the default);
+            ``"hold"``: stop there (status REACHED).
+        target_tolerance_m: the target is reached when the tip is within the contact radius of
+            the set-points in both images and G_q's first-order 3-D offset ‖Q J_q' e‖ is below
+            this [m], > 0.
     """
 
     k: float = 20.0  # [1/s]
@@ -103,6 +117,10 @@ class ControllerConfig:
     max_exit_jump_mm: float = 1.5  # [mm]
     max_unverified_fraction: float = 0.05
     max_zone_fraction: float = 0.15
+    target_camera: int | None = None
+    target_px: tuple[float, float] | None = None
+    after_target: Literal["follow", "hold"] = "follow"
+    target_tolerance_m: float = 1e-4  # [m]
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:
@@ -138,6 +156,13 @@ class ControllerConfig:
              "a number in (0, 1]")
         need("min_conditioning", isinstance(self.min_conditioning, (int, float)) and 0 < self.min_conditioning < 1,
              "a number in (0, 1)")
+        need("target_camera", self.target_camera in (None, 0, 1), "None, 0 or 1 (the camera's index)")
+        if self.target_camera is not None:
+            px = self.target_px
+            need("target_px", px is not None and len(px) == 2 and all(math.isfinite(float(v)) for v in px),
+                 "two finite pixel coordinates [u, v] when target_camera is set")
+        need("after_target", self.after_target in ("follow", "hold"), "'follow' or 'hold'")
+        pos("target_tolerance_m")
 
     @classmethod
     def for_camera(cls, pixel_size_m: float, epsilon_m: float = PAPER_EPSILON_M, **overrides) -> "ControllerConfig":

@@ -299,8 +299,10 @@ class Follower:
         (:mod:`stereo_servo.pairing`), so the pair corresponds through epipolar tangencies."""
         tr = self.state.tracker
         assert tr is not None
-        if tr.dirs != dirs and self.state.feet is not None:  # an open contour turned back
-            tr.start(self.state.feet[0][1], self.state.feet[1][1], dirs)
+        if tr.dirs != dirs:  # an open contour turned back: anchor the new pass at the chain's far
+            # frontier pair, which the tip occupied (in correspondence) when the chain began there
+            ch = self.falsifier.chain
+            tr.start(*(ch[i][1] if dirs[i] > 0 else ch[i][0] for i in range(2)), dirs)
         if self.state.feet is not None:
             tr.observe_tip(y, self.state.feet[0][1])
         c1, c2 = self.contours

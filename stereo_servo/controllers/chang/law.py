@@ -11,7 +11,7 @@ import numpy as np
 from ...camera import StereoRig
 from ...errors import ControllerError, ModelError
 
-__all__ = ["encoded_error", "saturated_law", "model_left_inverse", "along_contour_weight", "Stall"]
+__all__ = ["encoded_error", "saturated_law", "model_left_inverse", "model_offset", "along_contour_weight", "Stall"]
 
 
 # --- eq. (3), (4), (7) ----------------------------------------------------------------
@@ -75,6 +75,15 @@ def model_left_inverse(rig: StereoRig, y: np.ndarray) -> np.ndarray:
     if lam1 > 0 and lam2 > 0:
         return 0.5 * (c1.position + lam1 * d1 + c2.position + lam2 * d2)
     return 0.5 * (c1.position + abs(lam1) * d1 + c2.position + abs(lam2) * d2)
+
+
+def model_offset(e: np.ndarray, Jq: np.ndarray) -> float:
+    """‖Q J_q' e‖ [m]: how far G_q, to first order, puts the tip from the set-points whose
+    encoded error is e (the step eq. (10) takes, unsaturated, for k = 1 s⁻¹)."""
+    try:
+        return float(np.linalg.norm(np.linalg.solve(Jq.T @ Jq, Jq.T @ e)))
+    except np.linalg.LinAlgError:
+        return math.inf
 
 
 def along_contour_weight(contours, sd: np.ndarray, gamma: float) -> np.ndarray | None:
