@@ -20,7 +20,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Mapping
 
 from . import _gl  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 
@@ -111,6 +111,7 @@ class _Log:
 
     def __init__(self, capacity: int, n_joints: int) -> None:
         self.n = 0
+        self._extra: dict[str, np.ndarray] = {}
         self._a = {
             k: np.full((capacity, *(n_joints if d == "n" else d for d in shape)),
                        np.nan if k not in ("visible", "status") else 0,
@@ -118,13 +119,24 @@ class _Log:
             for k, shape in self.FIELDS.items()
         }
 
-    def append(self, **row: Any) -> None:
+    def append(self, info: Mapping[str, Any] | None = None, **row: Any) -> None:
         for k, v in row.items():
             self._a[k][self.n] = v
+        # A controller's other scalar info (chang_adaptive's updates, say) as ``info_<key>``
+        # columns, NaN on the steps without it.
+        for k, v in (info or {}).items():
+            if k in self.FIELDS or isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                continue
+            col = self._extra.get(k)
+            if col is None:
+                col = self._extra[k] = np.full(len(self._a["t"]), np.nan)
+            col[self.n] = float(v)
         self.n += 1
 
     def arrays(self) -> dict[str, np.ndarray]:
-        return {k: v[: self.n].copy() for k, v in self._a.items()}
+        out = {k: v[: self.n].copy() for k, v in self._a.items()}
+        out.update({f"info_{k}": v[: self.n].copy() for k, v in self._extra.items()})
+        return out
 
 
 def run_episode(
@@ -201,7 +213,7 @@ def run_episode(
             st = -1
         log.append(t=rec.t, q=plant.q, dq=plant.dq, q_cmd=plant.q_cmd, tip=rec.tip, y=m.y, visible=m.visible,
                    yd=yd, e=e, u=(cmd.u if cmd is not None else np.zeros(3)), distance=dist, status=st,
-                   confidence=conf)
+                   confidence=conf, info=(cmd.info if cmd is not None else None))
         if writer is not None:  # the worker renders the views from q unless they are whole frames here
             whole = sensor.whole_frames and writer.scale == 1.0
             writer.submit(world.data.qpos, m.detail, _overlay_step(cmd) if cmd is not None else None,

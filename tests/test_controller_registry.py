@@ -48,10 +48,11 @@ class NearestPoint:
         n = [c.nearest(y[2 * i : 2 * i + 2]) for i, c in enumerate(self.contours)]
         yd = np.concatenate([n[0].point, n[1].point])
         e = y - yd
-        if max(n[0].distance, n[1].distance) < self.reach_px:
-            return Cmd(np.zeros(3), Status.COMPLETED, {"yd": yd, "e": e})
+        gap = max(n[0].distance, n[1].distance)
+        if gap < self.reach_px:
+            return Cmd(np.zeros(3), Status.COMPLETED, {"yd": yd, "e": e, "gap_px": gap})
         J = self.rig.jacobian(model_left_inverse(self.rig, y))
-        return Cmd(saturated_law(e, J, self.k, self.v_max), Status.APPROACHING, {"yd": yd, "e": e})
+        return Cmd(saturated_law(e, J, self.k, self.v_max), Status.APPROACHING, {"yd": yd, "e": e, "gap_px": gap})
 
 
 def _build(rig, c, epsilon_px):
@@ -103,6 +104,10 @@ def test_a_registered_kind_runs_a_rendered_episode(registered):
     assert r.log["distance"][-1] < 1.5e-3
     assert r.metrics["settings"]["controller"]["kind"] == "test_nearest"
     assert r.metrics["settings"]["controller"]["reach_eps"] == 0.5  # its own key
+    # its own scalar info is logged as info_<key>; the log's yd is the info's
+    gap = r.log["info_gap_px"]
+    assert gap.shape == r.log["t"].shape and gap[-1] < 0.5 * 0.73 and gap[0] > 10
+    np.testing.assert_allclose(r.log["e"], r.log["y"] - r.log["yd"])
 
 
 def test_scene_keys_are_checked_per_kind(registered):
