@@ -67,6 +67,33 @@ def _overlay_step(cmd):
                            falsified=info.get("falsified", ((), ())), status=cmd.status)
 
 
+def _weak_tip_verdict(scene: Scene, log: dict[str, np.ndarray], status: str, metrics: dict[str, Any]) -> str:
+    """``completed`` stands only where the tip was measured well while following: a centre
+    fitted to less than ``vision.min_tip_arc_deg`` of its outline (a disk partly hidden by the
+    tool rod, the wrist) can be biased by a fraction of a pixel, which is a millimetre in depth.
+    More than ``vision.max_weak_tip_fraction`` of the following steps with such a measurement in
+    either image makes the episode ``ambiguous`` (the reason in ``metrics["ambiguous_reason"]``).
+    Sets ``metrics["weak_tip_fraction"]``."""
+    v = scene.config.vision
+    following = log["status"] == list(Status).index(Status.FOLLOWING)
+    arcs = log["tip_arc_deg"][following]
+    frac = float(np.mean(np.any(arcs < v.min_tip_arc_deg, axis=1))) if len(arcs) else 0.0
+    metrics["weak_tip_fraction"] = frac
+    if status == "completed" and frac > v.max_weak_tip_fraction:
+        metrics["ambiguous_reason"] = (
+            f"the tip's centre rested on less than {v.min_tip_arc_deg:g}° of its outline (a partly hidden disk) "
+            f"in {100 * frac:.0f}% of the following steps (vision.max_weak_tip_fraction = {v.max_weak_tip_fraction:g})")
+        metrics["status"] = "ambiguous"
+        metrics["false_completion"] = False
+        return "ambiguous"
+    return status
+
+
+def _arcs(detail) -> np.ndarray:
+    """Per image, the outline arc [deg] the tip's centre rests on (360: whole disk; NaN: unseen)."""
+    return np.array([o.arc_deg if getattr(o, "arc_deg", None) is not None else np.nan for o in detail])
+
+
 def controller_config(scene: Scene) -> ControllerConfig:
     """Chang's controller settings from the scene (mm → m, ε mm → px)."""
     from .controllers.chang import config_from_settings
@@ -106,7 +133,7 @@ class _Log:
     #: Shapes of one row; ``"n"`` is the arm's number of joints.
     FIELDS = {
         "t": (), "q": ("n",), "dq": ("n",), "q_cmd": ("n",), "tip": (3,), "y": (4,), "visible": (2,),
-        "yd": (4,), "e": (4,), "u": (3,), "distance": (), "status": (), "confidence": (),
+        "yd": (4,), "e": (4,), "u": (3,), "distance": (), "status": (), "confidence": (), "tip_arc_deg": (2,),
     }
 
     def __init__(self, capacity: int, n_joints: int) -> None:
@@ -212,8 +239,8 @@ def run_episode(
             yd = e = conf = np.nan
             st = -1
         log.append(t=rec.t, q=plant.q, dq=plant.dq, q_cmd=plant.q_cmd, tip=rec.tip, y=m.y, visible=m.visible,
-                   yd=yd, e=e, u=(cmd.u if cmd is not None else np.zeros(3)), distance=dist, status=st,
-                   confidence=conf, info=(cmd.info if cmd is not None else None))
+                   yd=yd, e=e, u=rec.u, distance=dist, status=st,
+                   confidence=conf, tip_arc_deg=_arcs(m.detail), info=(cmd.info if cmd is not None else None))
         if writer is not None:  # the worker renders the views from q unless they are whole frames here
             whole = sensor.whole_frames and writer.scale == 1.0
             writer.submit(world.data.qpos, m.detail, _overlay_step(cmd) if cmd is not None else None,
@@ -235,7 +262,7 @@ def run_episode(
             writer = VideoPipeline(world, out / "video.mp4", fps=rate, scale=scene.config.render.video_scale,
                                    temp_path=outdir.temp("video.mp4"))
         end = run_loop(sensor, controller, plant, steps=n_steps, dt=dt_c, on_step=on_step, stop_when=stop_when,
-                       tip_lost_timeout_s=ep.tip_lost_timeout_s, timer=timer)
+                       tip_lost_timeout_s=ep.tip_lost_timeout_s, unseen=ep.unseen_tip, timer=timer)
     except KeyboardInterrupt:  # while the video pipeline started
         from .loop import LoopEnd
 
@@ -276,7 +303,8 @@ def run_episode(
         unverified_fraction=getattr(controller, "unverified_fraction", None),
         settings=scene.settings,
     )
-    result = EpisodeResult(scene=scene, status=end.status, metrics=metrics, log=arrays)
+    status = _weak_tip_verdict(scene, arrays, end.status, metrics)
+    result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)
     if outdir is not None:
         _write_results(outdir, result, writer, figure)
     return result

@@ -140,6 +140,7 @@ class StepRecord:
     command: Command | None  # None: the tip was not seen in both images
     tip: np.ndarray  # the true tip [m], before this step's motion
     contours: tuple[Polyline, Polyline]
+    u: np.ndarray = field(default_factory=lambda: np.zeros(3))  # the velocity the plant was given [m/s]
 
 
 @dataclass
@@ -194,6 +195,7 @@ def run_loop(
     on_step: Callable[[StepRecord], None] | None = None,
     stop_when: Callable[[Status], bool] = _default_stop,
     tip_lost_timeout_s: float = math.inf,
+    unseen: str = "hold",
     timer: PhaseTimer | None = None,
     catch: bool = True,
 ) -> LoopEnd:
@@ -204,12 +206,18 @@ def run_loop(
         stop_when: which controller outcomes end the run (default: :attr:`Status.ends_episode`);
             a terminal outcome that does not end it (held on the contour) still names the run.
         tip_lost_timeout_s: the tip unseen in an image this long ends the run ``tip_lost``.
+        unseen: while the tip is unseen (the controller has no measurement), ``"hold"`` the
+            plant (no command) or ``"coast"`` on the last command (an occluder that moves with
+            the arm, the wrist say, is left behind; a still arm would stay hidden).
         timer: records the phases' times (a :class:`PhaseTimer` of ``steps + 1`` rows).
         catch: turn exceptions into ``error`` (with the message and traceback) instead of raising.
     """
+    if unseen not in ("hold", "coast"):
+        raise ValueError(f"unseen must be 'hold' or 'coast', got {unseen!r}")
     status = "timeout"
     lost_since: float | None = None
     cmd: Command | None = None
+    last_u: np.ndarray | None = None  # the last command while seen (coasting)
     contours = None
     k = -1
     n_done = 0
@@ -233,12 +241,14 @@ def run_loop(
                 u = np.asarray(cmd.u, dtype=float)
                 if u.shape != (3,) or not np.all(np.isfinite(u)):
                     raise StereoServoError(f"controller returned a non-finite or malformed command u = {u} at t = {t:.3f} s")
+                last_u = u
             else:
                 cmd = None
                 lost_since = t if lost_since is None else lost_since
+                u = last_u if (unseen == "coast" and last_u is not None) else None
             lap(2)
             ik_error: IKError | None = None
-            if cmd is not None:
+            if u is not None:
                 try:
                     plant.command(u)
                 except IKError as exc:
@@ -248,7 +258,8 @@ def run_loop(
                 plant.hold()
             lap(3)
             if on_step is not None:
-                on_step(StepRecord(k=k, t=t, frames=frames, measurement=m, command=cmd, tip=tip, contours=contours))
+                on_step(StepRecord(k=k, t=t, frames=frames, measurement=m, command=cmd, tip=tip, contours=contours,
+                                   u=np.zeros(3) if u is None or ik_error is not None else np.array(u, float)))
             n_done = k + 1
             lap(4)
 

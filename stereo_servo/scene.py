@@ -135,12 +135,15 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
     "vision": {
         "noise_sigma": ("float", 0.0, "Gaussian pixel noise added to rendered images [grey levels]"),
         "capture": ("str", "start", "where the t = 0 contour capture (M(0)) is taken: `start` (the arm at its start pose, possibly hiding part of the contour) or `survey` (the arm moved clear of both views for the capture, then back)"),
+        "min_tip_arc_deg": ("float", 300.0, "a tip centre fitted to less than this arc of its outline (a partly hidden disk) is a weak measurement [deg]"),
+        "max_weak_tip_fraction": ("float", 0.2, "more of the following steps than this with a weak tip measurement in either image turns `completed` into `ambiguous` (a persistently half-hidden tip biases the fit; brief ones, where the tube crosses in front of the tip, average out: 8% on `knot`)"),
     },
     "episode": {
         "duration_s": ("float", 30.0, "maximum episode length [s]"),
         "control_rate_hz": ("float", 30.0, "camera and controller rate [Hz]"),
         "physics_dt_s": ("float", 0.002, "physics step [s]"),
         "tip_lost_timeout_s": ("float", 0.5, "how long the tip may stay unseen before `tip_lost` [s]"),
+        "unseen_tip": ("str", "hold", "while the tip is unseen in an image: `hold` the arm, or `coast` on the last command (leaves an occluder that moves with the arm behind)"),
         "seed": ("int", 0, "random seed (pixel noise)"),
         "stop_at_completion": ("bool", True, "end the episode when the contour is completed (false: hold until duration_s)"),
     },
@@ -522,8 +525,14 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
                    f"(the image's shorter side), got {rr['roi_px']}")
     if not 0 < rr["video_scale"] <= 1:
         raise _err(path, "render.video_scale", f"must be in (0, 1], got {rr['video_scale']}")
+    if settings["episode"]["unseen_tip"] not in ("hold", "coast"):
+        raise _err(path, "episode.unseen_tip", f"must be 'hold' or 'coast', got {settings['episode']['unseen_tip']!r}")
     if settings["vision"]["capture"] not in ("start", "survey"):
         raise _err(path, "vision.capture", f"must be 'start' or 'survey', got {settings['vision']['capture']!r}")
+    if not 0 < settings["vision"]["min_tip_arc_deg"] <= 360:
+        raise _err(path, "vision.min_tip_arc_deg", f"must be in (0, 360], got {settings['vision']['min_tip_arc_deg']}")
+    if not 0 <= settings["vision"]["max_weak_tip_fraction"] < 1:
+        raise _err(path, "vision.max_weak_tip_fraction", f"must be in [0, 1), got {settings['vision']['max_weak_tip_fraction']}")
     if settings["vision"]["noise_sigma"] < 0:
         raise _err(path, "vision.noise_sigma", "must be ≥ 0")
     if not 0 < settings["contour"]["tube_radius_m"] <= _MAX_TUBE_RADIUS_M:

@@ -44,6 +44,8 @@ class TipObservation:
         method: ``"moments"`` (whole disk), ``"circle_fit"`` (partial) or ``None``.
         touches_border: the blob touches the image border.
         n_components: number of tip-coloured blobs merged into this observation.
+        arc_deg: the angular span of the disk's outline the centre rests on [deg]: 360 for a
+            whole disk, less for a circle fit to a partly hidden one (None: no centre).
     """
 
     center_px: np.ndarray | None
@@ -55,6 +57,7 @@ class TipObservation:
     method: str | None = None
     touches_border: bool = False
     n_components: int = 0
+    arc_deg: float | None = None
 
     @staticmethod
     def not_found() -> "TipObservation":
@@ -318,7 +321,8 @@ def _tip_observation(fit, whole: bool, pts: np.ndarray, blob: _Blob, cfg: Vision
     c_fit, r_fit, inl = fit
     c_fit = c_fit + blob.origin
     if whole:
-        return TipObservation(center_px=blob.c_mom, radius_px=r_fit, visible=True, partial=False, method="moments", **base)
+        return TipObservation(center_px=blob.c_mom, radius_px=r_fit, visible=True, partial=False, method="moments",
+                              arc_deg=360.0, **base)
     span = _arc_span_deg(pts[inl] + blob.origin, c_fit)
     ok = (
         inl.sum() >= cfg.tip_min_outline_points
@@ -327,7 +331,8 @@ def _tip_observation(fit, whole: bool, pts: np.ndarray, blob: _Blob, cfg: Vision
     )
     if not ok:
         return TipObservation(center_px=None, radius_px=r_fit, partial=True, **base)
-    return TipObservation(center_px=c_fit, radius_px=r_fit, visible=True, partial=True, method="circle_fit", **base)
+    return TipObservation(center_px=c_fit, radius_px=r_fit, visible=True, partial=True, method="circle_fit",
+                          arc_deg=float(span), **base)
 
 
 def _tip_near(img, cfg: VisionConfig, centre, half: int, radius_hint: float | None = None):

@@ -137,3 +137,40 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "controller.kk" in err and "did you mean 'k'" in err
     assert "Traceback" not in err
+
+
+def occluded_near(monkeypatch, centre_m, radius_m):
+    """A fixed occluder in front of the left camera: the tip's disk is painted out of the left
+    image whenever the true tip is within ``radius_m`` of ``centre_m`` (the contour stays
+    visible, so the t = 0 capture is whole)."""
+
+    class Occluded(StereoRenderer):
+        def render_camera(self, name, window=None):
+            img = super().render_camera(name, window)
+            if name == self.cameras[0] and np.linalg.norm(self.world.tip_position - centre_m) < radius_m:
+                img = paint_out(img.copy(), 0, 100)
+            return img
+
+    monkeypatch.setattr(render_mod, "StereoRenderer", Occluded)
+
+
+@pytest.mark.parametrize("policy", ["hold", "coast"])
+def test_an_occluder_on_the_path_ends_held_tips_and_is_coasted_through(monkeypatch, policy):
+    """Holding leaves the tip behind a fixed occluder until tip_lost; coasting on the last
+    command carries it through (0.4 s at ~15 mm/s), the episode resumes and completes."""
+    sc = episode_mod.load_scene("line", [f"episode.unseen_tip={policy}"])
+    centre = sc.contour.point(0.5 * sc.contour.length)
+    occluded_near(monkeypatch, centre, 3e-3)
+    r = episode_mod.run_episode(sc, video=False, figure=False)
+    hidden = ~r.log["visible"][:, 0]
+    assert hidden.any() and r.log["visible"][:, 1].all()  # the left image lost the tip on the way
+    if policy == "hold":
+        assert r.status == "tip_lost"
+        assert hidden[-1]  # still behind the occluder
+        np.testing.assert_array_equal(r.log["u"][hidden], 0.0)
+    else:
+        assert r.status == "completed", r.metrics.get("error")
+        assert not hidden[-1]
+        k = np.flatnonzero(hidden)
+        assert np.all(np.linalg.norm(r.log["u"][k], axis=1) > 5e-3)  # it kept moving while unseen
+        assert r.metrics["following_error_mm"]["p95"] < 1.0 and r.metrics["coverage"] > 0.95

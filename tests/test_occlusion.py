@@ -55,3 +55,23 @@ def test_survey_capture_lets_the_occluded_start_complete():
 def test_capture_key_is_checked():
     with pytest.raises(SceneError, match=r"vision\.capture.*'start' or 'survey'"):
         load_scene("circle", ["vision.capture=orbit"], check_reach=False)
+
+
+def test_a_tip_half_hidden_by_its_own_tool_rod_is_not_a_completion():
+    """The tool axis turned so that the rod covers about 100° of the tip's disk in both images on
+    every step: the partial-disk fit is biased (the 3-D following p95 is above 1 mm), so the
+    episode must not say ``completed``: it ends ``ambiguous``, naming the weak measurements."""
+    r = run_episode("circle", overrides=["arm.tool_axis=[-0.853,0.522,0]", "arm.initial_tip_m=[0.46,-0.12,0.42]",
+                                         "vision.capture=survey"], video=False, figure=False)
+    assert r.status == "ambiguous"
+    assert r.metrics["weak_tip_fraction"] > 0.5
+    assert "outline" in r.metrics["ambiguous_reason"]
+    arcs = r.log["tip_arc_deg"]
+    assert np.nanmedian(arcs[:, 0]) < 300 and np.nanmedian(arcs[:, 1]) < 300
+
+
+def test_weak_tip_keys_are_checked():
+    with pytest.raises(SceneError, match=r"vision\.min_tip_arc_deg: must be in \(0, 360\]"):
+        load_scene("circle", ["vision.min_tip_arc_deg=400"])
+    with pytest.raises(SceneError, match=r"vision\.max_weak_tip_fraction: must be in \[0, 1\)"):
+        load_scene("circle", ["vision.max_weak_tip_fraction=1"])

@@ -110,7 +110,7 @@ def test_tip_centre_whole_disk(ss, noise):
         c = np.array([rng.uniform(20, 620), rng.uniform(20, 460)])
         R = rng.uniform(4.5, 7.0)
         obs = segment_tip(render(tip=(c[0], c[1], R), ss=ss, noise=noise, rng=rng))
-        assert obs.visible and not obs.partial and obs.method == "moments"
+        assert obs.visible and not obs.partial and obs.method == "moments" and obs.arc_deg == 360.0
         errs.append(np.linalg.norm(obs.center_px - c))
     errs = np.array(errs)
     assert np.median(errs) <= 0.15 and errs.max() <= 0.3, errs.round(3)
@@ -146,10 +146,13 @@ def test_tip_partly_hidden_by_arm_uses_tracked_radius():
         ang = rng.uniform(0, 2 * np.pi)
         d = np.array([np.cos(ang), np.sin(ang)])
         n = np.array([-d[1], d[0]])
-        p = c + rng.uniform(0.0, 0.5) * R * d
+        x = rng.uniform(0.0, 0.5)
+        p = c + x * R * d
         arm = np.array([p + 50 * n, p + 50 * n + 50 * d, p - 50 * n + 50 * d, p - 50 * n])
         obs = tracker.update(render(tip=(c[0], c[1], R), occluders=[arm], noise=3.0, rng=rng))
         assert obs.visible and obs.partial and obs.method == "circle_fit"
+        # the outline seen: all but the arc beyond the occluder's edge, 360° − 2 acos(x)
+        assert abs(obs.arc_deg - (360.0 - 2 * np.degrees(np.arccos(x)))) < 30.0, (x, obs.arc_deg)
         assert np.linalg.norm(obs.center_px - c) <= 0.5
 
 
