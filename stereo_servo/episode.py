@@ -30,7 +30,7 @@ from .controller import ControllerConfig, Status
 from .controllers import build_controller
 from .errors import StereoServoError
 from .ik import DifferentialIK
-from .loop import PHASES, PhaseTimer, StepRecord, run_loop
+from .loop import PHASES, LoopEnd, PhaseTimer, StepRecord, run_loop
 from .metrics import episode_metrics
 from .plants import ArmPlant
 from .records import OutputDir, VideoWriter, video_disabled, write_json
@@ -215,39 +215,9 @@ def run_episode(
     arm = load_pinocchio_arm(robot=scene.robot)
     plant = ArmPlant(world, DifferentialIK(arm, dt=dt_c, q_ref=world.q, tool_axis=scene.tool_axis), dt_c, n_sub)
     controller = build_controller(scene)
-    log = _Log(n_steps + 1, arm.model.nq)
-    timer = timer if timer is not None else PhaseTimer(n_steps + 1)
-    writer = None
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=n_steps, desc=scene.name, unit="step", leave=False, disable=None)  # off without a TTY
-
-    status_index = {s: i for i, s in enumerate(Status)}
     sensor = RenderedSensor(scene, world, np.random.default_rng(ep.seed))
-    contour = scene.contour
-
-    def on_step(rec: StepRecord) -> None:
-        m, cmd = rec.measurement, rec.command
-        dist = float(contour.distance(rec.tip))
-        if cmd is not None:
-            info = cmd.info
-            yd, e, conf = info.get("yd", np.nan), info.get("e", np.nan), info.get("confidence", np.nan)
-            st = status_index[cmd.status]
-        else:
-            yd = e = conf = np.nan
-            st = -1
-        log.append(t=rec.t, q=plant.q, dq=plant.dq, q_cmd=plant.q_cmd, tip=rec.tip, y=m.y, visible=m.visible,
-                   yd=yd, e=e, u=rec.u, distance=dist, status=st,
-                   confidence=conf, tip_arc_deg=_arcs(m.detail), info=(cmd.info if cmd is not None else None))
-        if writer is not None:  # the worker renders the views from q unless they are whole frames here
-            whole = sensor.whole_frames and writer.scale == 1.0
-            writer.submit(world.data.qpos, m.detail, _overlay_step(cmd) if cmd is not None else None,
-                          rec.contours, rec.t, dist, images=rec.frames if whole else None)
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cmd.status.value if cmd else "tip not seen"))
+    timer = timer if timer is not None else PhaseTimer(n_steps + 1)
+    rec = _Recorder(scene, plant, sensor, _Log(n_steps + 1, arm.model.nq))
 
     def stop_when(outcome: Status) -> bool:  # held on the contour once completed, if asked to
         if outcome is Status.COMPLETED and not ep.stop_at_completion:
@@ -256,43 +226,86 @@ def run_episode(
 
     video_stats = None
     try:
+        if progress:
+            rec.open_progress(n_steps)
         if video:  # composed, rendered (render.video_scale) and encoded in a worker thread
             from .video import VideoPipeline
 
-            writer = VideoPipeline(world, out / "video.mp4", fps=rate, scale=scene.config.render.video_scale,
-                                   temp_path=outdir.temp("video.mp4"))
-        end = run_loop(sensor, controller, plant, steps=n_steps, dt=dt_c, on_step=on_step, stop_when=stop_when,
+            rec.writer = VideoPipeline(world, out / "video.mp4", fps=rate, scale=scene.config.render.video_scale,
+                                       temp_path=outdir.temp("video.mp4"))
+        end = run_loop(sensor, controller, plant, steps=n_steps, dt=dt_c, on_step=rec, stop_when=stop_when,
                        tip_lost_timeout_s=ep.tip_lost_timeout_s, unseen=ep.unseen_tip, timer=timer)
     except KeyboardInterrupt:  # while the video pipeline started
-        from .loop import LoopEnd
-
-        end = LoopEnd("interrupted", log.n)
+        end = LoopEnd("interrupted", rec.log.n)
     except Exception as exc:  # noqa: BLE001 - the episode ends "error" and keeps its log
         import traceback
 
-        from .loop import LoopEnd
-
-        end = LoopEnd("error", log.n, error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+        end = LoopEnd("error", rec.log.n, error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
     finally:
         sensor.close()
-        if writer is not None:
-            video_stats = writer.close()
-        if bar is not None:
-            bar.close()
+        video_stats = rec.close()
 
-    arrays = log.arrays()
+    arrays = rec.log.arrays()
+    arrays["step_time_s"] = timer.times[: len(arrays["t"])]
+    metrics = _metrics(scene, arrays, end, time.perf_counter() - wall0, n_sub, video_stats, sensor, controller)
+    status = _weak_tip_verdict(scene, arrays, end.status, metrics)
+    result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)
+    if outdir is not None:
+        _write_results(outdir, result, rec.writer, figure)
+    return result
+
+
+class _Recorder:
+    """The episode's ``on_step`` hook: the log row, the video frame and the progress bar."""
+
+    def __init__(self, scene: Scene, plant: ArmPlant, sensor: RenderedSensor, log: _Log) -> None:
+        self.scene, self.plant, self.sensor, self.log = scene, plant, sensor, log
+        self.writer = None
+        self.bar = None
+        self._status_index = {s: i for i, s in enumerate(Status)}
+
+    def open_progress(self, n_steps: int) -> None:
+        from tqdm import tqdm
+
+        self.bar = tqdm(total=n_steps, desc=self.scene.name, unit="step", leave=False, disable=None)  # off without a TTY
+
+    def __call__(self, rec: StepRecord) -> None:
+        m, cmd, plant = rec.measurement, rec.command, self.plant
+        dist = float(self.scene.contour.distance(rec.tip))
+        info = cmd.info if cmd is not None else {}
+        self.log.append(t=rec.t, q=plant.q, dq=plant.dq, q_cmd=plant.q_cmd, tip=rec.tip, y=m.y, visible=m.visible,
+                        yd=info.get("yd", np.nan), e=info.get("e", np.nan), u=rec.u, distance=dist,
+                        status=self._status_index[cmd.status] if cmd is not None else -1,
+                        confidence=info.get("confidence", np.nan), tip_arc_deg=_arcs(m.detail), info=info)
+        if self.writer is not None:  # the worker renders the views from q unless they are whole frames here
+            whole = self.sensor.whole_frames and self.writer.scale == 1.0
+            self.writer.submit(plant.world.data.qpos, m.detail, _overlay_step(cmd) if cmd is not None else None,
+                               rec.contours, rec.t, dist, images=rec.frames if whole else None)
+        if self.bar is not None:
+            self.bar.update(1)
+            self.bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cmd.status.value if cmd else "tip not seen"))
+
+    def close(self):
+        """Close the bar and the video (its statistics, or None without video)."""
+        if self.bar is not None:
+            self.bar.close()
+        return self.writer.close() if self.writer is not None else None
+
+
+def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: float, n_sub: int, video_stats,
+             sensor: RenderedSensor, controller) -> dict[str, Any]:
+    """metrics.json: the following figures (:func:`~stereo_servo.metrics.episode_metrics`) and the run's own."""
+    rate = scene.config.episode.control_rate_hz
     steps = int(len(arrays["t"]))
-    step_times = timer.times
-    arrays["step_time_s"] = step_times[:steps]
-    wall = time.perf_counter() - wall0
+    times = arrays["step_time_s"]
     metrics = episode_metrics(scene, arrays, status=end.status)
     metrics.update(
         steps=steps,
         wall_s=wall,
         control_rate_hz=rate,
         physics_substeps=n_sub,
-        realtime_factor=(steps * dt_c / wall) if wall > 0 else None,
-        timing_ms={k: (float(np.nanmedian(step_times[:steps, i])) * 1e3 if np.isfinite(step_times[:steps, i]).any() else None)
+        realtime_factor=(steps / rate / wall) if wall > 0 else None,
+        timing_ms={k: (float(np.nanmedian(times[:, i])) * 1e3 if np.isfinite(times[:, i]).any() else None)
                    for i, k in enumerate(PHASES)},
         error=end.error,
         traceback=end.traceback,
@@ -303,11 +316,7 @@ def run_episode(
         unverified_fraction=getattr(controller, "unverified_fraction", None),
         settings=scene.settings,
     )
-    status = _weak_tip_verdict(scene, arrays, end.status, metrics)
-    result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)
-    if outdir is not None:
-        _write_results(outdir, result, writer, figure)
-    return result
+    return metrics
 
 
 def _write_results(outdir: OutputDir, result: EpisodeResult, writer: VideoWriter | None, figure: bool) -> None:
