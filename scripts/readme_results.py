@@ -4,7 +4,8 @@
     python scripts/readme_results.py --write    # replace them between the README markers
 
 Sources: docs/bench/paper.json (scripts/reproduce_paper.py), docs/bench/accuracy.json
-(scripts/accuracy_table.py), docs/bench/tangency.json (scripts/tangency_family.py), docs/bench/circle.json (stereo-servo bench) and
+(scripts/accuracy_table.py), docs/bench/tangency.json (scripts/tangency_family.py), docs/bench/comparison.json
+(scripts/compare_controllers.py), docs/bench/circle.json (stereo-servo bench) and
 docs/bench/vision.md (scripts/bench_vision.py --accuracy).
 """
 
@@ -164,6 +165,57 @@ def resolution_table() -> str:
 
 
 BLOCKS["resolution-table"] = resolution_table
+
+
+def comparison_table() -> str:
+    """The controllers side by side (scripts/compare_controllers.py): per error type, the median
+    p95 over scenes, completions and false completions per controller and level on the plant;
+    then the rendered closed-loop subset."""
+    d = json.loads((BENCH / "comparison.json").read_text())
+    summ = d["summary"]
+    kinds = d["controllers"]
+
+    def cell(g):
+        p95 = "no contact" if g["p95_mm_median"] is None else f"{g['p95_mm_median']:.2f}"
+        false = f", **{g['false_completions']} false**" if g["false_completions"] else ""
+        return f"{p95} ({g['completed']}/{g['n']}{false})"
+    rows = [f"Kinematic plant, {len(d['scenes'])} scenes ({', '.join(d['scenes'])}): median p95 over the scenes [mm] "
+            "(a scene without contact counts as worst), in brackets completed / scenes and false completions."]
+    for et, lad in d["ladder"].items():
+        levels = lad["levels"]
+        rows += ["", f"**{et}** [{lad['unit']}]: {lad['description']}", "",
+                 "| controller | " + " | ".join(f"{lv:g}" for lv in levels) + " |",
+                 "|---|" + "---|" * len(levels)]
+        for k in kinds:
+            by = {s["level"]: s for s in summ if s["controller"] == k and s["error_type"] == et}
+            rows.append(f"| {k} | " + " | ".join(cell(by[float(lv)]) if float(lv) in by else "—" for lv in levels) + " |")
+    rs = d.get("rendered_summary") or []
+    if rs:
+        cases = list(dict.fromkeys(s["case"] for s in rs))
+        rows += ["", f"Closed loop (rendered, {d['rendered']['duration_factor']:g}× the scene's duration): status, p95 [mm].", "",
+                 "| controller | scene | " + " | ".join(c.replace("exact 0", "exact") for c in cases) + " |",
+                 "|---|---|" + "---|" * len(cases)]
+        by = {(s["controller"], s["scene"], s["case"]): s for s in rs}
+        for k in kinds:
+            for sc in d["rendered"]["scenes"]:
+                cells = []
+                for c in cases:
+                    g = by.get((k, sc, c))
+                    if g is None:
+                        cells.append("—")
+                        continue
+                    st = next(iter(g["statuses"]))
+                    st = f"**{st} (false)**" if g["false_completions"] else st
+                    cells.append(st + ("" if g["p95_mm_median"] is None else f" {g['p95_mm_median']:.2f}"))
+                rows.append(f"| {k} | {sc} | " + " | ".join(cells) + " |")
+    m, w = d["machine"], d["wall_s"]
+    rendered = f", rendered {w['rendered']:.0f} s" if w.get("rendered") is not None else ""
+    rows += ["", f"`{d['command']}`: {sum(r['mode'] == 'plant' for r in d['rows'])} plant cases in {w['plant']:.0f} s"
+             f"{rendered} ({m['cpu']}, {m['cores']} cores, 2 workers)."]
+    return "\n".join(rows)
+
+
+BLOCKS["comparison-table"] = comparison_table
 
 
 def main(argv: list[str] | None = None) -> int:

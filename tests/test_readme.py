@@ -23,3 +23,18 @@ def test_readme_result_tables_match_the_recorded_benchmarks():
     text = (REPO_ROOT / "README.md").read_text()
     for marker, fn in mod.BLOCKS.items():
         assert mod.replace_block(text, marker, fn()) == text, f"README block {marker!r} is stale: run scripts/readme_results.py --write"
+
+
+def test_readme_comparison_block_is_the_recorded_comparison():
+    """The controllers-side-by-side table is generated, and the recorded summary aggregates the
+    recorded rows (scripts/compare_controllers.py's own summarize)."""
+    import json
+
+    text = (REPO_ROOT / "README.md").read_text()
+    assert "<!-- comparison-table:begin -->" in text and "<!-- comparison-table:end -->" in text
+    spec = importlib.util.spec_from_file_location("compare_controllers", REPO_ROOT / "scripts" / "compare_controllers.py")
+    cc = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(cc)
+    d = json.loads((REPO_ROOT / "docs" / "bench" / "comparison.json").read_text())
+    ladder = {et: v["levels"] for et, v in d["ladder"].items()}
+    assert cc.summarize(d["rows"], ladder, d["controllers"]) == d["summary"]

@@ -1,0 +1,89 @@
+"""scripts/compare_controllers.py's own logic on a tiny ladder: the rungs' overrides, the rows'
+keys and values (finite numbers, or None without contact) and the summary's aggregation."""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+import statistics
+
+import pytest
+
+from stereo_servo.robot import REPO_ROOT
+from stereo_servo.scene import load_scene, parse_override
+
+spec = importlib.util.spec_from_file_location("compare_controllers", REPO_ROOT / "scripts" / "compare_controllers.py")
+cc = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(cc)
+
+TINY = {"rotation": [0, 10]}
+KINDS = ("chang", "pbvs")
+NUMERIC = ("level", "contact_s", "p95_mm", "max_mm", "speed_mm_s", "coverage", "duration_s", "wall_s")
+
+
+@pytest.fixture(scope="module")
+def rows():
+    # 1 scene × 2 controllers × (exact, rotation 10) at 12 s, plus one case stopped before contact.
+    out = cc.run_all(cc.plant_jobs(["line"], KINDS, TINY, duration_s=12.0), workers=1)
+    out.append(cc.run_plant_case("line", "chang", "rotation", 10, duration_s=0.5))
+    return out
+
+
+def test_the_rotation_rung_is_circle_rotated_s_model_error():
+    """Both cameras verged inwards the way scenes/circle_rotated.toml writes the paper's 20°."""
+    me = load_scene("circle_rotated").settings["model_error"]
+    got = dict(parse_override(o) for o in cc.overrides_for("rotation", 20))
+    assert got == {"model_error.left.rotation_deg": me["left"]["rotation_deg"],
+                   "model_error.right.rotation_deg": me["right"]["rotation_deg"]}
+    assert cc.overrides_for("focal", 0) == [] and cc.overrides_for("exact", 0) == []
+    assert cc.cases(TINY) == [("exact", 0.0), ("rotation", 10.0)]
+    for et, levels in cc.LADDER.items():  # every rung loads as a scene
+        for lv in levels:
+            load_scene("line", cc.overrides_for(et, lv), check_reach=False)
+
+
+def test_rows_have_the_keys_and_finite_numbers_or_none(rows):
+    assert len(rows) == 5
+    for r in rows:
+        assert tuple(r) == cc.ROW_KEYS
+        assert r["error"] is None, r["error"]
+        assert r["mode"] == "plant" and r["scene"] == "line"
+        for k in NUMERIC:
+            assert r[k] is None or (isinstance(r[k], float) and math.isfinite(r[k])), (k, r[k])
+        assert r["completed"] == (r["status"] == "completed")
+        assert (r["p95_mm"] is None) == (r["contact_s"] is None) == (r["max_mm"] is None)
+        assert r["coverage"] is not None and 0.0 <= r["coverage"] <= 1.0
+    short = rows[-1]
+    assert short["contact_s"] is None and short["p95_mm"] is None and short["speed_mm_s"] is None
+    assert short["status"] != "completed" and short["false_completion"] is False
+    exact = [r for r in rows if r["error_type"] == "exact"]
+    assert {r["controller"] for r in exact} == set(KINDS) and all(r["p95_mm"] is not None for r in exact)
+
+
+def test_summary_aggregates_the_rows(rows):
+    ladder_rows = rows[:-1]
+    summary = cc.summarize(ladder_rows, TINY, KINDS)
+    assert [(s["controller"], s["level"]) for s in summary] == [(k, lv) for k in KINDS for lv in (0.0, 10.0)]
+    for s in summary:
+        et = "exact" if s["level"] == 0 else "rotation"
+        g = [r for r in ladder_rows if r["controller"] == s["controller"] and r["error_type"] == et]
+        assert s["n"] == len(g) == 1
+        assert s["completed"] == sum(r["status"] == "completed" for r in g)
+        assert s["false_completions"] == sum(r["false_completion"] for r in g)
+        assert s["completion_rate"] == s["completed"] / s["n"]
+        assert s["p95_mm_median"] == g[0]["p95_mm"]
+        assert s["statuses"] == {g[0]["status"]: 1}
+
+
+def test_rung_median_counts_no_contact_as_worst():
+    def row(p95, status="completed", false=False):
+        return {"p95_mm": p95, "max_mm": None if p95 is None else 2 * p95, "speed_mm_s": None, "coverage": 1.0,
+                "status": status, "completed": status == "completed", "false_completion": false}
+    g = [row(0.1), row(0.3), row(None, "stuck"), row(2.0, "completed", True)]
+    s = cc.summarize_rows(g)
+    assert s["n"] == 4 and s["contact"] == 3 and s["completed"] == 3 and s["completion_rate"] == 0.75
+    assert s["false_completions"] == 1 and s["true_completions"] == 2
+    assert s["p95_mm_median"] == statistics.median([0.1, 0.3, 2.0, math.inf]) == 1.15
+    assert s["max_mm_median"] == 0.6 and s["speed_mm_s_median"] is None
+    assert s["statuses"] == {"completed": 3, "stuck": 1}
+    assert cc.summarize_rows([row(None, "stuck"), row(None, "stuck"), row(0.2)])["p95_mm_median"] is None
