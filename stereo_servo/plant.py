@@ -22,7 +22,7 @@ from .plants import KinematicPlant
 from .polyline import Polyline
 from .sensors import IdealSensor
 
-__all__ = ["PlantRun", "image_contours", "simulate"]
+__all__ = ["PlantRun", "image_contours", "simulate", "simulate_scene"]
 
 
 def image_contours(
@@ -175,3 +175,16 @@ def simulate(
         status=np.array(rec["status"]), contours=contours, contour_3d=c3, final_status=status,
         confidence=np.array(rec["confidence"], float),
     )
+
+
+def simulate_scene(scene, *, duration_s: float | None = None, **kw) -> PlantRun:
+    """A scene on the kinematic plant: its true rig measures, its model rig G_q and its
+    controller (``controller.kind``, built by the registry) steer, from its start tip, for its
+    ``episode.duration_s`` at its control rate (``duration_s`` overrides). Other keywords go to
+    :func:`simulate` (``noise_px``, ``seed``, ``contours``, ...)."""
+    from .controllers import build_controller
+
+    ep = scene.config.episode
+    return simulate(scene.rig, scene.model_rig, scene.contour, scene.start.tip_m, controller=build_controller(scene),
+                    duration_s=ep.duration_s if duration_s is None else duration_s, rate_hz=ep.control_rate_hz, **kw)
+

@@ -388,18 +388,13 @@ def _worker_name() -> str:
 
 def _run_plant(task: dict[str, Any]) -> dict[str, Any]:
     """One episode on the kinematic plant ṙ = u (ideal measurements), metrics.json's fields."""
-    from .episode import controller_config
     from .metrics import false_completion, following_stats
-    from .plant import simulate
-    from .robot import load_pinocchio_arm
+    from .plant import simulate_scene
     from .scene import load_scene
 
     t0 = time.perf_counter()
     scene = load_scene(task["source"], task["overrides"], check_reach=False)
-    r0 = load_pinocchio_arm(robot=scene.robot).tip_position(scene.initial_q)
-    ep = scene.settings["episode"]
-    run = simulate(scene.rig, scene.model_rig, scene.contour, r0, config=controller_config(scene),
-                   duration_s=ep["duration_s"], rate_hz=ep["control_rate_hz"], seed=task["seed"])
+    run = simulate_scene(scene, seed=task["seed"])  # the scene's controller.kind, whatever it is
     s, dist = scene.contour.nearest(run.r)  # as the closed loop's metrics: the analytic contour
     s, dist = np.atleast_1d(s), np.atleast_1d(dist)
     st = following_stats(scene.contour, run.t, run.r, dist, s)

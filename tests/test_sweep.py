@@ -199,3 +199,26 @@ def test_rendered_episode_through_the_sweep_equals_stereo_servo_run(client, tmp_
     direct = json.loads((tmp_path / "run" / "metrics.json").read_text())
     swept = json.loads((tmp_path / "sweep" / "episodes" / df["episode_id"].iloc[0] / "metrics.json").read_text())
     assert _stable(swept) == _stable(direct)
+
+
+def test_a_plant_sweep_over_controller_kind_runs_each_kind():
+    """Each episode runs the scene's own controller.kind (a plant sweep once ran chang for all):
+    the row equals that kind run directly on the plant, and the kinds differ."""
+    import numpy as np
+
+    from stereo_servo.metrics import following_stats
+    from stereo_servo.plant import simulate_scene
+    from stereo_servo.scene import load_scene
+
+    spec = {"scenes": ["line"], "seeds": [0], "grid": {"controller.kind": ["chang", "pbvs"]},
+            "set": {"episode.duration_s": 6.0}, "plant": True}
+    speeds = {}
+    for ep in sw.prepare(spec):
+        kind = dict(ep.swept)["controller.kind"]
+        m = sw.run_task(ep.task())["metrics"]
+        run = simulate_scene(load_scene("line", {"controller.kind": kind, "episode.duration_s": 6.0}))
+        direct = following_stats(load_scene("line").contour, run.t, run.r, run.distance, run.s_contour)
+        assert m["mean_speed_mm_s"] == pytest.approx(direct["speed_mm_s"], rel=0.05), kind
+        speeds[kind] = m["mean_speed_mm_s"]
+    assert speeds["pbvs"] == pytest.approx(15.0, abs=0.5)  # pbvs follows at exactly follow_speed_mm_s
+    assert not np.isclose(speeds["chang"], speeds["pbvs"], atol=0.05)
