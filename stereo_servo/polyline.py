@@ -117,9 +117,22 @@ class Polyline:
         t = np.clip((s - self._seg_s[j]) / self._len[j], 0.0, 1.0)
         return j, t
 
+    def _locate_scalar(self, s: float) -> tuple[int, float]:
+        """:meth:`_wrap` and :meth:`_locate` for one arc length (the same arithmetic, without
+        the arrays: a controller step asks for a handful of single points)."""
+        L = self.length
+        s = float(np.mod(s, L)) if self.closed else min(max(float(s), 0.0), L)
+        M = self.n_segments
+        j = min(max(int(self._seg_s.searchsorted(s, side="right")) - 1, 0), M - 1)
+        t = min(max((s - self._seg_s[j]) / self._len[j], 0.0), 1.0)
+        return j, t
+
     def point_at(self, s: float | np.ndarray) -> np.ndarray:
         """Point(s) at arc length ``s``: (D,) for a scalar, (n, D) for an array. Closed
         polylines wrap ``s`` modulo the length; open ones clip it to [0, length]."""
+        if type(s) is float or type(s) is np.float64:
+            j, t = self._locate_scalar(s)
+            return self._a[j] + t * self._d[j]
         s_arr = self._wrap(np.atleast_1d(np.asarray(s, dtype=float)))
         j, t = self._locate(s_arr)
         p = self._a[j] + t[:, None] * self._d[j]
@@ -128,6 +141,9 @@ class Polyline:
     def tangent_at(self, s: float | np.ndarray) -> np.ndarray:
         """Unit tangent(s) in the direction of increasing ``s`` (that of the segment holding
         ``s``; at a vertex, the segment that starts there)."""
+        if type(s) is float or type(s) is np.float64:
+            j, _ = self._locate_scalar(s)
+            return self._d[j] / self._len[j]
         s_arr = self._wrap(np.atleast_1d(np.asarray(s, dtype=float)))
         j, _ = self._locate(s_arr)
         tg = self._d[j] / self._len[j, None]
@@ -296,11 +312,15 @@ class Polyline:
             prev_q, prev_s = q0, s0
             while done < total:
                 n = min(chunk, total - done)
-                if direction > 0:
-                    idx = np.arange(j0 + 1 + done, j0 + 1 + done + n)
+                first = j0 + 1 + done if direction > 0 else j0 - done  # vertex index of q[0]
+                # Vertex index of q[m]: first + direction * m (possibly outside [0, N)).
+                if direction > 0 and first + n <= N:
+                    q = V[first : first + n] - p  # the same rows as V[idx % N], as a view
+                elif direction < 0 and first - n + 1 >= 0:
+                    q = V[first - n + 1 : first + 1][::-1] - p
                 else:
-                    idx = np.arange(j0 - done, j0 - done - n, -1)
-                q = V[idx % N] - p
+                    idx = np.arange(first, first + direction * n, direction)
+                    q = V[idx % N] - p
                 k = np.flatnonzero(np.einsum("ij,ij->i", q, q) >= r2)
                 if len(k):
                     i = int(k[0])
@@ -310,11 +330,12 @@ class Polyline:
                     A, B, C = d @ d, 2.0 * (u0 @ d), u0 @ u0 - r2
                     tt = (-B + np.sqrt(max(B * B - 4.0 * A * C, 0.0))) / (2.0 * A) if A > 0 else 1.0
                     tt = min(max(tt, 0.0), 1.0)
-                    s_a = self._vertex_s_unwrapped(int(idx[i - 1]) if i > 0 else None, prev_s, base, j0, direction)
-                    s_b = self._vertex_s_unwrapped(int(idx[i]), None, base, j0, direction)
+                    s_a = self._vertex_s_unwrapped(first + direction * (i - 1) if i > 0 else None, prev_s, base, j0,
+                                                   direction)
+                    s_b = self._vertex_s_unwrapped(first + direction * i, None, base, j0, direction)
                     return float(s_a + tt * (s_b - s_a))
                 prev_q = q[-1]
-                prev_s = self._vertex_s_unwrapped(int(idx[-1]), None, base, j0, direction)
+                prev_s = self._vertex_s_unwrapped(first + direction * (n - 1), None, base, j0, direction)
                 done += n
                 chunk *= 4
             if self.closed:
