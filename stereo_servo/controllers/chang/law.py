@@ -35,9 +35,10 @@ def saturated_law(
     """
     JW = Jq.T if W is None else Jq.T @ W
     A = JW @ Jq
-    cond = np.linalg.cond(A)
-    if not np.isfinite(cond) or cond > max_condition:
-        raise ControllerError(f"J_q'J_q is singular (condition number {cond:.3g}): cannot invert it")
+    if not _well_conditioned(A, max_condition):
+        cond = np.linalg.cond(A)
+        if not np.isfinite(cond) or cond > max_condition:
+            raise ControllerError(f"J_q'J_q is singular (condition number {cond:.3g}): cannot invert it")
     w = np.linalg.solve(A, JW @ e)  # Q J_q' e [m]
     n = float(np.linalg.norm(w))
     eta = v_max / max(n, v_max / k)
@@ -45,6 +46,21 @@ def saturated_law(
     if not np.all(np.isfinite(u)):
         raise ControllerError("the law produced a non-finite command")
     return u
+
+
+def _well_conditioned(A: np.ndarray, max_condition: float) -> bool:
+    """True when the 3×3 ``A`` certainly has a 2-norm condition number far below
+    ``max_condition``, without an SVD: cond = σ1/σ3 = σ1² σ2 / |det A| ≤ ‖A‖_F³ / |det A|.
+    False means "not certain" (the caller then computes the condition number itself); the
+    margin of 1e-3 dwarfs the rounding of the determinant and of the SVD's own estimate, so the
+    verdict is the SVD's wherever this says True."""
+    if A.shape != (3, 3):
+        return False
+    (a, b, c), (d, e, f), (g, h, i) = A.tolist()
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    fro2 = a * a + b * b + c * c + d * d + e * e + f * f + g * g + h * h + i * i
+    bound = fro2 * math.sqrt(fro2) / abs(det) if det != 0.0 else math.inf
+    return bound <= 1e-3 * max_condition  # NaN and inf compare False
 
 
 def model_left_inverse(rig: StereoRig, y: np.ndarray) -> np.ndarray:
@@ -93,9 +109,13 @@ def along_contour_weight(contours, sd: np.ndarray, gamma: float) -> np.ndarray |
         return None
     W = np.zeros((4, 4))
     for i, c in enumerate(contours):
-        t_i = c.tangent_at(sd[i])
-        n_i = np.array([-t_i[1], t_i[0]])
-        W[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = np.outer(n_i, n_i) + gamma * np.outer(t_i, t_i)
+        tx, ty = c.tangent_at(float(sd[i])).tolist()
+        # np.outer(n, n) + γ np.outer(t, t) with n = (-t_y, t_x), entry by entry (same arithmetic).
+        off = (-ty) * tx + gamma * (tx * ty)
+        W[2 * i, 2 * i] = (-ty) * (-ty) + gamma * (tx * tx)
+        W[2 * i, 2 * i + 1] = off
+        W[2 * i + 1, 2 * i] = tx * (-ty) + gamma * (ty * tx)
+        W[2 * i + 1, 2 * i + 1] = tx * tx + gamma * (ty * ty)
     return W
 
 
