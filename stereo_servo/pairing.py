@@ -51,6 +51,17 @@ from .polyline import Polyline
 __all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker"]
 
 
+def _median(a: np.ndarray) -> np.float64:
+    """``np.median`` of a 1-D float array, without its general-axis machinery: the same
+    partition, the mean of the two middle values for an even length, NaN when any is NaN."""
+    n = len(a)
+    k = n // 2
+    p = np.partition(a, [k - 1, k, n - 1] if n % 2 == 0 else [k, n - 1])
+    if np.isnan(p[-1]):
+        return np.float64(np.nan)
+    return (p[k - 1] + p[k]) / 2.0 if n % 2 == 0 else p[k]
+
+
 class EpipolarCoordinate:
     """θ_i(s_i), dθ_i/ds_i and the conditioning along both image contours under G_q.
 
@@ -75,6 +86,7 @@ class EpipolarCoordinate:
             e1 = np.cross(self._bh, c1.rotation[:, 1])
         self._e1 = e1 / np.linalg.norm(e1)
         self._e2 = np.cross(self._bh, self._e1)
+        self._bh_list = self._bh.tolist()
         self.h = float(grid_px)
         self._tables = [self._table(i, slope_span_px) for i in range(2)]
 
@@ -89,7 +101,14 @@ class EpipolarCoordinate:
         return np.arctan2(n @ self._e2, n @ self._e1)
 
     def theta_pixel(self, i: int, pixel: np.ndarray) -> float:
-        return float(self.theta_pixels(i, np.asarray(pixel, float).reshape(1, 2))[0])
+        """θ [rad] of one pixel: :meth:`theta_pixels`' arithmetic on a (1, ·) row, without the
+        stacking and ``np.cross``' generality (the tracker asks for two pixels a step)."""
+        cam = self.rig.cameras[i]
+        u, v = np.asarray(pixel, float).reshape(2).tolist()
+        d0, d1, d2 = (np.array([[(u - cam.cx) / cam.fx, (v - cam.cy) / cam.fy, 1.0]]) @ cam.rotation.T)[0].tolist()
+        b0, b1, b2 = self._bh_list
+        n = np.array([[b1 * d2 - b2 * d1, b2 * d0 - b0 * d2, b0 * d1 - b1 * d0]])  # np.cross(b̂, d)
+        return float(np.arctan2(n @ self._e2, n @ self._e1)[0])
 
     def epipolar_error(self, y: np.ndarray) -> float:
         """δ = θ_2(y_2) − θ_1(y_1) [rad] of a corresponding pixel pair y = [u1, v1, u2, v2]:
@@ -256,7 +275,11 @@ class CorrespondenceTracker:
         self.delta_levels = int(delta_levels)
         self.smooth_px = float(smooth_px)
         self.sample_conditioning = float(sample_conditioning)
-        self._hist: list[tuple[float, float]] = []
+        # The tip's δ samples (s1, δ), oldest first: the first ``_n_hist`` rows of a buffer of
+        # 4 × max_history + 1 (trimmed to the newest max_history when full), so a step's fit
+        # reads a slice instead of converting a list of tuples.
+        self._hbuf = np.empty((4 * self.max_history + 1, 2))
+        self._n_hist = 0
         self._dm_key = -1
         self._dm = (0.0, 0.0, 0.0, 0.0)
         self.noise_px = float(noise_px)
@@ -301,14 +324,18 @@ class CorrespondenceTracker:
     def observe_tip(self, y: np.ndarray, s1: float) -> float:
         """Record the tip's epipolar error δ [rad] (its two pixels y (4,) correspond) at its
         foot s1 on image contour 1; returns δ's local fit at s1."""
-        self._hist.append((float(s1), self.coord.epipolar_error(y)))
-        if len(self._hist) > 4 * self.max_history:
-            del self._hist[: -self.max_history]
+        n = self._n_hist
+        self._hbuf[n] = (float(s1), self.coord.epipolar_error(y))
+        n += 1
+        if n > 4 * self.max_history:
+            self._hbuf[: self.max_history] = self._hbuf[n - self.max_history : n].copy()
+            n = self.max_history
+        self._n_hist = n
         return self.delta_at(s1)
 
     def delta_model(self) -> tuple[float, float, float, float]:
         """Cached :meth:`_delta_model` (one fit per new δ sample)."""
-        key = len(self._hist)
+        key = self._n_hist
         if self._dm_key != key:
             self._dm = self._delta_model()
             self._dm_key = key
@@ -330,25 +357,30 @@ class CorrespondenceTracker:
         intersection-of-confidence-intervals rule), with the noise level estimated from the
         sample-to-sample differences of δ. An exact model (δ ≡ 0 plus noise) ends on the longest
         span; a strongly varying δ (a 20° model error) on the shortest."""
-        if not self._hist:
+        n = self._n_hist
+        if not n:
             return 0.0, 0.0, 0.0, 0.0
-        h = np.array(self._hist[-self.max_history:])
+        h = self._hbuf[max(n - self.max_history, 0) : n]
         s_now = float(h[-1, 0])
         S = h[:, 0] - s_now
         D = h[:, 1]
         near = np.abs(S) <= self.delta_span_px
-        if np.count_nonzero(near) < 8 or np.ptp(S[near]) < 0.3 * self.delta_span_px:
+        Sn = S[near]
+        if len(Sn) < 8 or Sn.max() - Sn.min() < 0.3 * self.delta_span_px:  # np.ptp
             return s_now, float(D[-min(len(D), 5):].mean()), 0.0, 0.0
         dd = np.diff(D[near])
-        sigma = 1.4826 * float(np.median(np.abs(dd - np.median(dd)))) / math.sqrt(2.0) if len(dd) > 4 else 0.0
+        sigma = 1.4826 * float(_median(np.abs(dd - _median(dd)))) / math.sqrt(2.0) if len(dd) > 4 else 0.0
         best, lo, hi = None, -math.inf, math.inf
         span = self.delta_span_px
         for _ in range(self.delta_levels):
             keep = np.abs(S) <= span
             x, d = S[keep] / span, D[keep]
-            if len(x) < 8 or np.ptp(x) < 0.6:
+            if len(x) < 8 or x.max() - x.min() < 0.6:  # np.ptp
                 break
-            A = np.stack([np.ones_like(x), x, x * x], axis=1)
+            A = np.empty((len(x), 3))  # np.stack([1, x, x²], axis=1)
+            A[:, 0] = 1.0
+            A[:, 1] = x
+            A[:, 2] = x * x
             c, *_ = np.linalg.lstsq(A, d, rcond=None)
             var0 = float(np.linalg.inv(A.T @ A)[0, 0]) * sigma**2
             half = 2.0 * math.sqrt(var0)
@@ -409,10 +441,10 @@ class CorrespondenceTracker:
         if not c.contours[0].closed:
             xs = xs[(xs >= 0.0) & (xs <= c.contours[0].length)]
         c1 = c.conditioning(0, xs)
-        xs = xs[c1 >= self.sample_conditioning]
+        ok1 = c1 >= self.sample_conditioning
+        xs, c1 = xs[ok1], c1[ok1]  # np.interp is pointwise: the same values as a second lookup
         if len(xs) < 8:
             return None
-        c1 = c.conditioning(0, xs)
         sgn = np.sign(c.slope(0, xs) * d1)
         s_now, d0, dd, _ = self.delta_model()
         targets = c.theta(0, xs) + d0 + dd * (xs - s_now)
