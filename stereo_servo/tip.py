@@ -70,21 +70,30 @@ class TipObservation:
 _STEP_TOL = 1e-4  # Gauss–Newton stops when no step component exceeds this [px]
 
 
-def _crossings(w: np.ndarray, level: float = 0.5) -> np.ndarray:
-    """Sub-pixel points (u, v) where ``w`` crosses ``level`` between 4-neighbour pixels."""
+def _crossings(w: np.ndarray, level: float = 0.5, x0: int = 0, y0: int = 0) -> np.ndarray:
+    """Sub-pixel points (u, v) where ``w`` crosses ``level`` between 4-neighbour pixels;
+    ``w`` may be the part [y0:, x0:] of a larger array (the points are then that array's:
+    the same arithmetic, in the same row-major order)."""
     out = []
+    dw = w - level  # the a - level, b - level of both neighbour pairs (the same subtraction)
     a, b = w[:, :-1], w[:, 1:]
-    da, db = a - level, b - level
+    da, db = dw[:, :-1], dw[:, 1:]
     iy, ix = np.nonzero((da * db < 0) | ((da == 0) & (db != 0)))
     if iy.size:
-        t = (level - a[iy, ix]) / (b[iy, ix] - a[iy, ix])
-        out.append(np.column_stack([ix + t, iy.astype(float)]))
+        av = a[iy, ix]
+        q = np.empty((iy.size, 2))  # np.column_stack
+        q[:, 0] = (ix + x0) + (level - av) / (b[iy, ix] - av)
+        q[:, 1] = iy + y0
+        out.append(q)
     a, b = w[:-1, :], w[1:, :]
-    da, db = a - level, b - level
+    da, db = dw[:-1, :], dw[1:, :]
     iy, ix = np.nonzero((da * db < 0) | ((da == 0) & (db != 0)))
     if iy.size:
-        t = (level - a[iy, ix]) / (b[iy, ix] - a[iy, ix])
-        out.append(np.column_stack([ix.astype(float), iy + t]))
+        av = a[iy, ix]
+        q = np.empty((iy.size, 2))
+        q[:, 0] = ix + x0
+        q[:, 1] = (iy + y0) + (level - av) / (b[iy, ix] - av)
+        out.append(q)
     if not out:
         return np.zeros((0, 2))
     return np.vstack(out)
@@ -133,7 +142,7 @@ def _points_near_hull(p: np.ndarray, tol: float) -> np.ndarray:
     hull = cv2.convexHull(p.astype(np.float32)).reshape(-1, 2).astype(float)
     if len(hull) < 3:
         return np.ones(len(p), bool)
-    b = np.roll(hull, -1, axis=0)
+    b = np.concatenate([hull[1:], hull[:1]])  # np.roll(hull, -1, axis=0)
     abx, aby = b[:, 0] - hull[:, 0], b[:, 1] - hull[:, 1]
     L2 = np.maximum(abx * abx + aby * aby, 1e-12)
     apx = p[:, 0, None] - hull[None, :, 0]
@@ -246,6 +255,9 @@ def _tip_blobs(mask: np.ndarray, cfg: VisionConfig):
 
 def _blob_box(stats: np.ndarray, comps: np.ndarray) -> tuple[int, int, int, int]:
     """Bounding box (x0, y0, x1, y1), end exclusive, of the selected blobs."""
+    if len(comps) == 1:
+        x, y, w, h = stats[comps[0], :4].tolist()  # CC_STAT_LEFT, TOP, WIDTH, HEIGHT
+        return x, y, x + w, y + h
     bx0 = stats[comps, cv2.CC_STAT_LEFT].min()
     by0 = stats[comps, cv2.CC_STAT_TOP].min()
     bx1 = (stats[comps, cv2.CC_STAT_LEFT] + stats[comps, cv2.CC_STAT_WIDTH]).max()
@@ -278,7 +290,10 @@ def _tip_in_roi(img, cfg: VisionConfig, x0: int, y0: int, x1: int, y1: int, radi
         return None
     c_mom = np.array([m["m10"] / area + x0, m["m01"] / area + y0])
     blob = _Blob(int(len(comps)), touches_border, area, c_mom, (x0, y0))
-    pts = _crossings(w, cfg.edge_level)
+    # w is 0 outside ``region`` (the blobs' box grown by the 1-px dilation): every crossing
+    # has both pixels in the box grown by 2, so only that part of the window is scanned.
+    cx0, cy0 = max(bx0 - 2, 0), max(by0 - 2, 0)
+    pts = _crossings(w[cy0 : min(by1 + 2, rh), cx0 : min(bx1 + 2, rw)], cfg.edge_level, cx0, cy0)
     fit, whole = _fit_outline(pts, blob, cfg, radius_hint)
     return _tip_observation(fit, whole, pts, blob, cfg)
 
