@@ -217,6 +217,19 @@ class StereoServoController:
         return self.follower.state.unverified_fraction
 
     @property
+    def offset_px(self) -> float | None:
+        """The median cross-contour image distance of the tip while following [px] (set when
+        M(t) is exhausted; AMBIGUOUS above ``max_offset_eps`` ε)."""
+        return self.follower.state.offset_px
+
+    @property
+    def chatter_fraction(self) -> float | None:
+        """The share of the following commands that reversed the previous one (None before
+        following)."""
+        st = self.follower.state
+        return st.reversals / st.commands if st.commands else None
+
+    @property
     def contact_epipolar_angle_deg(self) -> float | None:
         return self.follower.state.contact_epipolar_angle_deg
 
@@ -293,6 +306,8 @@ class StereoServoController:
         u = saturated_law(e, Jq, cfg.k, cfg.v_max, cfg.max_condition, W)
         self.stall.update(float(np.linalg.norm(e)), t, eps)  # closing in on a distant frontier is progress too
         stuck = self.stall.stalled(t, cfg.stuck_time_s) and float(np.max(np.abs(e))) > 0.5 * eps
+        st.commands += 1
+        st.reversals += int(float(u @ self._last_u) < 0.0)
         return self._command(t, y, yd, u, Status.STUCK if stuck else Status.FOLLOWING, r_model)
 
     def _command(self, t: float, y: np.ndarray, yd: np.ndarray, u: np.ndarray, status: Status,

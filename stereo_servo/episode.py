@@ -314,6 +314,12 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         # The share of the contour followed without the images confirming the pairing (set
         # when M(t) is exhausted; AMBIGUOUS above controller.max_unverified_fraction).
         unverified_fraction=getattr(controller, "unverified_fraction", None),
+        # The tip's median image distance to the contours while following [px] (AMBIGUOUS above
+        # controller.max_offset_eps ε: it followed off the contour).
+        offset_px=getattr(controller, "offset_px", None),
+        # The share of the following commands that reversed the previous one (AMBIGUOUS above
+        # controller.max_chatter_fraction: the law chattered about the contour).
+        chatter_fraction=getattr(controller, "chatter_fraction", None),
         settings=scene.settings,
     )
     return metrics

@@ -25,6 +25,8 @@ SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
     "max_exit_jump_mm": ("float", 1.5, "a tangency zone is verified when its observed pairing uncertainty (the exit jump, or the drift of the pair past it while crossing), in G_q's depth per pixel, stays below this [mm]"),
     "max_unverified_fraction": ("float", 0.05, "more of the contour than this followed through unverified zones ends `ambiguous`, not `completed`"),
     "max_zone_fraction": ("float", 0.15, "a tangency zone longer than this fraction of the contour's image is unverified (its interpolated pairing cannot be checked)"),
+    "max_offset_eps": ("float", 0.35, "M(t) exhausted with the tip's images off the contour's images while following (the median of the larger image distance) by more than this many ε ends `ambiguous`: the tip followed off C"),
+    "max_chatter_fraction": ("float", 0.4, "M(t) exhausted after more than this fraction of the following commands reversed the previous one (the law chattering about C: G_q's depth gain far off) ends `ambiguous`"),
     "target_camera": ("str", "", "a set-point chosen in one image: the camera (its name) whose pixel `target_px` picks the contour point the tip goes to (the contour point whose image there is nearest); that camera's error is taken to the fixed pixel, the other keeps the encoded error (`\"\"`: the paper's approach)"),
     "target_px": ("vec2", None, "the target pixel [u, v] in `target_camera` [px]"),
     "after_target": ("str", "follow", "at the target: `follow` the contour from there, or `hold` (the episode ends `reached`)"),
@@ -52,6 +54,10 @@ def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
         yield "max_unverified_fraction", f"must be in [0, 1), got {c['max_unverified_fraction']}"
     if not 0 <= c["min_epipolar_angle_deg"] < 90:
         yield "min_epipolar_angle_deg", f"must be in [0, 90), got {c['min_epipolar_angle_deg']}"
+    if not 0 < c["max_chatter_fraction"] <= 1:
+        yield "max_chatter_fraction", f"must be in (0, 1], got {c['max_chatter_fraction']}"
+    if not c["max_offset_eps"] > 0:
+        yield "max_offset_eps", f"must be > 0, got {c['max_offset_eps']}"
     if c["after_target"] not in ("follow", "hold"):
         yield "after_target", f"must be 'follow' or 'hold', got {c['after_target']!r}"
     if bool(c["target_camera"]) != (c["target_px"] is not None):
@@ -90,6 +96,8 @@ def config_from_settings(c: Mapping[str, Any], epsilon_px: float, camera_names: 
         target_camera=target,
         target_px=tuple(c["target_px"]) if target is not None else None,
         after_target=c["after_target"],
+        max_offset_eps=c["max_offset_eps"],
+        max_chatter_fraction=c["max_chatter_fraction"],
     )
 
 

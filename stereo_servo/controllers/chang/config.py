@@ -94,6 +94,19 @@ class ControllerConfig:
         target_px: the target pixel [px] in ``target_camera`` (needed with it).
         after_target: ``"follow"``: follow the contour from the target (the default);
             ``"hold"``: stop there (status REACHED).
+        max_offset_eps: a traversal whose tip stayed off the contour's images while following
+            (the median over the following steps of the larger of its two image distances to
+            the contours, in ε) by more than this is AMBIGUOUS, not COMPLETED, > 0. Healthy
+            following keeps it near 0 (the law drives the cross-contour error at full weight);
+            where G_q's depth is badly wrong the tip follows off C with both images a fraction of
+            a pixel off the curves (rendered, 10° vergence error: 0.37 px, 1.3 mm off in 3-D;
+            the shipped scenes: at most 0.18 px).
+        max_chatter_fraction: a traversal in which more than this fraction of the following
+            commands pointed against the previous one (u_k · u_{k−1} < 0) is AMBIGUOUS, in
+            (0, 1]. Where G_q puts the contour near its rays' crossing at infinity (true cameras
+            verged 7–17° while G_q assumes parallel axes) its depth gain is ~40× too high and the
+            law overshoots every step: the tip oscillates about C at v_max, 1.2 mm off (every
+            command reverses, on the ideal plant too); healthy following reverses at most 15%.
         target_tolerance_m: the target is reached when the tip is within the contact radius of
             the set-points in both images and G_q's first-order 3-D offset ‖Q J_q' e‖ is below
             this [m], > 0.
@@ -121,6 +134,8 @@ class ControllerConfig:
     target_px: tuple[float, float] | None = None
     after_target: Literal["follow", "hold"] = "follow"
     target_tolerance_m: float = 1e-4  # [m]
+    max_offset_eps: float = 0.35
+    max_chatter_fraction: float = 0.4
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:
@@ -163,6 +178,8 @@ class ControllerConfig:
                  "two finite pixel coordinates [u, v] when target_camera is set")
         need("after_target", self.after_target in ("follow", "hold"), "'follow' or 'hold'")
         pos("target_tolerance_m")
+        pos("max_offset_eps")
+        need("max_chatter_fraction", 0 < self.max_chatter_fraction <= 1, "a number in (0, 1]")
 
     @classmethod
     def for_camera(cls, pixel_size_m: float, epsilon_m: float = PAPER_EPSILON_M, **overrides) -> "ControllerConfig":

@@ -41,6 +41,10 @@ class FollowState:
         unverified_fraction: set when M(t) is exhausted (the verdict's figure).
         contact_epipolar_angle_deg: the contour's angle to the epipolar plane at contact.
         windows, dirs: the last step's set-point search windows and directions.
+        cross_track_px: per following step, the larger of the tip's two image distances to
+            the contour images (its feet); offset_px: their median, set by the verdict.
+        commands, reversals: following commands, and those pointing against the previous
+            one (u_k · u_{k−1} < 0: the law chattering).
     """
 
     heading: int = 1
@@ -54,6 +58,10 @@ class FollowState:
     contact_epipolar_angle_deg: float | None = None
     windows: list | None = None
     dirs: tuple[int, int] | None = None
+    cross_track_px: list = field(default_factory=list)
+    offset_px: float | None = None
+    commands: int = 0
+    reversals: int = 0
 
 
 class Follower:
@@ -146,6 +154,7 @@ class Follower:
             foot = c.nearest_in_range(y[2 * i : 2 * i + 2], lo, hi)
             feet.append((foot, self.unwrap(i, foot.s, b if self.dirs()[i] > 0 else a)))
         self.state.feet = feet
+        self.state.cross_track_px.append(max(feet[0][0].distance, feet[1][0].distance))
         ivs = []
         for i, c in enumerate(self.contours):
             foot, s = feet[i]
@@ -288,9 +297,24 @@ class Follower:
 
     def verdict(self, y: np.ndarray) -> Status:
         """M(t) is exhausted: COMPLETED when the pairing was confirmed over enough of the
-        contour, AMBIGUOUS otherwise."""
+        contour, the law did not chatter (at most ``max_chatter_fraction`` of the following
+        commands reversed the previous one) and the tip's images stayed on the contour's images
+        while following (the median of the larger image distance below ``max_offset_eps`` ε);
+        AMBIGUOUS otherwise."""
         frac = self.unverified_px(y) / self.contours[0].length
         self.state.unverified_fraction = frac
+        ct = self.state.cross_track_px
+        self.state.offset_px = float(np.median(ct)) if ct else 0.0
+        chatter = self.state.reversals / self.state.commands if self.state.commands else 0.0
+        if chatter > self.config.max_chatter_fraction:
+            # The command reversed from step to step while following: the law overshoots every
+            # step (G_q's depth gain far too high: its rays nearly parallel at the contour), and
+            # the tip oscillates about C at v_max instead of following it.
+            return Status.AMBIGUOUS
+        if self.state.offset_px > self.config.max_offset_eps * self.config.epsilon_px:
+            # The tip's images stayed off the contour's images while following: the law could
+            # not place it on C (G_q's depth is too wrong there), however the pairs were chosen.
+            return Status.AMBIGUOUS
         return Status.COMPLETED if frac <= self.config.max_unverified_fraction else Status.AMBIGUOUS
 
     def pair_setpoints(self, y: np.ndarray, yd: np.ndarray, windows: list[tuple[float, float]],
