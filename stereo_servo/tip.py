@@ -280,10 +280,17 @@ def _tip_in_roi(img, cfg: VisionConfig, x0: int, y0: int, x1: int, y1: int, radi
     if touches_roi:
         return (_NEAR, (x0 + (bx0 + bx1) / 2.0, y0 + (by0 + by1) / 2.0, max(bx1 - bx0, by1 - by0)))
     touches_border = (x0 + bx0 <= 0) or (y0 + by0 <= 0) or (x0 + bx1 >= W) or (y0 + by1 >= H)
-    sel = (labels == comps[0]) if len(comps) == 1 else np.isin(labels, comps)
+    # The weights are those of the blobs' pixels grown by one (a 3×3 dilation), 0 elsewhere:
+    # computed in the blobs' box grown by one only (the dilation cannot reach further, and a
+    # max over the missing neighbours, all 0, is the same), the rest of the window left at 0.
+    ry0, ry1, rx0, rx1 = max(by0 - 1, 0), min(by1 + 1, rh), max(bx0 - 1, 0), min(bx1 + 1, rw)
+    lab = labels[ry0:ry1, rx0:rx1]
+    sel = (lab == comps[0]) if len(comps) == 1 else np.isin(lab, comps)
     region = cv2.dilate(sel.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
-    w = _weights_from_hsv(hsv, cfg.tip, cfg.chroma_weight)
-    w[~region] = 0.0
+    wr = _weights_from_hsv(hsv[ry0:ry1, rx0:rx1], cfg.tip, cfg.chroma_weight)
+    wr[~region] = 0.0
+    w = np.zeros(hsv.shape[:2], wr.dtype)
+    w[ry0:ry1, rx0:rx1] = wr
     m = cv2.moments(w)
     area = float(m["m00"])
     if area <= 0:
