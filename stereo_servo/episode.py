@@ -310,6 +310,8 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         error=end.error,
         traceback=end.traceback,
         roi=sensor.stats(),
+        # per camera, the t = 0 contour image bridged across an occluder [px] (vision.max_bridge_px)
+        bridged_px=dict(sensor.bridged_px),
         video=video_stats,
         # The share of the contour followed without the images confirming the pairing (set
         # when M(t) is exhausted; AMBIGUOUS above controller.max_unverified_fraction).

@@ -95,6 +95,7 @@ class RenderedSensor:
         self._sigma = scene.config.vision.noise_sigma
         rset = scene.config.render
         self._rset = rset
+        self.bridged_px: dict[str, float] = {}  # per camera: the t = 0 contour bridged across occluders [px]
         self.trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
         self.renderer = StereoRenderer(world, samples=rset.samples)
         self.readout = RoiReadout(self.renderer, self.trackers,
@@ -119,11 +120,32 @@ class RenderedSensor:
         contours = capture_contours({c.name: img for c, img in zip(scene.rig.cameras, still)},
                                     DEFAULT_VISION_CONFIG, closed_hint=scene.contour.closed)
         polylines = []
+        self.bridged_px = {}
         for c in scene.rig.cameras:
             obs = contours[c.name]
-            check_captured(c.name, obs, scene.contour.closed, survey)
-            polylines.append(obs.pieces[0].polyline())
+            try:
+                check_captured(c.name, obs, scene.contour.closed, survey)
+                polylines.append(obs.pieces[0].polyline())
+                self.bridged_px[c.name] = 0.0
+            except VisionError as exc:
+                joined = self._join(obs, scene.contour.closed)
+                if joined.polyline is None:
+                    raise VisionError(f"{exc} (joining the pieces across the gap failed: {joined.why})") from None
+                polylines.append(joined.polyline)
+                self.bridged_px[c.name] = joined.polyline.unobserved_px
         return polylines[0], polylines[1]
+
+    def _join(self, obs, closed: bool):
+        """The pieces of a contour image split by an occluder joined into one curve
+        (:mod:`stereo_servo.bridging`; ``vision.max_bridge_px = 0`` never joins)."""
+        from .bridging import JoinResult, join_pieces
+
+        gap = self.scene.config.vision.max_bridge_px
+        if gap <= 0 or not obs.pieces:
+            return JoinResult(None, "vision.max_bridge_px = 0" if gap <= 0 else "no piece")
+        if any(p.closed for p in obs.pieces):  # a closed loop is not a split curve: nothing to bridge
+            return JoinResult(None, "a piece is itself a closed curve")
+        return join_pieces(obs.pieces, closed, max_gap_px=gap)
 
     def measure(self, frames) -> Measurement:
         obs, _ = self.readout.measure(frames)

@@ -21,12 +21,28 @@ IN_FRONT = "arm.initial_tip_m=[0.60,0.04,0.33]"
 
 
 def test_capture_at_the_start_pose_blames_the_occlusion():
-    r = run_episode("circle", overrides=[IN_FRONT, "episode.duration_s=0.1"], video=False, figure=False)
+    """Without joining (vision.max_bridge_px = 0) the split image is an error naming the cause."""
+    r = run_episode("circle", overrides=[IN_FRONT, "episode.duration_s=0.1", "vision.max_bridge_px=0"], video=False,
+                    figure=False)
     assert r.status == "error"
     msg = r.metrics["error"]
     assert msg.startswith("VisionError: camera '")
     assert "hidden" in msg and "arm" in msg and 'vision.capture = "survey"' in msg
     assert "closed or both open" not in msg  # the controller's complaint, which blamed the wrong thing
+    assert "vision.max_bridge_px = 0" in msg
+
+
+def test_a_contour_split_by_the_arm_is_joined_and_the_episode_completes():
+    """At the start pose the wrist hides a stretch of the circle in one image: the pieces are
+    joined across the gap (the bridge marked unobserved, counted as unverified) and the
+    episode completes on the contour."""
+    r = run_episode("circle", overrides=[IN_FRONT], video=False, figure=False)
+    assert r.status == "completed", r.metrics.get("error")
+    bridged = r.metrics["bridged_px"]
+    assert max(bridged.values()) > 0.5 and min(bridged.values()) == 0.0  # one image was split
+    fe = r.metrics["following_error_mm"]
+    assert fe["p95"] < 1.0 and r.metrics["coverage"] > 0.95 and not r.metrics["false_completion"]
+    assert r.metrics["unverified_fraction"] > 0  # the bridged stretch counts
 
 
 def test_survey_capture_sees_the_whole_contour_and_leaves_the_arm_as_it_was():
@@ -55,6 +71,8 @@ def test_survey_capture_lets_the_occluded_start_complete():
 def test_capture_key_is_checked():
     with pytest.raises(SceneError, match=r"vision\.capture.*'start' or 'survey'"):
         load_scene("circle", ["vision.capture=orbit"], check_reach=False)
+    with pytest.raises(SceneError, match=r"vision\.max_bridge_px: must be ≥ 0"):
+        load_scene("circle", ["vision.max_bridge_px=-1"], check_reach=False)
 
 
 def test_a_tip_half_hidden_by_its_own_tool_rod_is_not_a_completion():

@@ -302,6 +302,8 @@ class Follower:
         while following (the median of the larger image distance below ``max_offset_eps`` ε);
         AMBIGUOUS otherwise."""
         frac = self.unverified_px(y) / self.contours[0].length
+        # stretches of either contour image bridged across an occluder at t = 0 were never seen
+        frac += max(getattr(c, "unobserved_px", 0.0) / c.length for c in self.contours)
         self.state.unverified_fraction = frac
         ct = self.state.cross_track_px
         self.state.offset_px = float(np.median(ct)) if ct else 0.0
