@@ -143,6 +143,10 @@ class EpipolarCoordinate:
     def _interp(self, i: int, key: str, s: float | np.ndarray) -> np.ndarray:
         T = self._tables[i]
         if T["closed"]:
+            # One arc length (most calls): float % is np.mod's arithmetic (fmod, then + L
+            # where the signs differ), without the ufunc.
+            if type(s) is float or type(s) is np.float64:
+                return np.interp(s % T["L"], T["s"], T[key])
             return np.interp(np.mod(s, T["L"]), T["s"], T[key])
         return np.interp(s, T["s"], T[key])
 
@@ -364,7 +368,8 @@ class CorrespondenceTracker:
         s_now = float(h[-1, 0])
         S = h[:, 0] - s_now
         D = h[:, 1]
-        near = np.abs(S) <= self.delta_span_px
+        aS = np.abs(S)
+        near = aS <= self.delta_span_px
         Sn = S[near]
         if len(Sn) < 8 or Sn.max() - Sn.min() < 0.3 * self.delta_span_px:  # np.ptp
             return s_now, float(D[-min(len(D), 5):].mean()), 0.0, 0.0
@@ -373,7 +378,7 @@ class CorrespondenceTracker:
         best, lo, hi = None, -math.inf, math.inf
         span = self.delta_span_px
         for _ in range(self.delta_levels):
-            keep = np.abs(S) <= span
+            keep = aS <= span
             x, d = S[keep] / span, D[keep]
             if len(x) < 8 or x.max() - x.min() < 0.6:  # np.ptp
                 break

@@ -245,7 +245,7 @@ class Polyline:
         """
         p = self._check_point(point)
         lo, hi = float(s_lo), float(s_hi)
-        if not (np.isfinite(lo) and np.isfinite(hi)) or hi < lo:
+        if not (math.isfinite(lo) and math.isfinite(hi)) or hi < lo:
             raise ModelError(f"arc-length window must satisfy s_lo ≤ s_hi, got [{s_lo}, {s_hi}]")
         L = self.length
         M = self.n_segments
@@ -258,8 +258,9 @@ class Polyline:
             lo, hi = min(max(lo, 0.0), L), min(max(hi, 0.0), L)
         # Segments covering [lo, hi] in unwrapped order; index arithmetic modulo M when closed.
         wrap = self.closed and hi > L
-        ja, jb = np.searchsorted(self._seg_s, (lo, hi - L if wrap else hi), side="right") - 1
-        ja, jb = min(int(ja), M - 1), max(min(int(jb), M - 1), 0)
+        seg_s = self._seg_s
+        ja = min(int(seg_s.searchsorted(lo, side="right")) - 1, M - 1)
+        jb = max(min(int(seg_s.searchsorted(hi - L if wrap else hi, side="right")) - 1, M - 1), 0)
         if wrap:
             jb += M
         jb = max(jb, ja)
