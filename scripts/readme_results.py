@@ -16,6 +16,8 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
+
 from stereo_servo.robot import REPO_ROOT
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -216,6 +218,26 @@ def comparison_table() -> str:
 
 
 BLOCKS["comparison-table"] = comparison_table
+
+
+def tangency_rendered_table() -> str:
+    """The family's closed-loop subset on rendered images (scripts/tangency_rendered.py)."""
+    d = json.loads((BENCH / "tangency_rendered.json").read_text())
+    rows = ["| model | episodes | completed | false completions | other statuses | p95 median [mm] "
+            "| completed: median / worst p95 [mm] | speed median [mm/s] |", "|---|---|---|---|---|---|---|---|"]
+    for model, g in d["summary"].items():
+        sub = [r for r in d["episodes"] if r["model"] == model]
+        done = [r["p95_mm"] for r in sub if r["status"] == "completed" and r["p95_mm"] is not None]
+        other = ", ".join(f"{k} {v}" for k, v in g["statuses"].items() if k != "completed") or "—"
+        rows.append(f"| {model} | {g['n']} | {g['completed']} | **{g['false_completions']}** | {other} | "
+                    f"{_f(g['median_p95_mm'], '.2f')} | {_f(float(np.median(done)) if done else None, '.2f')} / "
+                    f"{_f(max(done) if done else None, '.2f')} | {_f(g['median_speed_mm_s'], '.1f')} |")
+    rows += ["", f"`{d['command'].strip()}`: {len(d['episodes'])} rendered episodes ({len(d['skipped'])} cases "
+             f"skipped: start or contour out of the arm's reach), {d['total_wall_s'] / 60:.0f} min."]
+    return "\n".join(rows)
+
+
+BLOCKS["tangency-rendered-table"] = tangency_rendered_table
 
 
 def main(argv: list[str] | None = None) -> int:
