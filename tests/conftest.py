@@ -47,3 +47,19 @@ def tip_poses_across_view(scene, world):
                 q = solve_tip_ik(arm, np.array([x, y, z]), tool_axis=scene.tool_axis, q0=q)
                 world.set_q(q)
                 yield
+
+
+def verged(name: str, deg: float):
+    """The shipped ``*_rotated`` scene with both true cameras verged ``deg`` inwards (G_q still
+    parallel, so the model's error is ``deg`` per camera) instead of 20°, for 40 s."""
+    from stereo_servo.scene import _read_toml, load_scene, scene_from_dict
+
+    path = load_scene(name).path
+    raw = _read_toml(path)
+    for cam, sign in zip(raw["rig"]["camera"], (1.0, -1.0)):
+        cam["rotate_deg"] = [0.0, sign * deg, 0.0]
+    raw["model_error"] = {"left": {"rotation_deg": -deg, "rotation_axis": [0.0, 1.0, 0.0]},
+                          "right": {"rotation_deg": deg, "rotation_axis": [0.0, 1.0, 0.0]}}
+    raw["episode"] = {**raw.get("episode", {}), "duration_s": 40.0}
+    return scene_from_dict(raw, str(path))
+

@@ -121,26 +121,13 @@ def test_a_short_episode_times_out_and_writes_everything(tmp_path, monkeypatch):
     assert r.metrics["settings"]["episode"]["duration_s"] == 1.0
 
 
-def _verged(name: str, deg: float):
-    """The shipped ``*_rotated`` scene with both true cameras verged ``deg`` inwards (G_q still
-    parallel), instead of 20°."""
-    from stereo_servo.scene import _read_toml, scene_from_dict
-
-    path = load_scene(name).path
-    raw = _read_toml(path)
-    for cam, sign in zip(raw["rig"]["camera"], (1.0, -1.0)):
-        cam["rotate_deg"] = [0.0, sign * deg, 0.0]
-    raw["model_error"] = {"left": {"rotation_deg": -deg, "rotation_axis": [0.0, 1.0, 0.0]},
-                          "right": {"rotation_deg": deg, "rotation_axis": [0.0, 1.0, 0.0]}}
-    raw["episode"] = {**raw.get("episode", {}), "duration_s": 40.0}
-    return scene_from_dict(raw, str(path))
-
-
 def test_following_off_the_contour_is_not_a_completion():
     """At 10° vergence error (G_q parallel) the law cannot place the tip on the line: it follows
     ~1.3 mm off it with both images a third of a pixel off the curves. That used to end
     ``completed``; the median image offset (0.37 px > 0.35 ε) makes it ``ambiguous``."""
-    r = run_episode(_verged("line_rotated", 10.0), video=False, figure=False)
+    from conftest import verged
+
+    r = run_episode(verged("line_rotated", 10.0), video=False, figure=False)
     assert r.metrics["following_error_mm"]["p95"] > 1.0  # really off (ground truth)
     assert r.status == "ambiguous" and not r.metrics["false_completion"]
     assert r.metrics["offset_px"] > 0.35 * r.scene.epsilon_px

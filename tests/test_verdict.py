@@ -7,25 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import verged
 
 from stereo_servo.controller import ControllerConfig, Status
 from stereo_servo.errors import ControllerError
 from stereo_servo.metrics import following_stats
 from stereo_servo.plant import simulate_scene
-from stereo_servo.scene import _read_toml, load_scene, scene_from_dict
-
-
-def verged(name: str, deg: float):
-    """The shipped ``*_rotated`` scene with both true cameras verged ``deg`` inwards (G_q still
-    parallel) instead of 20°."""
-    path = load_scene(name).path
-    raw = _read_toml(path)
-    for cam, sign in zip(raw["rig"]["camera"], (1.0, -1.0)):
-        cam["rotate_deg"] = [0.0, sign * deg, 0.0]
-    raw["model_error"] = {"left": {"rotation_deg": -deg, "rotation_axis": [0.0, 1.0, 0.0]},
-                          "right": {"rotation_deg": deg, "rotation_axis": [0.0, 1.0, 0.0]}}
-    raw["episode"] = {**raw.get("episode", {}), "duration_s": 40.0}
-    return scene_from_dict(raw, str(path))
 
 
 @pytest.mark.parametrize("name", ["line_rotated", "circle_rotated", "helix_rotated"])
