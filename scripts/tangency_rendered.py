@@ -24,7 +24,7 @@ from stereo_servo.bench import machine_info
 from stereo_servo.contour import Circle, Ellipse
 from stereo_servo.episode import run_episode
 from stereo_servo.errors import StereoServoError
-from stereo_servo.family import make_family, summarize
+from stereo_servo.family import make_family
 from stereo_servo.records import to_jsonable
 from stereo_servo.robot import REPO_ROOT
 from stereo_servo.scene import _read_toml, load_scene, parse_override, scene_from_dict

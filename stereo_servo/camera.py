@@ -168,8 +168,14 @@ class CameraSpec:
         return Jc @ self.rotation.T
 
     def ray(self, pixel: np.ndarray) -> np.ndarray:
-        """Unit direction in world of the back-projected ray through ``pixel`` (u, v)."""
-        u, v = np.asarray(pixel, dtype=float)
+        """Unit direction in world of the back-projected ray through ``pixel`` (u, v), (3,); or
+        through each of ``pixel`` (n, 2) pixels, (n, 3)."""
+        p = np.asarray(pixel, dtype=float)
+        if p.ndim == 2:
+            d = np.stack([(p[:, 0] - self.cx) / self.fx, (p[:, 1] - self.cy) / self.fy, np.ones(len(p))], axis=1)
+            d = d @ self.rotation.T
+            return d / np.linalg.norm(d, axis=1, keepdims=True)
+        u, v = p
         d_cam = np.array([(u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0])
         d = self.rotation @ d_cam
         return d / np.linalg.norm(d)

@@ -68,6 +68,7 @@ from .controllers.chang.config import PAPER_EPSILON_M, ControllerConfig, epsilon
 from .controllers.chang.falsifier import Falsifier
 from .controllers.chang.follow import Follower
 from .controllers.chang.geometry import CurveGeometry
+from .controllers.inputs import check_contours, check_measurement
 from .controllers.chang.law import (Stall, along_contour_weight, encoded_error, model_left_inverse, model_offset,
                                     saturated_law)
 from .errors import ControllerError, ModelError
@@ -155,25 +156,7 @@ class StereoServoController:
 
     def start(self, contour_images: tuple[Polyline, Polyline]) -> None:
         """Begin an episode on the contour's two t = 0 images (M(0) = G_1(C) × G_2(C))."""
-        if contour_images is None or len(contour_images) != 2:
-            raise ControllerError(f"need exactly 2 contour images, got {contour_images!r:.80}")
-        polys = []
-        for n, c in enumerate(contour_images, start=1):
-            if not isinstance(c, Polyline):
-                arr = np.asarray(c, dtype=float) if c is not None else np.empty((0, 2))
-                if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) < 2:
-                    raise ControllerError(
-                        f"contour image {n} is empty or malformed: need an (N ≥ 2, 2) polyline, got shape {arr.shape}"
-                    )
-                try:
-                    c = Polyline(arr)
-                except ModelError as exc:
-                    raise ControllerError(f"contour image {n}: {exc}") from exc
-            if c.dim != 2:
-                raise ControllerError(f"contour image {n} must be 2-D (pixels), got D = {c.dim}")
-            polys.append(c)
-        if polys[0].closed != polys[1].closed:
-            raise ControllerError("the two contour images must be both closed or both open")
+        polys = check_contours(contour_images)
         self.contours: tuple[Polyline, Polyline] = (polys[0], polys[1])
         self.closed = polys[0].closed
         if self.config.target_camera is not None and self.config.open_approach != "nearest":
@@ -241,9 +224,7 @@ class StereoServoController:
         """One control step: measured tip pixels y = [u1, v1, u2, v2] at time t [s]."""
         if self.contours is None:
             raise ControllerError("start(contour_images) must be called before step()")
-        y = np.asarray(y, dtype=float)
-        if y.shape != (4,) or not np.all(np.isfinite(y)):
-            raise ControllerError(f"tip pixels y must be 4 finite numbers [u1, v1, u2, v2], got {y!r}")
+        y = check_measurement(y)
         t = float(t)
         if not math.isfinite(t):
             raise ControllerError(f"time must be finite, got {t}")

@@ -154,7 +154,6 @@ class LoopEnd:
     last_command: Command | None = None
     error: str | None = None
     traceback: str | None = None
-    contours: tuple[Polyline, Polyline] | None = None
 
 
 class PhaseTimer:
@@ -219,7 +218,6 @@ def run_loop(
     cmd: Command | None = None
     last_u: np.ndarray | None = None  # the last command while seen (coasting)
     contours = None
-    k = -1
     n_done = 0
     lap = timer.lap if timer is not None else (lambda phase: None)
     try:
@@ -264,7 +262,7 @@ def run_loop(
             lap(4)
 
             if ik_error is not None:
-                return LoopEnd("ik_failure", n_done, cmd, error=str(ik_error), contours=contours)
+                return LoopEnd("ik_failure", n_done, cmd, error=str(ik_error))
             if cmd is not None:
                 if stop_when(cmd.status):
                     status = cmd.status.value
@@ -281,10 +279,10 @@ def run_loop(
             if timer is not None:
                 timer.commit(k)
     except KeyboardInterrupt:
-        return LoopEnd("interrupted", n_done, cmd, contours=contours)
+        return LoopEnd("interrupted", n_done, cmd)
     except Exception as exc:  # noqa: BLE001 - the run ends "error" and the caller keeps its log
         if not catch:
             raise
         return LoopEnd("error", n_done, cmd, error=f"{type(exc).__name__}: {exc}",
-                       traceback=traceback.format_exc(), contours=contours)
-    return LoopEnd(status, n_done, cmd, contours=contours)
+                       traceback=traceback.format_exc())
+    return LoopEnd(status, n_done, cmd)

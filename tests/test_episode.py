@@ -14,7 +14,6 @@ import pytest
 
 from stereo_servo.episode import EPISODE_STATUSES, run_episode
 from stereo_servo.robot import load_pinocchio_arm
-from stereo_servo.scene import load_scene
 
 SCENES = ["line", "line_rotated", "circle", "helix", "helix_rotated", "circle_panda"]
 #: Scenes where the images may not confirm the pairing through the epipolar tangencies on

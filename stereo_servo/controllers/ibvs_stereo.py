@@ -32,7 +32,10 @@ import numpy as np
 from . import ControllerKind
 from ..camera import StereoRig
 from ..errors import ControllerError, ModelError
-from .pbvs import Command, check_measurement
+from ..status import Status
+from .chang.law import model_left_inverse, saturated_law
+from .inputs import check_measurement
+from .pbvs import Command
 from .stereo_match import StereoMatch, match_contours
 
 __all__ = ["KIND", "SCENE_KEYS", "IBVSStereoController", "IBVSConfig", "check"]
@@ -93,8 +96,6 @@ class IBVSStereoController:
         self.reset()
 
     def reset(self) -> None:
-        from ..controller import Status
-
         self._phase = Status.APPROACHING
         self._j = 0
         self._dir = 1
@@ -119,8 +120,6 @@ class IBVSStereoController:
                 "visited_fraction": (self.visited_fraction,) * 2}
 
     def step(self, y, t: float) -> Command:
-        from ..controller import Status, model_left_inverse, saturated_law
-
         if self.match is None:
             raise ControllerError("ibvs_stereo: step() before start(contours)")
         y = check_measurement(y)

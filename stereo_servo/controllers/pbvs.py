@@ -39,9 +39,12 @@ from . import ControllerKind
 from ..camera import StereoRig
 from ..errors import ControllerError, ModelError
 from ..polyline import Polyline
+from ..status import Status
+from .chang.law import model_left_inverse
+from .inputs import check_measurement
 from .stereo_match import StereoMatch, match_contours
 
-__all__ = ["KIND", "SCENE_KEYS", "PBVSController", "PBVSConfig", "check", "Command", "check_measurement"]
+__all__ = ["KIND", "SCENE_KEYS", "PBVSController", "PBVSConfig", "check", "Command"]
 
 #: pbvs's own ``[controller]`` keys (the common ones are in :data:`..COMMON_KEYS`).
 SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
@@ -72,21 +75,8 @@ class Command:
 
     t: float
     u: np.ndarray
-    status: "Status"  # noqa: F821 (stereo_servo.controller.Status, imported late: no import cycle)
+    status: Status
     info: dict = field(default_factory=dict)
-
-
-def check_measurement(y) -> np.ndarray:
-    """y as a finite (4,) float array, or a :class:`ControllerError`."""
-    try:
-        y = np.asarray(y, dtype=float)
-    except (TypeError, ValueError):
-        raise ControllerError(f"tip measurement y must be 4 numbers [u1, v1, u2, v2], got {y!r:.80}") from None
-    if y.shape != (4,):
-        raise ControllerError(f"tip measurement y must have shape (4,), got {y.shape}")
-    if not np.all(np.isfinite(y)):
-        raise ControllerError(f"tip measurement y must be finite, got {y}")
-    return y
 
 
 @dataclass(frozen=True)
@@ -133,8 +123,6 @@ class PBVSController:
         self.reset()
 
     def reset(self) -> None:
-        from ..controller import Status
-
         self._phase = Status.APPROACHING
         self._sigma: float | None = None  # foot's arc length on the curve (unwrapped while following)
         self._lo = self._hi = 0.0  # swept interval (unwrapped)
@@ -171,8 +159,6 @@ class PBVSController:
 
     # --- step ---------------------------------------------------------------------------
     def step(self, y, t: float) -> Command:
-        from ..controller import Status, model_left_inverse
-
         if self.curve is None:
             raise ControllerError("pbvs: step() before start(contours)")
         y = check_measurement(y)

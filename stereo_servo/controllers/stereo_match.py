@@ -40,66 +40,10 @@ import numpy as np
 from ..camera import StereoRig
 from ..errors import ControllerError, ModelError
 from ..polyline import Polyline
+from .chang.geometry import whole_curve_orientation
+from .inputs import check_contours
 
-__all__ = ["StereoMatch", "check_contours", "whole_curve_orientation", "match_contours", "triangulate_pairs"]
-
-
-def check_contours(contours) -> tuple[Polyline, Polyline]:
-    """The two t = 0 contour images as 2-D polylines (both open or both closed), or a
-    :class:`ControllerError` saying what is wrong with them."""
-    if contours is None or isinstance(contours, (str, bytes)):
-        raise ControllerError(f"need exactly 2 contour images, got {contours!r:.80}")
-    try:
-        contours = tuple(contours)
-    except TypeError:
-        raise ControllerError(f"need exactly 2 contour images, got {type(contours).__name__}") from None
-    if len(contours) != 2:
-        raise ControllerError(f"need exactly 2 contour images, got {len(contours)}")
-    out = []
-    for n, c in enumerate(contours, start=1):
-        if not isinstance(c, Polyline):
-            try:
-                arr = np.asarray(c, dtype=float) if c is not None else np.empty((0, 2))
-            except (TypeError, ValueError):
-                raise ControllerError(f"contour image {n} is not an array of pixels: {c!r:.80}") from None
-            if arr.ndim != 2 or arr.shape[1] != 2 or len(arr) < 2:
-                raise ControllerError(
-                    f"contour image {n} is empty or malformed: need an (N ≥ 2, 2) polyline, got shape {arr.shape}")
-            try:
-                c = Polyline(arr)
-            except ModelError as exc:
-                raise ControllerError(f"contour image {n}: {exc}") from exc
-        if c.dim != 2:
-            raise ControllerError(f"contour image {n} must be 2-D (pixels), got D = {c.dim}")
-        if not c.length > 0:
-            raise ControllerError(f"contour image {n} has zero length")
-        out.append(c)
-    if out[0].closed != out[1].closed:
-        raise ControllerError("the two contour images must be both closed or both open")
-    return out[0], out[1]
-
-
-def _signed_area(V: np.ndarray) -> float:
-    x, y = V[:, 0], V[:, 1]
-    return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
-
-
-def whole_curve_orientation(rig: StereoRig, contours: tuple[Polyline, Polyline]) -> int:
-    """+1 if increasing s_1 goes with increasing s_2 along the curve, else −1 (the rule of
-    :meth:`stereo_servo.controller.StereoServoController._whole_curve_orientation`)."""
-    c1, c2 = contours
-    if c1.closed:
-        return 1 if _signed_area(c1.vertices) * _signed_area(c2.vertices) >= 0 else -1
-
-    def res(p1: np.ndarray, p2: np.ndarray) -> float:
-        y = np.concatenate([p1, p2])
-        try:
-            return float(np.linalg.norm(rig.project(rig.triangulate(y)) - y))
-        except ModelError:
-            return math.inf
-
-    s1, e1, s2, e2 = c1.vertices[0], c1.vertices[-1], c2.vertices[0], c2.vertices[-1]
-    return 1 if res(s1, s2) + res(e1, e2) <= res(s1, e2) + res(e1, s2) else -1
+__all__ = ["StereoMatch", "match_contours", "triangulate_pairs"]
 
 
 def triangulate_pairs(rig: StereoRig, p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -107,13 +51,7 @@ def triangulate_pairs(rig: StereoRig, p1: np.ndarray, p2: np.ndarray) -> tuple[n
     vectorised :func:`stereo_servo.controller.model_left_inverse` (mirrored ray parameters where
     the rays meet behind a camera). NaN where the rays are parallel."""
     c1, c2 = rig.cameras
-
-    def rays(cam, p):
-        d = np.stack([(p[:, 0] - cam.cx) / cam.fx, (p[:, 1] - cam.cy) / cam.fy, np.ones(len(p))], axis=1)
-        d = d @ cam.rotation.T
-        return d / np.linalg.norm(d, axis=1, keepdims=True)
-
-    d1, d2 = rays(c1, np.atleast_2d(p1)), rays(c2, np.atleast_2d(p2))
+    d1, d2 = c1.ray(np.atleast_2d(p1)), c2.ray(np.atleast_2d(p2))
     w = c1.position - c2.position
     b = np.einsum("ij,ij->i", d1, d2)
     den = 1.0 - b * b
