@@ -51,17 +51,6 @@ from .polyline import Polyline
 __all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker"]
 
 
-def _median(a: np.ndarray) -> np.float64:
-    """``np.median`` of a 1-D float array, without its general-axis machinery: the same
-    partition, the mean of the two middle values for an even length, NaN when any is NaN."""
-    n = len(a)
-    k = n // 2
-    p = np.partition(a, [k - 1, k, n - 1] if n % 2 == 0 else [k, n - 1])
-    if np.isnan(p[-1]):
-        return np.float64(np.nan)
-    return (p[k - 1] + p[k]) / 2.0 if n % 2 == 0 else p[k]
-
-
 class EpipolarCoordinate:
     """θ_i(s_i), dθ_i/ds_i and the conditioning along both image contours under G_q.
 
@@ -264,12 +253,14 @@ class CorrespondenceTracker:
         noise_px: the assumed error of the image contours across the epipolar lines [px]
             (a match's error is noise / conditioning: it weighs the smoothing and the in-zone
             consistency check).
+        degree_test: δ's fit keeps its slope and curvature terms only where each lowers the
+            residual by more than this many residual variances (:meth:`_lowest_degree_fit`).
     """
 
     def __init__(self, coord: EpipolarCoordinate, *, min_conditioning: float = 0.2, max_zone_px: float = 200.0,
                  delta_span_px: float = 30.0, noise_px: float = 0.05, max_history: int = 400,
                  exit_factor: float = 2.0, delta_levels: int = 3, smooth_px: float = 20.0,
-                 sample_conditioning: float = 0.08) -> None:
+                 sample_conditioning: float = 0.08, degree_test: float = 9.0) -> None:
         self.coord = coord
         self.min_conditioning = float(min_conditioning)
         self.max_zone_px = float(max_zone_px)
@@ -279,6 +270,7 @@ class CorrespondenceTracker:
         self.delta_levels = int(delta_levels)
         self.smooth_px = float(smooth_px)
         self.sample_conditioning = float(sample_conditioning)
+        self.degree_test = float(degree_test)
         # The tip's δ samples (s1, δ), oldest first: the first ``_n_hist`` rows of a buffer of
         # 4 × max_history + 1 (trimmed to the newest max_history when full), so a step's fit
         # reads a slice instead of converting a list of tuples.
@@ -358,9 +350,11 @@ class CorrespondenceTracker:
         Longer spans average more measurement noise, shorter ones follow a model error that
         varies along the contour. Spans double from ``delta_span_px``; the longest is kept whose
         value at s_now stays within the confidence intervals of every shorter one (the
-        intersection-of-confidence-intervals rule), with the noise level estimated from the
-        sample-to-sample differences of δ. An exact model (δ ≡ 0 plus noise) ends on the longest
-        span; a strongly varying δ (a 20° model error) on the shortest."""
+        intersection-of-confidence-intervals rule), with the noise level estimated from each
+        span's quadratic residual. Each span's fit keeps only the terms its data support
+        (:meth:`_lowest_degree_fit`). An exact model (δ ≡ 0 plus noise) ends on a constant
+        over the longest span; a strongly varying δ (a 20° model error) on a quadratic over
+        the shortest."""
         n = self._n_hist
         if not n:
             return 0.0, 0.0, 0.0, 0.0
@@ -373,8 +367,6 @@ class CorrespondenceTracker:
         Sn = S[near]
         if len(Sn) < 8 or Sn.max() - Sn.min() < 0.3 * self.delta_span_px:  # np.ptp
             return s_now, float(D[-min(len(D), 5):].mean()), 0.0, 0.0
-        dd = np.diff(D[near])
-        sigma = 1.4826 * float(_median(np.abs(dd - _median(dd)))) / math.sqrt(2.0) if len(dd) > 4 else 0.0
         best, lo, hi = None, -math.inf, math.inf
         span = self.delta_span_px
         for _ in range(self.delta_levels):
@@ -386,8 +378,7 @@ class CorrespondenceTracker:
             A[:, 0] = 1.0
             A[:, 1] = x
             A[:, 2] = x * x
-            c, *_ = np.linalg.lstsq(A, d, rcond=None)
-            var0 = float(np.linalg.inv(A.T @ A)[0, 0]) * sigma**2
+            c, var0 = self._lowest_degree_fit(A, d)
             half = 2.0 * math.sqrt(var0)
             lo, hi = max(lo, c[0] - half), min(hi, c[0] + half)
             if lo > hi and best is not None:
@@ -397,6 +388,43 @@ class CorrespondenceTracker:
         if best is None:
             return s_now, float(D[-min(len(D), 5):].mean()), 0.0, 0.0
         return s_now, *best
+
+    def _lowest_degree_fit(self, A: np.ndarray, d: np.ndarray) -> tuple[np.ndarray, float]:
+        """δ's coefficients [1, x, x²] over one span with only the terms the data support,
+        and the variance of the fit's value at s_now (σ² (AᵀA)⁻¹[0, 0] over the kept terms).
+
+        A term is kept when it lowers the residual sum of squares by more than
+        ``degree_test`` σ² (an F-test at about 3σ), σ² being the residual variance of the full
+        quadratic. An exact model's δ is zero plus the tip's measurement noise (rendered:
+        0.054 px per sample, correlated over a few steps): its quadratic fit, evaluated at the
+        newest sample (the window's edge), swung ±0.09 px with a slope of ±0.016 px/px, and
+        the tracker carried that slope 35 px ahead to a tangency zone's far anchor, a pairing
+        error of 0.9 px there, 2 mm off the contour in 3-D (a rendered 51-mm circle at 36°
+        ended ``completed`` with p95 1.6 mm). The constant fit keeps δ ≈ 0 there. A 20° model
+        error varies δ by ±1.6 px around the contour: its slope and curvature pass the test."""
+        # The normal equations once; each lower degree is a leading block of them, solved
+        # in closed form (a few floats: numpy's per-call overhead would dominate), and
+        # RSS_k = dᵀd − c_kᵀ (A_kᵀ d). (x = S/span lies in [−1, 0]: well conditioned.)
+        (g00, g01, g02), (_, g11, g12), (_, _, g22) = (A.T @ A).tolist()
+        b0, b1, b2 = (A.T @ d).tolist()
+        dd = float(d @ d)
+        c1 = (b0 / g00,)
+        det2 = g00 * g11 - g01 * g01
+        c2 = ((b0 * g11 - b1 * g01) / det2, (g00 * b1 - g01 * b0) / det2)
+        m00, m01, m02 = g11 * g22 - g12 * g12, g02 * g12 - g01 * g22, g01 * g12 - g02 * g11  # adjugate, row 0
+        m11, m12, m22 = g00 * g22 - g02 * g02, g01 * g02 - g00 * g12, g00 * g11 - g01 * g01
+        det3 = g00 * m00 + g01 * m01 + g02 * m02
+        c3 = ((m00 * b0 + m01 * b1 + m02 * b2) / det3, (m01 * b0 + m11 * b1 + m12 * b2) / det3,
+              (m02 * b0 + m12 * b1 + m22 * b2) / det3)
+        rss = (dd - c1[0] * b0, dd - c2[0] * b0 - c2[1] * b1, dd - c3[0] * b0 - c3[1] * b1 - c3[2] * b2)
+        sig2 = max(rss[2], 0.0) / max(len(d) - 3, 1)
+        k = 1
+        while k < 3 and rss[k - 1] - rss[k] > self.degree_test * sig2:
+            k += 1
+        c = np.zeros(3)
+        c[:k] = (c1, c2, c3)[k - 1]
+        inv00 = (1.0 / g00, g11 / det2, m00 / det3)[k - 1]
+        return c, inv00 * sig2
 
     def delta_at(self, s1: float) -> float:
         """δ [rad] predicted at arc length s1 on image 1 (the local fit's tangent line)."""

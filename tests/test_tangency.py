@@ -104,6 +104,43 @@ def test_partner_follows_the_true_correspondence_through_tangencies(rigs, model)
     assert np.percentile(errs, 95) < tol, np.percentile(errs, 95)
 
 
+def _delta_prediction_error(rigs, model, noise_px, degree_test, ahead_px):
+    """95th percentile [px] of the tracker's δ, predicted ``ahead_px`` along image 1 from the
+    tip's (noisy) pixels, against the true δ there, over a lap of the tilted circle."""
+    true_rig, model_rig = rigs[model]
+    cs = image_contours(true_rig, TILTED.dense(5e-4), True)
+    ec = EpipolarCoordinate(model_rig, cs)
+    P, s1, _ = _true_pairs(true_rig, TILTED, cs)
+    L1 = cs[0].length
+    S1 = np.unwrap(s1 / L1 * 2 * np.pi) * L1 / (2 * np.pi)
+    d1 = 1 if S1[-1] > S1[0] else -1
+    Y = np.array([np.concatenate([true_rig.cameras[0].project(p), true_rig.cameras[1].project(p)]) for p in P])
+    d_true = np.array([ec.epipolar_error(y) for y in Y])
+    grad = float(np.median(ec.grad(1, np.linspace(0.0, cs[1].length, 100))))  # rad per px
+    tr = CorrespondenceTracker(ec, degree_test=degree_test)
+    tr.start(S1[0], 0.0, (d1, 1))
+    rng = np.random.default_rng(0)
+    errs = []
+    for k in range(len(P) - 40):
+        tr.observe_tip(Y[k] + rng.normal(0.0, noise_px, 4), S1[k])
+        j = int(np.argmin(np.abs(S1 - (S1[k] + d1 * ahead_px))))
+        if k > 40:
+            errs.append(abs(tr.delta_at(S1[j]) - d_true[j]) / grad)
+    return float(np.percentile(errs, 95))
+
+
+def test_delta_fit_keeps_only_the_terms_the_tip_supports(rigs):
+    """An exact model's δ is zero plus the tip's measurement noise: a full quadratic at the
+    window's edge turns that noise into a slope the tracker carries ahead to a zone's far
+    anchor; the degree test keeps δ flat. A 20° model's δ varies: its terms are kept."""
+    noisy_full = _delta_prediction_error(rigs, "exact", 0.05, 0.0, 30.0)  # degree_test 0: every term
+    noisy = _delta_prediction_error(rigs, "exact", 0.05, 9.0, 30.0)
+    assert noisy < 0.05 and noisy < noisy_full / 3, (noisy, noisy_full)
+    varying_full = _delta_prediction_error(rigs, "rotated", 0.0, 0.0, 10.0)
+    varying = _delta_prediction_error(rigs, "rotated", 0.0, 9.0, 10.0)
+    assert varying < 1.1 * varying_full + 0.01, (varying, varying_full)
+
+
 @pytest.mark.parametrize("model,p95_max", [("exact", 0.3), ("rotated", 0.5)])
 def test_tilted_circle_follows_within_target(rigs, config, model, p95_max):
     true_rig, model_rig = rigs[model]
