@@ -92,13 +92,13 @@
   </worldbody>
 
   <actuator>
-    <general name="panda1" joint="panda_joint1" ctrlrange="-2.8973 2.8973" ctrllimited="true" forcelimited="true" forcerange="-87 87" input="pos" biastype="affine" gainprm="3000" biasprm="0 -3000 -108.861"/>
-    <general name="panda2" joint="panda_joint2" ctrlrange="-1.7628 1.7628" ctrllimited="true" forcelimited="true" forcerange="-87 87" input="pos" biastype="affine" gainprm="3000" biasprm="0 -3000 -159.231"/>
-    <general name="panda3" joint="panda_joint3" ctrlrange="-2.8973 2.8973" ctrllimited="true" forcelimited="true" forcerange="-87 87" input="pos" biastype="affine" gainprm="3000" biasprm="0 -3000 -131.215"/>
-    <general name="panda4" joint="panda_joint4" ctrlrange="-3.0718 -0.0698" ctrllimited="true" forcelimited="true" forcerange="-87 87" input="pos" biastype="affine" gainprm="3000" biasprm="0 -3000 -116.518"/>
-    <general name="panda5" joint="panda_joint5" ctrlrange="-2.8973 2.8973" ctrllimited="true" forcelimited="true" forcerange="-12 12" input="pos" biastype="affine" gainprm="600" biasprm="0 -600 -17.5089"/>
-    <general name="panda6" joint="panda_joint6" ctrlrange="-0.0175 3.7525" ctrllimited="true" forcelimited="true" forcerange="-12 12" input="pos" biastype="affine" gainprm="600" biasprm="0 -600 -19.241"/>
-    <general name="panda7" joint="panda_joint7" ctrlrange="-2.8973 2.8973" ctrllimited="true" forcelimited="true" forcerange="-12 12" input="pos" biastype="affine" gainprm="600" biasprm="0 -600 -16.0013"/>
+    <general name="panda1" joint="panda_joint1" ctrlrange="-2.8973 2.8973" ctrllimited="true" forcelimited="true" forcerange="-87 87" input="pos" biastype="affine" gainprm="12000" biasprm="0 -12000 -217.723"/>
+    <general name="panda2" joint="panda_joint2" ctrlrange="-1.7628 1.7628" ctrllimited="true" forcelimited="true" forcerange="-87 87" input="pos" biastype="affine" gainprm="12000" biasprm="0 -12000 -318.462"/>
+    <general name="panda3" joint="panda_joint3" ctrlrange="-2.8973 2.8973" ctrllimited="true" forcelimited="true" forcerange="-87 87" input="pos" biastype="affine" gainprm="12000" biasprm="0 -12000 -262.43"/>
+    <general name="panda4" joint="panda_joint4" ctrlrange="-3.0718 -0.0698" ctrllimited="true" forcelimited="true" forcerange="-87 87" input="pos" biastype="affine" gainprm="12000" biasprm="0 -12000 -233.035"/>
+    <general name="panda5" joint="panda_joint5" ctrlrange="-2.8973 2.8973" ctrllimited="true" forcelimited="true" forcerange="-12 12" input="pos" biastype="affine" gainprm="2400" biasprm="0 -2400 -35.0179"/>
+    <general name="panda6" joint="panda_joint6" ctrlrange="-0.0175 3.7525" ctrllimited="true" forcelimited="true" forcerange="-12 12" input="pos" biastype="affine" gainprm="2400" biasprm="0 -2400 -38.4821"/>
+    <general name="panda7" joint="panda_joint7" ctrlrange="-2.8973 2.8973" ctrllimited="true" forcelimited="true" forcerange="-12 12" input="pos" biastype="affine" gainprm="2400" biasprm="0 -2400 -32.0026"/>
   </actuator>
 
   <custom>

@@ -71,12 +71,12 @@
   </worldbody>
 
   <actuator>
-    <general name="shoulder_pan" joint="shoulder_pan_joint" ctrlrange="-6.28319 6.28319" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="pos" biastype="affine" gainprm="2000" biasprm="0 -2000 -185.366"/>
-    <general name="shoulder_lift" joint="shoulder_lift_joint" ctrlrange="-6.28319 6.28319" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="pos" biastype="affine" gainprm="2000" biasprm="0 -2000 -110.701"/>
-    <general name="elbow" joint="elbow_joint" ctrlrange="-3.14159 3.14159" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="pos" biastype="affine" gainprm="1500" biasprm="0 -1500 -42.5173"/>
-    <general name="wrist_1" joint="wrist_1_joint" ctrlrange="-6.28319 6.28319" ctrllimited="true" forcelimited="true" forcerange="-28 28" input="pos" biastype="affine" gainprm="400" biasprm="0 -400 -20.556"/>
-    <general name="wrist_2" joint="wrist_2_joint" ctrlrange="-6.28319 6.28319" ctrllimited="true" forcelimited="true" forcerange="-28 28" input="pos" biastype="affine" gainprm="400" biasprm="0 -400 -23.2866"/>
-    <general name="wrist_3" joint="wrist_3_joint" ctrlrange="-6.28319 6.28319" ctrllimited="true" forcelimited="true" forcerange="-28 28" input="pos" biastype="affine" gainprm="300" biasprm="0 -300 -11.8102"/>
+    <general name="shoulder_pan" joint="shoulder_pan_joint" ctrlrange="-6.28319 6.28319" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="pos" biastype="affine" gainprm="8000" biasprm="0 -8000 -370.731"/>
+    <general name="shoulder_lift" joint="shoulder_lift_joint" ctrlrange="-6.28319 6.28319" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="pos" biastype="affine" gainprm="8000" biasprm="0 -8000 -221.401"/>
+    <general name="elbow" joint="elbow_joint" ctrlrange="-3.14159 3.14159" ctrllimited="true" forcelimited="true" forcerange="-150 150" input="pos" biastype="affine" gainprm="6000" biasprm="0 -6000 -85.0346"/>
+    <general name="wrist_1" joint="wrist_1_joint" ctrlrange="-6.28319 6.28319" ctrllimited="true" forcelimited="true" forcerange="-28 28" input="pos" biastype="affine" gainprm="1600" biasprm="0 -1600 -41.112"/>
+    <general name="wrist_2" joint="wrist_2_joint" ctrlrange="-6.28319 6.28319" ctrllimited="true" forcelimited="true" forcerange="-28 28" input="pos" biastype="affine" gainprm="1600" biasprm="0 -1600 -46.5732"/>
+    <general name="wrist_3" joint="wrist_3_joint" ctrlrange="-6.28319 6.28319" ctrllimited="true" forcelimited="true" forcerange="-28 28" input="pos" biastype="affine" gainprm="1200" biasprm="0 -1200 -23.6203"/>
   </actuator>
 
   <custom>

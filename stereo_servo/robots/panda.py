@@ -20,7 +20,7 @@ ROBOT = RobotSpec(
     locked={"panda_finger_joint1": 0.0, "panda_finger_joint2": 0.0},
     # At the zero configuration (arm straight up) joints 1 and 3 carry little inertia, so
     # MuJoCo's dampratio would leave them under-damped (ζ ≈ 0.3-0.4) at working postures.
-    servo=ServoSettings(kp=(3000.0, 3000.0, 3000.0, 3000.0, 600.0, 600.0, 600.0), armature=0.1, damping=1.0,
+    servo=ServoSettings(kp=(12000.0, 12000.0, 12000.0, 12000.0, 2400.0, 2400.0, 2400.0), armature=0.1, damping=1.0,
                         critical_at="home"),
     shoulder_joint="panda_joint2",
     reach_m=0.855,

@@ -23,7 +23,7 @@ ROBOT = RobotSpec(
     home=(0.0, -1.9, 1.9, 0.0, 1.5708, 0.0),
     flange="tool0",
     # Stiffness per joint; armature: the UR5's harmonic drives, steadies 2 ms steps.
-    servo=ServoSettings(kp=(2000.0, 2000.0, 1500.0, 400.0, 400.0, 300.0), armature=0.1, damping=1.0),
+    servo=ServoSettings(kp=(8000.0, 8000.0, 6000.0, 1600.0, 1600.0, 1200.0), armature=0.1, damping=1.0),
     shoulder_joint="shoulder_lift_joint",
     reach_m=0.85,
 )
