@@ -95,6 +95,23 @@ def test_line_approach_at_vmax_then_follows_end_to_end(line_runs, rot):
     assert run.coverage() >= 0.98  # end to end, to within ε at each end
 
 
+@pytest.mark.parametrize("trim_px", [0.0, 1.2])
+def test_line_whose_segmented_ends_do_not_correspond_still_makes_contact(trim_px):
+    """The images locate a tube's ends only to a fraction of a pixel along it, so the two end
+    points of an end pair need not lie on one epipolar line: image 2's line here ends
+    ``trim_px`` short of the true end at both ends. No tip position reaches both ends; the
+    tip settles past one and short of the other, which must still count as contact."""
+    true_rig = rig(20.0)
+    line = line_at(70)
+    c1, c2 = image_contours(true_rig, line.dense(5e-4), False)
+    s = np.linspace(trim_px, c2.length - trim_px, 400)
+    cs = (c1, Polyline(c2.point_at(s), closed=False))
+    run = simulate(true_rig, rig(0), line, [0.7, -0.1, 0.45], config=CFG, duration_s=40, contours=cs)
+    assert run.final_status is Status.COMPLETED, run.final_status
+    assert run.coverage() >= 0.95
+    assert run.distance[tracking(run)].max() < 1e-3
+
+
 @pytest.mark.parametrize("rot", [0.0, 20.0])
 def test_circle_is_covered_within_1mm(circle_runs, rot):
     run = circle_runs[rot]

@@ -124,15 +124,43 @@ class Approach:
         nearest points that is the set-points themselves; for an end pair it is the nearest
         point within a few ε of the end: the two images locate a tube's ends only to a
         fraction of a pixel along it, so an end pair is a correspondence only to that
-        accuracy, and contact is the tip on both curves at the ends."""
+        accuracy, and contact is the tip on both curves at the ends.
+
+        For the same reason a tip *beyond* an end, by up to those few ε, is measured against
+        the curve's extension there (the chord over the last few ε): the two segmented end
+        points need not lie on one epipolar line of the true rig, and then no tip position
+        reaches both. The tip settles between them, past one end and short of the other
+        (at 1280×960 the 20° line's ends were 0.61 px apart a side, above the contact radius:
+        the approach never made contact)."""
         if self.closed or self.config.open_approach != "end":
             return n1, n2
         reach = 4.0 * self.config.epsilon_px
         out = []
         for c, n, yi in zip(self.contours, (n1, n2), (y[:2], y[2:])):
-            lo, hi = (0.0, reach) if n.s <= 0.0 else (c.length - reach, c.length)
-            out.append(c.nearest_in_range(yi, lo, hi))
+            at_start = n.s <= 0.0
+            lo, hi = (0.0, reach) if at_start else (c.length - reach, c.length)
+            foot = c.nearest_in_range(yi, lo, hi)
+            if foot.s <= 0.0 or foot.s >= c.length:
+                out.append(self._beyond_end(c, foot, yi, reach))
+            else:
+                out.append(foot)
         return out[0], out[1]
+
+    @staticmethod
+    def _beyond_end(c, foot: NearestPoint, yi: np.ndarray, reach: float) -> NearestPoint:
+        """The foot at an end, with the distance to the curve's extension past that end where
+        the tip lies beyond it by at most ``reach`` [px]."""
+        inner = c.point_at(min(reach, c.length) if foot.s <= 0.0 else max(c.length - reach, 0.0))
+        t = foot.point - inner
+        norm = float(np.hypot(t[0], t[1]))
+        if not norm > 0.0:
+            return foot
+        t = t / norm
+        d = np.asarray(yi, float) - foot.point
+        along = float(d @ t)
+        if not 0.0 < along <= reach:
+            return foot
+        return NearestPoint(foot.point, float(np.hypot(*(d - along * t))), foot.segment, foot.s)
 
     def target_pair(self, y: np.ndarray) -> tuple[NearestPoint, NearestPoint]:
         """The set-point chosen in one image (``target_camera``, ``target_px``).
