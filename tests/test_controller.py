@@ -95,12 +95,13 @@ def test_line_approach_at_vmax_then_follows_end_to_end(line_runs, rot):
     assert run.coverage() >= 0.98  # end to end, to within ε at each end
 
 
-@pytest.mark.parametrize("trim_px", [0.0, 1.2])
+@pytest.mark.parametrize("trim_px", [0.0, 1.2, 2.0])
 def test_line_whose_segmented_ends_do_not_correspond_still_makes_contact(trim_px):
     """The images locate a tube's ends only to a fraction of a pixel along it, so the two end
     points of an end pair need not lie on one epipolar line: image 2's line here ends
     ``trim_px`` short of the true end at both ends. No tip position reaches both ends; the
-    tip settles past one and short of the other, which must still count as contact."""
+    tip settles past one and short of the other, which must still count as contact (at
+    2 px it settles more than ε past image 2's end, where no part of that curve is within ε)."""
     true_rig = rig(20.0)
     line = line_at(70)
     c1, c2 = image_contours(true_rig, line.dense(5e-4), False)

@@ -85,12 +85,12 @@ class Follower:
         eps = self.config.epsilon_px
         i1 = self.contours[0].interval_within(y[:2], eps, n1.s)
         i2 = self.contours[1].interval_within(y[2:], eps, n2.s)
-        assert i1 is not None and i2 is not None
         if not self.closed and self.config.open_approach == "end":
             # Reached at an end pair: the chain starts at the ends (the few ε between the
-            # foot and the end are where the images' end points are uncertain).
-            i1 = (0.0, i1[1]) if n1.s < 0.5 * self.contours[0].length else (i1[0], self.contours[0].length)
-            i2 = (0.0, i2[1]) if n2.s < 0.5 * self.contours[1].length else (i2[0], self.contours[1].length)
+            # foot and the end are where the images' end points are uncertain; a tip past an
+            # end by more than ε, which the approach accepts, falsifies that end's last ε).
+            i1, i2 = self._end_interval(0, i1, n1.s), self._end_interval(1, i2, n2.s)
+        assert i1 is not None and i2 is not None
         agree, _ = self.geom.pair_geometry(
             n1.point, self.geom.oriented_tangent(0, n1.s), n2.point, self.geom.oriented_tangent(1, n2.s)
         )
@@ -129,6 +129,16 @@ class Follower:
             self.state.tracker.start(n1.s, n2.s, self.dirs())
             self.state.tracker.observe_tip(y, n1.s)
         return Status.FOLLOWING
+
+    def _end_interval(self, i: int, iv: tuple[float, float] | None, s: float) -> tuple[float, float]:
+        """Image i's contact interval at an open contour's end: ``iv`` (the part within ε of
+        the tip) stretched to the end, or the end's last ε when no part is within ε."""
+        L = self.contours[i].length
+        at_start = s < 0.5 * L
+        if iv is None:
+            eps = self.config.epsilon_px
+            return (0.0, min(eps, L)) if at_start else (max(L - eps, 0.0), L)
+        return (0.0, iv[1]) if at_start else (iv[0], L)
 
     def dirs(self) -> tuple[int, int]:
         return self.state.heading, self.state.heading * self.orientation
