@@ -100,7 +100,7 @@ def episode_figure(result, path: str | Path | None = None):
     title = f"{scene.name}: {m['status']}"
     if fe:
         title += (f" — p95 {fe['p95']:.2f} mm, max {fe['max']:.2f} mm, "
-                  f"{m.get('mean_speed_mm_s') or 0:.1f} mm/s, coverage {100 * m['coverage']:.0f}%")
+                  f"{m.get('mean_speed_mm_s') or 0:.1f} mm/s, coverage {100 * m['coverage']:.1f}%")
     return paper_figure(
         contour_images=[cam.project(dense) for cam in scene.rig.cameras],
         tip_images=[log["y"][:, :2], log["y"][:, 2:]],
