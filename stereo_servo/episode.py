@@ -29,12 +29,10 @@ import numpy as np
 from .controller import ControllerConfig, Status
 from .controllers import build_controller
 from .errors import StereoServoError
-from .ik import DifferentialIK
 from .loop import PHASES, LoopEnd, PhaseTimer, StepRecord, run_loop
 from .metrics import episode_metrics
 from .plants import ArmPlant
 from .records import OutputDir, VideoWriter, video_disabled, write_json
-from .robot import load_pinocchio_arm
 from .scene import Scene, load_scene
 from .sensors import RenderedSensor
 from .world import build_world
@@ -205,19 +203,17 @@ def run_episode(
     ep = scene.config.episode
     rate = ep.control_rate_hz
     dt_c = 1.0 / rate
-    n_sub = max(1, int(round(dt_c / ep.physics_dt_s)))
     n_steps = int(np.floor(ep.duration_s * rate + 1e-9))
     if max_steps is not None:
         n_steps = min(n_steps, max_steps)
 
     wall0 = time.perf_counter()
     world = build_world(scene)
-    arm = load_pinocchio_arm(robot=scene.robot)
-    plant = ArmPlant(world, DifferentialIK(arm, dt=dt_c, q_ref=world.q, tool_axis=scene.tool_axis), dt_c, n_sub)
+    plant = ArmPlant.for_scene(scene, world)
     controller = build_controller(scene)
     sensor = RenderedSensor(scene, world, np.random.default_rng(ep.seed))
     timer = timer if timer is not None else PhaseTimer(n_steps + 1)
-    rec = _Recorder(scene, plant, sensor, _Log(n_steps + 1, arm.model.nq))
+    rec = _Recorder(scene, plant, sensor, _Log(n_steps + 1, plant.ik.arm.model.nq))
 
     def stop_when(outcome: Status) -> bool:  # held on the contour once completed, if asked to
         if outcome is Status.COMPLETED and not ep.stop_at_completion:
@@ -247,7 +243,7 @@ def run_episode(
 
     arrays = rec.log.arrays()
     arrays["step_time_s"] = timer.times[: len(arrays["t"])]
-    metrics = _metrics(scene, arrays, end, time.perf_counter() - wall0, n_sub, video_stats, sensor, controller)
+    metrics = _metrics(scene, arrays, end, time.perf_counter() - wall0, plant.substeps, video_stats, sensor, controller)
     status = _weak_tip_verdict(scene, arrays, end.status, metrics)
     result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)
     if outdir is not None:

@@ -41,6 +41,20 @@ class ArmPlant:
         self.q_cmd = world.q
         self.dq_cmd = np.zeros(len(self.q_cmd))
 
+    @classmethod
+    def for_scene(cls, scene, world) -> "ArmPlant":
+        """The scene's arm in ``world`` as an episode drives it: the control period
+        1/``control_rate_hz``, the physics substeps per period, and the differential IK of the
+        scene's robot and tool axis from the world's start configuration."""
+        from .ik import DifferentialIK  # Pinocchio: the kinematic plant needs none
+        from .robot import load_pinocchio_arm
+
+        ep = scene.config.episode
+        dt = 1.0 / ep.control_rate_hz
+        substeps = max(1, int(round(dt / ep.physics_dt_s)))
+        arm = load_pinocchio_arm(robot=scene.robot)
+        return cls(world, DifferentialIK(arm, dt=dt, q_ref=world.q, tool_axis=scene.tool_axis), dt, substeps)
+
     @property
     def tip_position(self) -> np.ndarray:
         return self.world.tip_position

@@ -7,9 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereo_servo.ik import DifferentialIK
 from stereo_servo.plants import ArmPlant
-from stereo_servo.robot import load_pinocchio_arm
 from stereo_servo.scene import load_scene
 from stereo_servo.world import build_world
 
@@ -18,12 +16,8 @@ def _velocity_response(scene_name: str, seed: int = 0) -> np.ndarray:
     """Least-squares (a, b, c) of v_k = a u_k + b u_{k-1} + c u_{k-2}: the tip's mean velocity
     over control period k against the commands, for random piecewise-constant commands."""
     scene = load_scene(scene_name)
-    ep = scene.config.episode
-    dt = 1.0 / ep.control_rate_hz
-    n_sub = max(1, int(round(dt / ep.physics_dt_s)))
-    world = build_world(scene)
-    arm = load_pinocchio_arm(robot=scene.robot)
-    plant = ArmPlant(world, DifferentialIK(arm, dt=dt, q_ref=world.q, tool_axis=scene.tool_axis), dt, n_sub)
+    plant = ArmPlant.for_scene(scene, build_world(scene))
+    dt = plant.dt
     rng = np.random.default_rng(seed)
     U, V = [], []
     u = np.zeros(3)
