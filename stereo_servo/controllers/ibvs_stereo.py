@@ -36,7 +36,7 @@ from ..status import Status
 from .chang.law import model_left_inverse, saturated_law
 from .inputs import check_measurement
 from .pbvs import Command
-from .stereo_match import StereoMatch, match_contours
+from .stereo_match import StereoMatch, check_match_settings, match_contours
 
 __all__ = ["KIND", "SCENE_KEYS", "IBVSStereoController", "IBVSConfig", "check"]
 
@@ -53,10 +53,7 @@ def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
     for key in ("k", "v_max_mm_s", "epsilon_mm", "stuck_time_s", "pair_spacing_px"):
         if not c[key] > 0:
             yield key, f"must be > 0, got {c[key]}"
-    if not 0 < c["min_conditioning"] < 1:
-        yield "min_conditioning", f"must be in (0, 1), got {c['min_conditioning']}"
-    if not 0 < c["min_matched_fraction"] <= 1:
-        yield "min_matched_fraction", f"must be in (0, 1], got {c['min_matched_fraction']}"
+    yield from check_match_settings(c)
 
 
 @dataclass(frozen=True)

@@ -42,7 +42,7 @@ from ..polyline import Polyline
 from ..status import Status
 from .chang.law import model_left_inverse
 from .inputs import check_measurement
-from .stereo_match import StereoMatch, match_contours
+from .stereo_match import StereoMatch, check_match_settings, match_contours
 
 __all__ = ["KIND", "SCENE_KEYS", "PBVSController", "PBVSConfig", "check", "Command"]
 
@@ -63,10 +63,7 @@ def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
             yield key, f"must be > 0, got {c[key]}"
     if c["follow_speed_mm_s"] > c["v_max_mm_s"]:
         yield "follow_speed_mm_s", f"must be ≤ v_max_mm_s = {c['v_max_mm_s']}, got {c['follow_speed_mm_s']}"
-    if not 0 < c["min_conditioning"] < 1:
-        yield "min_conditioning", f"must be in (0, 1), got {c['min_conditioning']}"
-    if not 0 < c["min_matched_fraction"] <= 1:
-        yield "min_matched_fraction", f"must be in (0, 1], got {c['min_matched_fraction']}"
+    yield from check_match_settings(c)
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Iterator
 
 import numpy as np
 
@@ -43,7 +44,16 @@ from ..polyline import Polyline
 from .chang.geometry import whole_curve_orientation
 from .inputs import check_contours
 
-__all__ = ["StereoMatch", "match_contours", "triangulate_pairs"]
+__all__ = ["StereoMatch", "match_contours", "triangulate_pairs", "check_match_settings"]
+
+
+def check_match_settings(c) -> Iterator[tuple[str, str]]:
+    """The (key, message) of each ``[controller]`` value :func:`match_contours` cannot take:
+    the scene checks of every kind that matches its contours (``pbvs``, ``ibvs_stereo``)."""
+    if not 0 < c["min_conditioning"] < 1:
+        yield "min_conditioning", f"must be in (0, 1), got {c['min_conditioning']}"
+    if not 0 < c["min_matched_fraction"] <= 1:
+        yield "min_matched_fraction", f"must be in (0, 1], got {c['min_matched_fraction']}"
 
 
 def triangulate_pairs(rig: StereoRig, p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
