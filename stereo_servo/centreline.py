@@ -144,6 +144,8 @@ class _Tracker:
         self.lost = cfg.contour_lost_mass_ratio
         self.max_weak_coast = cfg.contour_max_weak_coast_steps
         self.max_coast = cfg.contour_max_coast_steps
+        self.resume_offset = cfg.contour_resume_offset_widths * half_width
+        self.resume_steps = cfg.contour_resume_steps
         self.turn_gain = cfg.contour_turn_gain
         self.turn_keep = 1.0 - cfg.contour_turn_gain
         self.closure_min_steps = cfg.contour_closure_min_steps
@@ -179,13 +181,31 @@ class _Tracker:
             return 0.0, 0.0, 0.0
         return c, mass, float(len(best) * self.step)
 
-    def _step(self, p: np.ndarray, t: np.ndarray, ref_mass: float, coasting: int):
+    def _tube_resumes_ahead(self, p: np.ndarray, t: np.ndarray, omega: float, ref_mass: float) -> bool:
+        """Coasting on from p along the predicted arc (turning ``omega`` per step), the tube is
+        one tube wide again, centred on the arc, before it ends: the widening at p is a
+        crossing, not a bend. (A bend has no tube ahead: its mass falls away, off-centre.)"""
+        run = 0
+        for _ in range(self.max_coast):
+            t = _rotated(t, omega)
+            p = p + t
+            delta, mass, _ = self.profile(p, t)
+            if mass < self.lost * ref_mass:
+                return False
+            one = self.bend_lo * ref_mass <= mass < self.bend_hi * ref_mass and abs(delta) <= self.resume_offset
+            run = run + 1 if one else 0
+            if run >= self.resume_steps:
+                return True
+        return False
+
+    def _step(self, p: np.ndarray, t: np.ndarray, ref_mass: float, coasting: int, omega: float = 0.0):
         """The next point ahead of p: (q, offset across, mass, direction)."""
         q = p + t
         delta, mass, _ = self.profile(q, t)
-        if not coasting and mass >= self.crossing * ref_mass:
-            # too wide: a sharp bend seen obliquely, or a crossing. A bend has a direction
-            # near the current one across which the tube is one tube wide again.
+        if not coasting and mass >= self.crossing * ref_mass and not self._tube_resumes_ahead(p, t, omega, ref_mass):
+            # too wide: a sharp bend seen obliquely, or a crossing. A crossing has the tube
+            # resume ahead (coast through it); a bend has a direction near the current one
+            # across which the tube is one tube wide again.
             for ang in self.bend_angles:
                 t2 = _rotated(t, ang)
                 q2 = p + t2
@@ -227,7 +247,7 @@ class _Tracker:
         for i in range(max_steps):
             if coasting:
                 t = _rotated(t, omega)
-            q, delta, mass, t = self._step(p, t, ref_mass, coasting)
+            q, delta, mass, t = self._step(p, t, ref_mass, coasting, omega)
             if mass < self.lost * ref_mass:
                 if coasting and coasting < self.max_weak_coast:  # inside a crossing the bump can look odd
                     coasting += 1

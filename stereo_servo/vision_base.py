@@ -165,6 +165,10 @@ class VisionConfig:
         contour_max_weak_coast_steps: steps coasted on inside a crossing while the bump looks
             too weak [steps].
         contour_max_coast_steps: longest coast through a crossing [steps].
+        contour_resume_offset_widths: where the tube widens, coasting on along the predicted
+            arc finds it one tube wide again within this many half-widths of the arc (and
+            before it ends) if the widening is a crossing; only otherwise is it a bend [×half-width].
+        contour_resume_steps: … for this many steps in a row [steps].
         contour_turn_gain: weight of the newest turn in the running turning rate that a
             coast through a crossing follows [0–1].
         contour_closure_min_steps: a trace may close on its start only after this many
@@ -269,6 +273,8 @@ class VisionConfig:
     contour_lost_mass_ratio: float = 0.5
     contour_max_weak_coast_steps: int = 40
     contour_max_coast_steps: int = 60
+    contour_resume_offset_widths: float = 0.5
+    contour_resume_steps: int = 2
     contour_turn_gain: float = 0.2
     contour_closure_min_steps: int = 10
     contour_closure_dist_px: float = 1.0

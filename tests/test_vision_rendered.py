@@ -111,3 +111,25 @@ def test_tip_on_the_contour_with_pixel_noise(name):
                 vertex_err.append(d)
     assert max(errors) <= 0.5, np.round(errors, 3)
     assert max(vertex_err) <= 0.5, np.round(vertex_err, 3)
+
+
+@pytest.mark.parametrize("resolution", [(640, 480), (1280, 960)])
+@pytest.mark.parametrize("name", SCENES)
+def test_capture_is_one_whole_curve_at_both_resolutions(name, resolution):
+    """With the arm clear of the views, each camera's t = 0 capture is one curve, closed like
+    the contour, on the truth. At 1280×960 the tube is ~5 px wide, and the knot's shallow
+    crossings are where a tracker that turns at every widening takes the other strand."""
+    from stereo_servo.sensors import arm_clear
+
+    scene = load_scene(name, [f"rig.resolution=[{resolution[0]},{resolution[1]}]"])
+    world = build_world(scene)
+    with arm_clear(world), StereoRenderer(world) as r:
+        images = r.render()
+    pts = scene.contour.dense(2e-4)
+    if scene.contour.closed:
+        pts = np.vstack([pts, pts[:1]])
+    for cam, img in zip(scene.rig.cameras, images):
+        obs = extract_contour(img, closed_hint=scene.contour.closed, camera=cam.name)
+        assert [p.closed for p in obs.pieces] == [scene.contour.closed], (cam.name, [p.length for p in obs.pieces])
+        dmax, cov = evaluate(obs, cam.project(pts))
+        assert dmax <= 0.5 and cov >= 0.98, (cam.name, dmax, cov)
