@@ -311,7 +311,15 @@ def _fit_outline(pts: np.ndarray, blob: _Blob, cfg: VisionConfig, radius_hint: f
     fit = _robust_circle(pts, cfg, refine=False) if len(pts) else None
     whole = fit is not None and _is_whole(fit, blob, cfg)
     if fit is not None and not whole:
-        fit = _robust_circle(pts, cfg, radius=radius_hint)
+        free = _robust_circle(pts, cfg)
+        # Most of the outline seen: its own radius beats a hint from the last whole view, which
+        # goes stale while the tip stays partly hidden and its depth changes (a hint 2 % too
+        # large keeps only half the outline as inliers, and the tip is lost).
+        if radius_hint is None or (free is not None and _arc_span_deg(pts[free[2]], free[0])
+                                   >= cfg.tip_free_radius_arc_deg):
+            fit = free
+        else:
+            fit = _robust_circle(pts, cfg, radius=radius_hint)
         whole = fit is not None and _is_whole(fit, blob, cfg)
     return fit, whole
 
@@ -465,6 +473,8 @@ class TipTracker:
             self.last_center_px = obs.center_px
         if obs.visible and not obs.partial:
             self.last_radius_px = float(np.sqrt(obs.area_px / np.pi))
+        elif obs.visible and obs.arc_deg is not None and obs.arc_deg >= self.config.tip_free_radius_arc_deg:
+            self.last_radius_px = float(obs.radius_px)  # fitted with its own radius (_fit_outline)
 
     def update_window(
         self, window_image: np.ndarray, origin: Sequence[int], resolution: tuple[int, int]

@@ -126,6 +126,10 @@ class VisionConfig:
         tip_whole_max_centre_diff_px: … and moments within this distance of the fit [px].
         tip_min_arc_deg: a partly hidden tip is measured only if the visible outline spans at
             least this angle [deg].
+        tip_free_radius_arc_deg: a partly hidden tip whose outline, fitted with a free radius,
+            spans at least this angle is measured with that radius, not the tracker's radius
+            hint (the radius of its last whole view, stale once the tip's depth has changed
+            while it stayed partly hidden), and that radius becomes the hint [deg].
         tip_min_outline_points: … and has at least this many outline points.
         tip_min_radius_px: … and its fitted radius is at least this [px].
 
@@ -241,6 +245,7 @@ class VisionConfig:
     tip_whole_min_area_frac: float = 0.9
     tip_whole_max_centre_diff_px: float = 0.3
     tip_min_arc_deg: float = 150.0
+    tip_free_radius_arc_deg: float = 270.0
     tip_min_outline_points: int = 10
     tip_min_radius_px: float = 1.0
     # contour: blobs and seeds

@@ -156,6 +156,31 @@ def test_tip_partly_hidden_by_arm_uses_tracked_radius():
         assert np.linalg.norm(obs.center_px - c) <= 0.5
 
 
+def test_tip_seen_mostly_is_fitted_with_its_own_radius_not_a_stale_hint():
+    """A tip partly hidden long enough for its depth to change: the tracker's radius hint (its
+    last whole view) is 4 % off. Most of the outline is seen, so the tip is measured with its
+    own fitted radius, over that whole arc, and that radius becomes the hint. (With the stale
+    hint, a fixed-radius fit keeps only part of the outline: at 1280×960 a rendered episode
+    lost the tip that way.)"""
+    rng = np.random.default_rng(5)
+    for k in range(12):
+        c = np.array([rng.uniform(100, 540), rng.uniform(100, 380)])
+        R = rng.uniform(9.0, 12.0)  # a 1280×960 tip
+        ang = rng.uniform(0, 2 * np.pi)
+        d = np.array([np.cos(ang), np.sin(ang)])
+        n = np.array([-d[1], d[0]])
+        p = c + 0.8 * R * d  # hides the cap beyond 0.8 R: 360° − 2 acos(0.8) ≈ 286° seen
+        arm = np.array([p + 50 * n, p + 50 * n + 50 * d, p - 50 * n + 50 * d, p - 50 * n])
+        tracker = TipTracker()
+        tracker.last_center_px = c + 0.5
+        tracker.last_radius_px = R * (1.04 if k % 2 else 0.96)
+        obs = tracker.update(render(tip=(c[0], c[1], R), occluders=[arm], noise=3.0, ss=4, rng=rng))
+        assert obs.visible and obs.partial and obs.method == "circle_fit"
+        assert obs.arc_deg > 270.0, obs.arc_deg
+        assert abs(obs.radius_px - R) < 0.15 and np.linalg.norm(obs.center_px - c) <= 0.15, (obs.radius_px, R)
+        assert tracker.last_radius_px == pytest.approx(obs.radius_px)
+
+
 def test_tip_mostly_hidden_is_not_invented():
     c, R = np.array([300.2, 200.7]), 6.0
     arm = np.array([[c[0] - 3.0, 0], [640, 0], [640, 480], [c[0] - 3.0, 480]])  # hides all but a sliver
