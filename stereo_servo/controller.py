@@ -202,7 +202,7 @@ class StereoServoController:
     @property
     def offset_px(self) -> float | None:
         """The median cross-contour image distance of the tip while following [px] (set when
-        M(t) is exhausted; AMBIGUOUS above ``max_offset_eps`` ε)."""
+        M(t) is exhausted; AMBIGUOUS above ``max_offset_eps`` ε and ``OFFSET_FLOOR_PX``)."""
         return self.follower.state.offset_px
 
     @property

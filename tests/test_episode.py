@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereo_servo.episode import EPISODE_STATUSES, run_episode
+from stereo_servo.episode import EPISODE_STATUSES, controller_config, run_episode
 from stereo_servo.robot import load_pinocchio_arm
 
 SCENES = ["line", "line_rotated", "circle", "helix", "helix_rotated", "circle_panda"]
@@ -122,11 +122,14 @@ def test_a_short_episode_times_out_and_writes_everything(tmp_path, monkeypatch):
 
 def test_following_off_the_contour_is_not_a_completion():
     """At 10° vergence error (G_q parallel) the law cannot place the tip on the line: it follows
-    ~1.3 mm off it with both images a third of a pixel off the curves. That used to end
-    ``completed``; the median image offset (0.37 px > 0.35 ε) makes it ``ambiguous``."""
+    ~1.3 mm off it with both images a fraction of a pixel off the curves. That used to end
+    ``completed``; the median image offset (0.46 px at 1280×960, above 0.25 ε = 0.36 px and
+    the 0.25 px floor) makes it ``ambiguous``, whatever the other evidence says."""
+    from stereo_servo.controllers.chang.config import OFFSET_FLOOR_PX
     from conftest import verged
 
     r = run_episode(verged("line_rotated", 10.0), video=False, figure=False)
     assert r.metrics["following_error_mm"]["p95"] > 1.0  # really off (ground truth)
     assert r.status == "ambiguous" and not r.metrics["false_completion"]
-    assert r.metrics["offset_px"] > 0.35 * r.scene.epsilon_px
+    cfg = controller_config(r.scene)
+    assert r.metrics["offset_px"] > max(cfg.max_offset_eps * r.scene.epsilon_px, OFFSET_FLOOR_PX)

@@ -25,7 +25,7 @@ SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
     "max_exit_jump_mm": ("float", 1.5, "a tangency zone is verified when its observed pairing uncertainty (the exit jump, or the drift of the pair past it while crossing), in G_q's depth per pixel, stays below this [mm]"),
     "max_unverified_fraction": ("float", 0.05, "more of the contour than this followed through unverified zones ends `ambiguous`, not `completed`"),
     "max_zone_fraction": ("float", 0.15, "a tangency zone longer than this fraction of the contour's image is unverified (its interpolated pairing cannot be checked)"),
-    "max_offset_eps": ("float", 0.35, "M(t) exhausted with the tip's images off the contour's images while following (the median of the larger image distance) by more than this many ε ends `ambiguous`: the tip followed off C"),
+    "max_offset_eps": ("float", 0.25, "M(t) exhausted with the tip's images off the contour's images while following (the median of the larger image distance) by more than this many ε, and more than 0.25 px, ends `ambiguous`: the tip followed off C"),
     "max_chatter_fraction": ("float", 0.4, "M(t) exhausted after more than this fraction of the following commands reversed the previous one (the law chattering about C: G_q's depth gain far off) ends `ambiguous`"),
     "target_camera": ("str", "", "a set-point chosen in one image: the camera (its name) whose pixel `target_px` picks the contour point the tip goes to (the contour point whose image there is nearest); that camera's error is taken to the fixed pixel, the other keeps the encoded error (`\"\"`: the paper's approach)"),
     "target_px": ("vec2", None, "the target pixel [u, v] in `target_camera` [px]"),

@@ -8,10 +8,14 @@ from typing import Literal
 
 from ...errors import ControllerError
 
-__all__ = ["ControllerConfig", "PAPER_EPSILON_M", "epsilon_px_from_sensor"]
+__all__ = ["ControllerConfig", "OFFSET_FLOOR_PX", "PAPER_EPSILON_M", "epsilon_px_from_sensor"]
 
 #: The paper's ε: 0.02 mm on the image plane (at f = 12 mm) [m].
 PAPER_EPSILON_M = 2e-5
+
+#: The smallest median image offset [px] that makes a traversal AMBIGUOUS (``max_offset_eps``):
+#: above the rendered images' sub-pixel following noise at any resolution.
+OFFSET_FLOOR_PX = 0.25
 
 
 def epsilon_px_from_sensor(pixel_size_m: float, epsilon_m: float = PAPER_EPSILON_M) -> float:
@@ -96,11 +100,13 @@ class ControllerConfig:
             ``"hold"``: stop there (status REACHED).
         max_offset_eps: a traversal whose tip stayed off the contour's images while following
             (the median over the following steps of the larger of its two image distances to
-            the contours, in ε) by more than this is AMBIGUOUS, not COMPLETED, > 0. Healthy
-            following keeps it near 0 (the law drives the cross-contour error at full weight);
-            where G_q's depth is badly wrong the tip follows off C with both images a fraction of
-            a pixel off the curves (rendered, 10° vergence error: 0.37 px, 1.3 mm off in 3-D;
-            the shipped scenes: at most 0.18 px).
+            the contours) by more than this many ε, and by more than ``OFFSET_FLOOR_PX``, is
+            AMBIGUOUS, not COMPLETED, > 0. Healthy following keeps it near the vision's noise
+            (the law drives the cross-contour error at full weight): the shipped scenes, rendered,
+            at most 0.15 px at 640×480 and 0.17 px at 1280×960. Where G_q's depth is badly wrong
+            the tip follows off C with both images a fraction of a pixel off the curves (10°
+            vergence error, 1.3 mm off in 3-D: 0.37 px at 640×480, 0.46 px at 1280×960). The
+            floor is in pixels because that noise is: ε in pixels doubles with the resolution.
         max_chatter_fraction: a traversal in which more than this fraction of the following
             commands pointed against the previous one (u_k · u_{k−1} < 0) is AMBIGUOUS, in
             (0, 1]. Where G_q puts the contour near its rays' crossing at infinity (true cameras
@@ -134,7 +140,7 @@ class ControllerConfig:
     target_px: tuple[float, float] | None = None
     after_target: Literal["follow", "hold"] = "follow"
     target_tolerance_m: float = 1e-4  # [m]
-    max_offset_eps: float = 0.35
+    max_offset_eps: float = 0.25
     max_chatter_fraction: float = 0.4
 
     def __post_init__(self) -> None:

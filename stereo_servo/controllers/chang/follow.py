@@ -19,7 +19,7 @@ from ...errors import ModelError
 from ...pairing import CorrespondenceTracker, Pairing
 from ...polyline import NearestPoint
 from ...status import Status
-from .config import ControllerConfig
+from .config import OFFSET_FLOOR_PX, ControllerConfig
 from .falsifier import Falsifier
 from .geometry import CurveGeometry
 from .law import Stall, model_left_inverse
@@ -309,7 +309,8 @@ class Follower:
         """M(t) is exhausted: COMPLETED when the pairing was confirmed over enough of the
         contour, the law did not chatter (at most ``max_chatter_fraction`` of the following
         commands reversed the previous one) and the tip's images stayed on the contour's images
-        while following (the median of the larger image distance below ``max_offset_eps`` ε);
+        while following (the median of the larger image distance below ``max_offset_eps`` ε, or
+        ``OFFSET_FLOOR_PX``);
         AMBIGUOUS otherwise."""
         frac = self.unverified_px(y) / self.contours[0].length
         # stretches of either contour image bridged across an occluder at t = 0 were never seen
@@ -323,7 +324,7 @@ class Follower:
             # step (G_q's depth gain far too high: its rays nearly parallel at the contour), and
             # the tip oscillates about C at v_max instead of following it.
             return Status.AMBIGUOUS
-        if self.state.offset_px > self.config.max_offset_eps * self.config.epsilon_px:
+        if self.state.offset_px > max(self.config.max_offset_eps * self.config.epsilon_px, OFFSET_FLOOR_PX):
             # The tip's images stayed off the contour's images while following: the law could
             # not place it on C (G_q's depth is too wrong there), however the pairs were chosen.
             return Status.AMBIGUOUS
