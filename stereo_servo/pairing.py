@@ -32,6 +32,17 @@ The rule here, in three facts:
    and the first conditioned pair beyond the zone (matched past the image-2 tangency by the slope
    sign), with slopes ds_2/ds_1 = (θ_1' + δ')/θ_2' at both ends. The map is smooth and monotone, so an
    interpolation over a short zone errs far less than the ill-conditioned matching would.
+4. **The tangency itself is a pair.** Where θ_1 + δ has its extremum along image 1, θ_2 has
+   its extremum along image 2 (the epipolar plane tangent to C touches it at one point, seen in
+   both images), and near it the map's slope is √((θ_1 + δ)''/θ_2''). Each extremum is
+   located by a cubic fit to θ over a window a quarter of the image's radius of curvature there
+   long: tens of samples, so the contours' sub-pixel noise averages out instead of being
+   amplified by the ill-conditioning. The interpolation runs through that pair, anchor →
+   tangency → exit (:meth:`CorrespondenceTracker._tangency_knot`). Measured at 1280×960 on
+   rendered captures of the shipped closed contours, each located within 0.22 px; on the
+   rendered circle the zone's pairing error fell from 0.5–0.7 px to 0.2–0.3 px and the episode's
+   p95 from 0.47 to 0.25 mm. Where no clear single extremum shows in both images (an
+   inflection, a flat stretch) the zone keeps the plain interpolation.
 
 Each answer carries how it was obtained (``matched``, ``interpolated``, ``extrapolated``) and its
 conditioning, and each zone the evidence of how well it was paired (:class:`Zone`), so the
@@ -49,6 +60,21 @@ from .camera import StereoRig
 from .polyline import Polyline
 
 __all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker"]
+
+
+def _h01(tt: float) -> float:
+    tt = min(max(tt, 0.0), 1.0)
+    return -2 * tt**3 + 3 * tt**2
+
+
+def _hermite(x: float, X: float, Y: float, m0: float, m1: float) -> float:
+    """The cubic Hermite curve from (0, 0) with slope m0 to (X, Y) with slope m1, at x."""
+    if X <= 1e-9:
+        return Y
+    tt = min(max(x / X, 0.0), 1.0)
+    h10 = tt**3 - 2 * tt**2 + tt
+    h01, h11 = -2 * tt**3 + 3 * tt**2, tt**3 - tt**2
+    return h10 * X * m0 + h01 * Y + h11 * X * m1  # h00's term: the start itself, 0 here
 
 
 class EpipolarCoordinate:
@@ -255,13 +281,29 @@ class CorrespondenceTracker:
             consistency check).
         degree_test: δ's fit keeps its slope and curvature terms only where each lowers the
             residual by more than this many residual variances (:meth:`_lowest_degree_fit`).
+        use_tangency: interpolate a zone through its tangency pair (fact 4 of the module
+            docstring); False keeps the plain anchor → exit interpolation.
+        knot_half_px: the shortest half-window of the cubic fit that locates an extremum of θ,
+            also its first, curvature-measuring fit [px].
+        knot_radius_frac: the fit's half-window as a fraction of the contour image's radius of
+            curvature relative to the epipolar lines at the extremum [–].
+        knot_max_half_px: the longest half-window [px].
+        knot_max_error_px: an extremum located less precisely than this (the fitted slope's
+            noise over the curvature) is not used [px].
     """
 
     def __init__(self, coord: EpipolarCoordinate, *, min_conditioning: float = 0.2, max_zone_px: float = 200.0,
                  delta_span_px: float = 30.0, noise_px: float = 0.05, max_history: int = 400,
                  exit_factor: float = 2.0, delta_levels: int = 3, smooth_px: float = 20.0,
-                 sample_conditioning: float = 0.08, degree_test: float = 9.0) -> None:
+                 sample_conditioning: float = 0.08, degree_test: float = 9.0, use_tangency: bool = True,
+                 knot_half_px: float = 10.0, knot_radius_frac: float = 0.25, knot_max_half_px: float = 40.0,
+                 knot_max_error_px: float = 0.5) -> None:
         self.coord = coord
+        self.use_tangency = bool(use_tangency)
+        self.knot_half_px = float(knot_half_px)
+        self.knot_max_error_px = float(knot_max_error_px)
+        self.knot_radius_frac = float(knot_radius_frac)
+        self.knot_max_half_px = float(knot_max_half_px)
         self.min_conditioning = float(min_conditioning)
         self.max_zone_px = float(max_zone_px)
         self.delta_span_px = float(delta_span_px)
@@ -649,13 +691,112 @@ class CorrespondenceTracker:
         self._last_exit_weight = 1.0
         X = d1 * (z1 - a1)
         Y = d2 * (zc - a2)
+        knot = self._tangency_knot(a1, a2, z1, zc) if self.use_tangency else None
         if X <= 1e-9:
             s2 = zc
+        elif knot is None:
+            s2 = a2 + d2 * _hermite(x, X, Y, ma, mc)
+            self._last_exit_weight = _h01(x / X)
         else:
-            tt = min(max(x / X, 0.0), 1.0)
-            h10 = tt**3 - 2 * tt**2 + tt
-            h01, h11 = -2 * tt**3 + 3 * tt**2, tt**3 - tt**2
-            self._last_exit_weight = h01
-            s2 = a2 + d2 * (h10 * X * ma + h01 * Y + h11 * X * mc)  # h00's term: the anchor itself, 0 here
+            # Through the tangency pair: anchor → tangency, then tangency → exit.
+            k1, k2, mk = knot
+            X1, Y1 = d1 * (k1 - a1), d2 * (k2 - a2)
+            if x <= X1:
+                s2 = a2 + d2 * _hermite(x, X1, Y1, ma, mk)
+                self._last_exit_weight = 0.0
+            else:
+                s2 = a2 + d2 * (Y1 + _hermite(x - X1, X - X1, Y - Y1, mk, mc))
+                self._last_exit_weight = _h01((x - X1) / (X - X1))
         self.last = (s1, s2)
         return Pairing(s2, "interpolated", cond)
+
+    def _tangency_knot(self, a1: float, a2: float, z1: float, zc: float) -> tuple[float, float, float] | None:
+        """The pair at the epipolar tangency inside a zone, (s1, s2, ds2/ds1 in progress
+        units), or None where the zone holds no clear tangency in both images.
+
+        On the true map θ_2(φ(s_1)) = g(s_1) := θ_1(s_1) + δ(s_1), so g' = θ_2'(φ) φ'. With φ
+        monotone, where g has its extremum θ_2 has its extremum: the two images' extreme
+        points along the epipolar direction correspond (the tangent epipolar plane touches C
+        there). Each extremum is located by a cubic fit to θ over a window around it: many
+        samples, so its error is the contours' noise averaged, not amplified by the
+        ill-conditioning that defeats matching there. Near it g ≈ g* + g''u²/2 and
+        θ_2 ≈ θ_2* + θ_2''v²/2, so the map's slope there is √(g''/θ_2'')."""
+        d1, d2 = self.dirs
+        dd = self.delta_model()[2]  # δ's tangent line: its curvature term extrapolates worse (measured)
+        e1 = self._extremum(0, a1, z1, d1, dd)
+        if e1 is None:
+            return None
+        e2 = self._extremum(1, a2, zc, d2, 0.0)
+        if e2 is None:
+            return None
+        (k1, c1), (k2, c2) = e1, e2
+        if c1 * c2 <= 0:  # a maximum against a minimum: not one tangency
+            return None
+        X1, Y1, X, Y = d1 * (k1 - a1), d2 * (k2 - a2), d1 * (z1 - a1), d2 * (zc - a2)
+        if not (0.0 < X1 < X and 0.0 < Y1 < Y):
+            return None
+        return k1, k2, math.sqrt(c1 / c2)
+
+    def _extremum(self, i: int, lo: float, hi: float, direction: int, dslope: float):
+        """(s, curvature [rad/px²]) of the one extremum of θ_i(s) + dslope·s strictly inside the
+        span from ``lo`` to ``hi`` (walked in ``direction``), from a cubic fit around it; None
+        where there is none, more than one, or it is not well located."""
+        c = self.coord
+        h = c.grid(i)
+        n = int(abs(hi - lo) / h)
+        if n < 6:
+            return None
+        xs = lo + direction * h * np.arange(1, n)
+        sl = c.slope(i, xs) + dslope
+        k = np.flatnonzero((sl[:-1] > 0) != (sl[1:] > 0))
+        # One extremum: one sign change of the slope, or a few within a short stretch (the
+        # slope's noise where it is nearly zero).
+        if len(k) == 0 or (len(k) > 1 and h * (k[-1] - k[0]) > self.knot_half_px):
+            return None
+        s0 = float(xs[(k[0] + k[-1] + 1) // 2]) if len(k) > 1 else \
+            float(xs[k[0]] + (xs[k[0] + 1] - xs[k[0]]) * sl[k[0]] / (sl[k[0]] - sl[k[0] + 1]))
+        # A first fit over a short window measures the curvature; the window is then a fixed
+        # fraction of the contour image's radius of curvature there (relative to the epipolar
+        # lines): long enough to average the contour's sub-pixel noise, short enough for a
+        # cubic to hold.
+        fit = self._cubic_extremum(i, s0, self.knot_half_px, dslope)
+        if fit is None:
+            return None
+        radius = float(c.grad(i, s0)) / abs(fit[1])
+        w = min(max(self.knot_radius_frac * radius, self.knot_half_px), self.knot_max_half_px)
+        fit = self._cubic_extremum(i, s0, w, dslope)
+        if fit is None:
+            return None
+        ustar, curv, err = fit
+        if err > self.knot_max_error_px:
+            return None
+        return s0 + ustar, curv
+
+    def _cubic_extremum(self, i: int, s0: float, w: float, dslope: float):
+        """(offset from s0, curvature, location error [px]) of the extremum of a cubic fit to
+        θ_i + dslope·s over s0 ± w, or None where it has none within w / 2."""
+        c = self.coord
+        h = c.grid(i)
+        u = np.arange(-w, w + 0.5 * h, h)
+        g = c.theta(i, s0 + u) + dslope * u
+        A = np.stack([np.ones_like(u), u / w, (u / w) ** 2, (u / w) ** 3], axis=1)
+        coef, res, *_ = np.linalg.lstsq(A, g, rcond=None)
+        b1, b2, b3 = coef[1] / w, coef[2] / w**2, coef[3] / w**3
+        # g'(u) = b1 + 2 b2 u + 3 b3 u² = 0 nearest u = 0.
+        disc = b2 * b2 - 3.0 * b1 * b3
+        if b3 == 0 or disc < 0:
+            if b2 == 0:
+                return None
+            ustar = -b1 / (2.0 * b2)
+        else:
+            r = math.sqrt(disc)
+            ustar = min((-b2 + r) / (3.0 * b3), (-b2 - r) / (3.0 * b3), key=abs)
+        if abs(ustar) > 0.5 * w:
+            return None
+        curv = 2.0 * b2 + 6.0 * b3 * ustar  # g''(u*) [rad/px²]
+        if curv == 0:
+            return None
+        # How well located: the slope's noise over the curvature.
+        sig = math.sqrt(float(res[0]) / max(len(u) - 4, 1)) if len(res) else 0.0
+        sig_slope = sig / (w * math.sqrt(len(u) / 3.0))
+        return float(ustar), float(curv), sig_slope / abs(curv)

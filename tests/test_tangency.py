@@ -247,3 +247,37 @@ def test_long_tangency_zones_are_not_claimed_as_verified():
     lenient = dataclasses.replace(cfg, max_zone_fraction=0.5)
     run = simulate(sc.rig, sc.model_rig, sc.contour, r0, config=lenient, duration_s=sc.settings["episode"]["duration_s"])
     assert run.final_status is Status.COMPLETED  # the zone length alone made the difference
+
+
+def _true_tangencies(rig, contour, contours, ec):
+    """(s1, s2, ds2/ds1) on the image contours at each epipolar tangency of the 3-D contour
+    (the extremes of θ along it; exact rig)."""
+    X = contour.dense(2e-5)
+    P1, P2 = rig.cameras[0].project(X), rig.cameras[1].project(X)
+    th = ec.theta_pixels(0, P1)
+    n, out = len(th), []
+    for j in range(n):
+        if (th[j] - th[j - 1]) * (th[(j + 1) % n] - th[j]) < 0:
+            a, b = (j - 200) % n, (j + 200) % n  # the map's slope from points 4 mm either side
+            s = [[c.nearest(P[k]).s for k in (a, j, b)] for c, P in ((contours[0], P1), (contours[1], P2))]
+            ds = [(v[2] - v[0] + 0.5 * c.length) % c.length - 0.5 * c.length for v, c in zip(s, contours)]
+            out.append((s[0][1], s[1][1], abs(ds[1] / ds[0])))
+    return out
+
+
+def test_tangency_pair_is_the_two_images_extreme_points(rigs):
+    """The zone interpolation's middle pair: where θ_1 + δ and θ_2 have their extremes along
+    the two image contours, which is the tangency's true pair, with the map's slope there."""
+    rig = rigs["exact"][0]
+    cs = image_contours(rig, TILTED.dense(5e-4), True, start_shift=(0.0, 0.37))
+    ec = EpipolarCoordinate(rig, cs)
+    tr = CorrespondenceTracker(ec)
+    found = _true_tangencies(rig, TILTED, cs, ec)
+    assert len(found) == 2
+    for s1, s2, slope in found:
+        (k1, c1), (k2, c2) = tr._extremum(0, s1 - 40, s1 + 40, 1, 0.0), tr._extremum(1, s2 + 40, s2 - 40, -1, 0.0)
+        assert abs(k1 - s1) < 0.05 and abs(k2 - s2) < 0.05, (k1 - s1, k2 - s2)
+        assert c1 * c2 > 0 and np.sqrt(c1 / c2) == pytest.approx(slope, rel=0.03)
+    # No extremum where the contour crosses the epipolar planes steeply: no pair is invented.
+    j = int(np.argmax(ec.conditioning(0, np.arange(0, cs[0].length, 1.0))))
+    assert tr._extremum(0, j - 15, j + 15, 1, 0.0) is None

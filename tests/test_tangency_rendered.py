@@ -1,12 +1,13 @@
 """scripts/tangency_rendered.py turns the plant family's closed contours into scenes of the
 shipped rigs without changing them: the scene's contour is the family's, point for point, with
-the family's start."""
+the family's start; and the tangency pairs are located on contours captured from rendered images."""
 
 from __future__ import annotations
 
 import importlib.util
 
 import numpy as np
+import pytest
 
 from stereo_servo.family import make_family
 from stereo_servo.robot import REPO_ROOT
@@ -34,3 +35,35 @@ def test_family_cases_become_scenes_with_the_same_contour_and_start():
         assert sc.rig is not None and sc.settings["controller"]["max_exit_jump_mm"] == 1.0
         assert (sc.model_rig.cameras[0].rotation != sc.rig.cameras[0].rotation).any() == (case.model == "rotated")
     assert kinds == {"circle", "ellipse"}  # both kinds are covered by the first cases
+
+
+@pytest.mark.parametrize("name", ["circle", "circle_tilted", "knot"])
+def test_tangency_pairs_are_located_on_rendered_contours(name):
+    """On the contours captured from rendered images (the shipped resolution), the extremes of
+    θ along each image, the zone interpolation's middle pair, lie within 0.3 px of the true
+    tangency pair (measured at 1280×960: at most 0.22 px), and are found at most of them."""
+    from stereo_servo.pairing import CorrespondenceTracker, EpipolarCoordinate
+    from stereo_servo.render import StereoRenderer
+    from stereo_servo.scene import load_scene
+    from stereo_servo.sensors import arm_clear
+    from stereo_servo.vision import extract_contour
+    from stereo_servo.world import build_world
+    from test_tangency import _true_tangencies
+
+    scene = load_scene(name)
+    world = build_world(scene)
+    with arm_clear(world), StereoRenderer(world) as r:
+        images = r.render()
+    cs = tuple(extract_contour(img, closed_hint=True).pieces[0].polyline() for img in images)
+    ec = EpipolarCoordinate(scene.rig, cs)
+    tr = CorrespondenceTracker(ec)
+    errors, missed = [], 0
+    for s in _true_tangencies(scene.rig, scene.contour, cs, ec):
+        for i in (0, 1):
+            e = tr._extremum(i, s[i] - 80, s[i] + 80, 1, 0.0)
+            if e is None:
+                missed += 1
+            else:
+                errors.append(abs(e[0] - s[i]))
+    assert errors and max(errors) <= 0.3, np.round(errors, 3)
+    assert missed <= len(errors) // 4, (missed, len(errors))
