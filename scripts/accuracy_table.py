@@ -1,5 +1,5 @@
 """The closed-loop accuracy benchmark: every shipped line/circle/helix scene, exact calibration
-and 20°-inwards cameras, rendered 640×480 images, OpenCV segmentation, the dynamic UR5.
+and 20°-inwards cameras, rendered images at the scenes' resolution (1280×960 as shipped), OpenCV segmentation, the dynamic UR5.
 
     python scripts/accuracy_table.py                      # table + docs/bench/accuracy.json
     python scripts/accuracy_table.py --scenes circle --set controller.k=10

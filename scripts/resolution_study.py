@@ -36,13 +36,16 @@ def _start_moved(name: str) -> list[str]:
     from stereo_servo.scene import load_scene
 
     tip = load_scene(name).settings["arm"]["initial_tip_m"]
-    return [f"arm.initial_tip_m=[{tip[0] + 1e-6!r},{tip[1]!r},{tip[2]!r}]"]
+    return [R640, f"arm.initial_tip_m=[{tip[0] + 1e-6!r},{tip[1]!r},{tip[2]!r}]"]
 
 
+R640 = "rig.resolution=[640,480]"
+# Every configuration names its resolution: the study does not depend on the shipped default
+# (1280×960 since the knot's capture holds there; 640×480 before).
 CONFIGS = {
-    "full_640": ("640×480, full frames (render.roi = false)", ["render.roi=false"]),
-    "roi_640": ("640×480, ROI readout (64-px windows)", []),
-    "roi_1280": ("1280×960, ROI readout (128-px windows)", ["rig.resolution=[1280,960]"]),
+    "full_640": ("640×480, full frames (render.roi = false)", [R640, "render.roi=false"]),
+    "roi_640": ("640×480, ROI readout (64-px windows)", [R640]),
+    "roi_1280": ("1280×960, ROI readout (128-px windows), the shipped default", ["rig.resolution=[1280,960]"]),
     "roi_640_moved": ("640×480, ROI readout, the start tip moved 1 µm (the loop's sensitivity)", _start_moved),
 }
 HEADER = ["| contour | calibration | status | contact [s] | p95 [mm] | max [mm] | speed [mm/s] | coverage | wall [s] |",

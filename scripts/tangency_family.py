@@ -39,13 +39,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a ControllerConfig field (e.g. pairing=frontier)")
     ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "bench" / "tangency.json")
+    ap.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"), default=None,
+                    help="the rigs' image size [px] (default: the shipped scenes'); ε and the pixel noise stay in pixels of it")
     ap.add_argument("--quick", action="store_true", help="do not write the JSON")
     args = ap.parse_args(argv)
+    over = [f"rig.resolution=[{args.resolution[0]},{args.resolution[1]}]"] if args.resolution else []
     rigs = {}
     for model, name in (("exact", "circle"), ("rotated", "circle_rotated")):
-        sc = load_scene(name)
+        sc = load_scene(name, over)
         rigs[model] = (sc.rig, sc.model_rig)
-    cfg = controller_config(load_scene("circle"))
+    cfg = controller_config(load_scene("circle", over))
     fields = {f.name: f for f in dataclasses.fields(cfg)}
     for item in args.set:
         key, val = parse_override(item)  # TOML values, as the scene's --set (true/false, numbers, bare strings)
@@ -81,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         cmd = "python scripts/tangency_family.py" + "".join(f" {a}" for a in (argv if argv is not None else sys.argv[1:]))
         args.output.write_text(json.dumps({"command": cmd, "controller": dataclasses.asdict(cfg),
-                                           "noise_px": args.noise_px, "summary": groups, "episodes": rows}, indent=1) + "\n")
+                                           "noise_px": args.noise_px, "resolution": list(rigs["exact"][0].cameras[0].resolution), "summary": groups, "episodes": rows}, indent=1) + "\n")
         print(f"written {args.output}")
     return 0
 

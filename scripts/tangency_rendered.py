@@ -1,7 +1,7 @@
 """The tangency family's closed-loop subset on rendered images (issue 10): the first closed
 contours of the plant family (``stereo_servo.family``, circles and ellipses of 30–90 mm, normals
 up to 60° off the viewing axis) as scenes of the shipped circle rigs (exact: ``circle``; 20°
-rotated: ``circle_rotated``), rendered 640×480, OpenCV segmentation, the dynamic UR5.
+rotated: ``circle_rotated``), rendered at the rigs' resolution (1280×960 as shipped; ``--set rig.resolution=[640,480]`` for the old one), OpenCV segmentation, the dynamic UR5.
 
     python scripts/tangency_rendered.py              # 20 contours × 2 models → docs/bench/tangency_rendered.json
     python scripts/tangency_rendered.py -n 4 -o /tmp/t.json

@@ -122,7 +122,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
     "rig": {
         "focal_length_mm": ("float", 12.0, "focal length of both cameras [mm]"),
         "sensor_size_mm": ("vec2", [8.8, 6.6], "sensor (width, height) [mm] (2/3-inch)"),
-        "resolution": ("ivec2", [640, 480], "image (width, height) [px]"),
+        "resolution": ("ivec2", [1280, 960], "image (width, height) [px]"),
         "margin_px": ("float", 8.0, "the contour and the start must be this far inside both images [px]"),
     },
     "arm": {
@@ -154,7 +154,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "shadows": ("bool", False, "shadow-casting light (about 7× slower on CPU)"),
         "floor": ("bool", True, "draw a floor"),
         "roi": ("bool", True, "after t = 0 each camera renders only a window around the predicted tip (a region-of-interest readout, same intrinsics), and a full frame when the tip nears the window's side or is lost; false: full frames every step"),
-        "roi_px": ("int", 0, "side of the window [px], at least the tip search's window plus the tip's motion per step (0: a tenth of the image width, 64 px at 640×480)"),
+        "roi_px": ("int", 0, "side of the window [px], at least the tip search's window plus the tip's motion per step (0: a tenth of the image width, 128 px at 1280×960)"),
         "video_scale": ("float", 0.5, "the video's frames, rendered apart from the control path, at this fraction of the camera resolution, in (0, 1]"),
     },
 }

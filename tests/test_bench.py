@@ -12,6 +12,7 @@ import pytest
 
 from stereo_servo import bench
 from stereo_servo.bench import PHASES, fit_exponent, run_bench
+from stereo_servo.scene import load_scene
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +36,7 @@ def test_json_written_with_all_keys(tiny):
     assert set(data["split_ms"]) == set(PHASES) == set(data["split_video_ms"])
     for key in ("cpu", "cores", "mujoco", "numpy", "MUJOCO_GL"):
         assert data["machine"][key], key
-    assert data["scene"] == "circle" and data["resolution"] == [640, 480]
+    assert data["scene"] == "circle" and data["resolution"] == list(load_scene("circle").resolution)
     assert set(data["targets"]) == {"overhead_ratio", "video_ratio", "realtime_factor", "vision_ms", "control_ms",
                                     "controller_follow_ms_at_5000",
                                     "controller_approach_ms_at_5000", "controller_exponent", "memory_growth",
@@ -56,7 +57,7 @@ def test_figures_positive_and_consistent(tiny):
         assert sum(parts.values()) == pytest.approx(r[step], rel=0.25)
     assert r["overhead_ratio"] == pytest.approx(r["step_ms"] / r["render2_ms"])
     assert r["speedup"] == pytest.approx(r["step_full_ms"] / r["step_ms"])
-    assert 0 < r["roi_render2_ms"] and r["step_full_ms"] > 0 and r["roi"]["roi_px"] == 64
+    assert 0 < r["roi_render2_ms"] and r["step_full_ms"] > 0 and r["roi"]["roi_px"] == r["resolution"][0] // 10
     assert [row["roi_px"] for row in r["roi_scaling"]] == [32, 64]
     assert [row["resolution"] for row in r["resolution_scaling"]] == [[320, 240]]
     for row in (*r["roi_scaling"], *r["resolution_scaling"]):

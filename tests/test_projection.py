@@ -29,4 +29,7 @@ def test_projected_tip_matches_rendered_centroid(name):
                 assert mask.sum() > 30
                 errors.append(np.linalg.norm(centroid(mask) - cam.project(world.tip_position)))
     errors = np.array(errors)
-    assert errors.max() < 0.5, errors.round(3)
+    # A crude colour-mask centroid: a pose whose disk the tool's edge clips errs by a few tenths
+    # of a 640×480 pixel (as many more pixels of a finer image); the rest agree to a tenth.
+    assert errors.max() < 0.5 * scene.resolution[0] / 640, errors.round(3)
+    assert np.median(errors) < 0.1, errors.round(3)

@@ -20,6 +20,7 @@ from conftest import SCENE_FILES, tip_poses_across_view
 from stereo_servo.camera import StereoRig
 from stereo_servo.errors import SceneError, StereoServoError
 from stereo_servo.render import StereoRenderer, window_around, window_intrinsics
+from stereo_servo.roi import roi_size
 from stereo_servo.scene import load_scene
 from stereo_servo.vision import TipObservation, TipTracker
 from stereo_servo.world import build_world
@@ -120,7 +121,8 @@ def test_an_episode_reads_windows_and_starts_like_the_full_frame_one():
     roi = run_episode("line", overrides=["episode.duration_s=1.0"], **kw)
     full = run_episode("line", overrides=["episode.duration_s=1.0", "render.roi=false"], **kw)
     s = roi.metrics["roi"]
-    assert s["roi_px"] == 64 and s["full_steps"] == 2 and s["window_steps"] + s["fallbacks"] == 2 * (roi.metrics["steps"] - 1)
+    assert s["roi_px"] == roi_size(roi.scene.settings, roi.scene.resolution) == roi.scene.resolution[0] // 10
+    assert s["full_steps"] == 2 and s["window_steps"] + s["fallbacks"] == 2 * (roi.metrics["steps"] - 1)
     assert s["fallbacks"] <= 2
     assert full.metrics["roi"] == {"roi_px": None, "window_steps": 0, "full_steps": 2 * full.metrics["steps"], "fallbacks": 0}
     n = min(len(roi.log["y"]), len(full.log["y"]))
@@ -177,9 +179,10 @@ def test_video_worker_writes_every_frame_and_waits_instead_of_dropping(tmp_path)
     assert stats["frames_submitted"] == stats["frames_written"] == stats["frames_rendered"] == 12
     assert stats["error"] is None and stats["max_queue_depth"] <= 1
     frames, _ = read_video(tmp_path / "v.mp4")
-    assert frames.shape == (12, 240 + 28, 640, 3)
+    W, H = scene.resolution
+    assert frames.shape == (12, H // 2 + 28, W, 3)  # both cameras side by side at half scale, a status strip
     # the worker rendered the world's pose: the tip where the camera puts it (at half scale)
-    view = frames[5, :240, :320].astype(int)
+    view = frames[5, : H // 2, : W // 2].astype(int)
     red = (view[..., 0] > 150) & (view[..., 1] < 100) & (view[..., 2] < 100)
     ys, xs = np.nonzero(red)
     assert len(xs) > 5
@@ -206,7 +209,7 @@ def test_a_failing_video_worker_stops_the_episode_and_says_so(tmp_path):
     assert stats["error"] == "OSError: disk full" and stats["frames_written"] == 0
 
 
-@pytest.mark.parametrize("key, value, msg", [("render.roi_px", 8, "render.roi_px"), ("render.roi_px", 500, "render.roi_px"),
+@pytest.mark.parametrize("key, value, msg", [("render.roi_px", 8, "render.roi_px"), ("render.roi_px", 1000, "render.roi_px"),
                                              ("render.video_scale", 0, "render.video_scale"),
                                              ("render.video_scale", 1.5, "render.video_scale")])
 def test_bad_roi_settings_are_scene_errors(key, value, msg):

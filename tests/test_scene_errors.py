@@ -42,7 +42,7 @@ def test_unknown_top_level_table(tmp_path):
 
 
 def test_wrong_type(tmp_path):
-    expect(tmp_path, BASE.replace("resolution = [640, 480]", 'resolution = "640x480"'),
+    expect(tmp_path, BASE.replace("resolution = [1280, 960]", 'resolution = "1280x960"'),
            r"rig\.resolution", r"expected a list of 2 numbers")
     expect(tmp_path, BASE.replace("duration_s = 20.0", "duration_s = true"),
            r"episode\.duration_s", r"expected a finite number")

@@ -101,8 +101,9 @@ def test_follow_after_the_target_completes_an_open_contour_from_its_middle():
 def test_target_keys_are_checked():
     with pytest.raises(SceneError, match=r"controller\.target_camera: unknown camera 'middle'; allowed: left, right"):
         load_scene("circle", ["controller.target_camera=middle", "controller.target_px=[200, 240]"])
-    with pytest.raises(SceneError, match=r"controller\.target_px: \[900, 240\] is outside camera 'left'"):
-        load_scene("circle", ["controller.target_camera=left", "controller.target_px=[900, 240]"])
+    W, _ = load_scene("circle").resolution
+    with pytest.raises(SceneError, match=rf"controller\.target_px: \[{W + 260}, 240\] is outside camera 'left'"):
+        load_scene("circle", ["controller.target_camera=left", f"controller.target_px=[{W + 260}, 240]"])
     with pytest.raises(SceneError, match=r"controller\.target_px: target_camera and target_px go together"):
         load_scene("circle", ["controller.target_camera=left"])
     with pytest.raises(SceneError, match=r"controller\.after_target: must be 'follow' or 'hold'"):
@@ -113,8 +114,10 @@ def test_rendered_episode_reports_target_error(tmp_path):
     """The issue's command, held at the target: metrics.json has target_error_mm."""
     from stereo_servo.cli import main
 
+    W, H = load_scene("circle").resolution  # the pixel (200, 240) of a 640×480 image
     code = main(["run", "circle", "--no-video", "-o", str(tmp_path), "--set", "controller.target_camera=left",
-                 "--set", "controller.target_px=[200,240]", "--set", "controller.after_target=hold"])
+                 "--set", f"controller.target_px=[{200 * W / 640:g},{240 * H / 480:g}]",
+                 "--set", "controller.after_target=hold"])
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert code == 0 and m["status"] == "reached"
     assert m["target_error_mm"] is not None and m["target_error_mm"] <= 0.5
