@@ -46,12 +46,26 @@ def paint_out(img, channel_hi, others_lo):
     return img
 
 
+def hide_tip(img):
+    """The tip's disk hidden from the vision: every pixel its tip mask sees, grown by 2 px
+    (the anti-aliased rim), painted the background grey. (A colour threshold on bright red
+    leaves the sphere's shaded crescent, which at 1280×960 is big enough to be measured as a
+    tip in the wrong place.)"""
+    import cv2
+
+    from stereo_servo.vision import DEFAULT_VISION_CONFIG, colour_mask
+
+    mask = colour_mask(img, DEFAULT_VISION_CONFIG.tip).astype(np.uint8)
+    img[cv2.dilate(mask, np.ones((5, 5), np.uint8)) > 0] = 40
+    return img
+
+
 def test_tip_hidden_for_too_long_ends_tip_lost_with_the_arm_stopped(monkeypatch, tmp_path):
     hide_from = 15  # frames: the tip vanishes from the left image at t = 0.5 s
 
     def edit(k, images):
         if k >= hide_from:
-            images = (paint_out(images[0], 0, 100), images[1])
+            images = (hide_tip(images[0]), images[1])
         return images
 
     patched_renderer(monkeypatch, edit)
@@ -71,7 +85,7 @@ def test_tip_hidden_for_too_long_ends_tip_lost_with_the_arm_stopped(monkeypatch,
 def test_tip_back_in_time_resumes(monkeypatch):
     def edit(k, images):
         if 15 <= k < 20:  # hidden for 5 frames = 0.17 s < 0.5 s timeout
-            images = (paint_out(images[0], 0, 100), images[1])
+            images = (hide_tip(images[0]), images[1])
         return images
 
     patched_renderer(monkeypatch, edit)
@@ -148,7 +162,7 @@ def occluded_near(monkeypatch, centre_m, radius_m):
         def render_camera(self, name, window=None):
             img = super().render_camera(name, window)
             if name == self.cameras[0] and np.linalg.norm(self.world.tip_position - centre_m) < radius_m:
-                img = paint_out(img.copy(), 0, 100)
+                img = hide_tip(img.copy())
             return img
 
     monkeypatch.setattr(render_mod, "StereoRenderer", Occluded)
