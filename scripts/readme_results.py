@@ -65,8 +65,8 @@ def tangency_table() -> str:
     return "\n".join(rows)
 
 
-def bench_table() -> str:
-    b = json.loads((BENCH / "circle.json").read_text())
+def _bench_main_rows(b: dict) -> list[str]:
+    """The step's cost and split, full frames against windows, and the targets."""
     off, on = b["step_ms"], b["step_video_ms"]
     split_off, split_on, split_full = b["split_ms"], b["split_video_ms"], b["split_full_ms"]
     m = b["machine"]
@@ -92,6 +92,23 @@ def bench_table() -> str:
              f"{b['realtime_factor']:.2f} | {b['realtime_factor_video']:.2f} | ≥ 3 off: {verdict('realtime_factor')} |",
              f"| both tips / controller step | | {split_off['vision']:.2f} / {split_off['control']:.2f} ms | | "
              f"≤ 1 / ≤ 0.3 ms: {verdict('vision_ms')}, {verdict('control_ms')} |"]
+    return rows
+
+
+def bench_table() -> str:
+    """The shipped scene's bench (docs/bench/circle.json) and, where recorded, the same at
+    640×480 (docs/bench/circle_640.json: issue 11's targets were set against its full frames)."""
+    b = json.loads((BENCH / "circle.json").read_text())
+    rows = _bench_main_rows(b)
+    t = b["targets"]
+
+    def verdict(key):
+        return "met" if t[key]["met"] else "**missed**"
+    small = BENCH / "circle_640.json"
+    if small.exists():
+        rows += ["", "The same at 640×480 (`stereo-servo bench circle --set rig.resolution=[640,480] -o "
+                 "docs/bench/circle_640.json`), the resolution the targets were set at:", ""]
+        rows += _bench_main_rows(json.loads(small.read_text()))
     if b.get("roi_scaling"):
         rows += ["", "| `render.roi_px` | two window renders [ms] | step, video off [ms] |", "|---|---|---|"]
         rows += [f"| {z['roi_px']} | {z['roi_render2_ms']:.2f} | {z['step_ms']:.2f} |" for z in b["roi_scaling"]]

@@ -4,7 +4,7 @@
     stereo-servo export SCENE -o world.xml     the assembled MJCF (opens in MuJoCo's viewer)
     stereo-servo render SCENE -o DIR           both camera images as PNG
     stereo-servo run SCENE [-o DIR] [--set key=value ...] [--seed N] [--no-video]
-    stereo-servo bench [SCENE] [-o bench.json]
+    stereo-servo bench [SCENE] [-o bench.json] [--set key=value ...]
     stereo-servo sweep SPEC.toml -o DIR [--workers N] [--scheduler ADDRESS] [--resume] [--plant]
     stereo-servo sweep-plot DIR                redraw a sweep's figures from its table
 
@@ -91,7 +91,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
-    run_bench(args.scene, output=args.output, frames=args.frames)
+    run_bench(args.scene, output=args.output, frames=args.frames, overrides=args.set)
     return 0
 
 
@@ -155,6 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("scene", nargs="?", default="circle")
     p.add_argument("-o", "--output", default="bench.json")
     p.add_argument("--frames", type=int, default=200, help="frames per timing (default: 200)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene key for every timed episode (e.g. rig.resolution=[640,480])")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("sweep", help="many episodes on Dask (LocalCluster or a scheduler): one results table")
