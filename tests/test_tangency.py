@@ -281,3 +281,18 @@ def test_tangency_pair_is_the_two_images_extreme_points(rigs):
     # No extremum where the contour crosses the epipolar planes steeply: no pair is invented.
     j = int(np.argmax(ec.conditioning(0, np.arange(0, cs[0].length, 1.0))))
     assert tr._extremum(0, j - 15, j + 15, 1, 0.0) is None
+
+
+def test_an_approach_into_a_tangency_zone_still_makes_contact(rigs, config):
+    """Family contour 64 (a 75-mm circle, normal 17° off axis): from its start both images'
+    nearest contour points lie in a tangency zone, the two rows 1.9 px apart. Eq. (4)'s pair
+    there does not correspond and hides the depth, so the law settled with the tip's images
+    0.6 px either side of the curves, 36 mm off C (status stuck). The approach now heads for the
+    nearest well-conditioned point and its partner, and makes contact."""
+    case = [c for c in make_family("closed", 65, rigs) if c.index == 64 and c.model == "exact"][0]
+    true_rig, model_rig = rigs["exact"]
+    run = simulate(true_rig, model_rig, case.contour, case.r0, config=config, duration_s=20.0, seed=case.index)
+    assert run.final_status is not Status.STUCK
+    assert np.nanmin(run.distance) < 1e-3  # contact (the old approach's closest: 34 mm)
+    st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
+    assert st["p95_mm"] is not None and st["p95_mm"] < 0.3

@@ -1,7 +1,8 @@
 """The approach (eq. 3, 4): the set-point pair the tip is driven to before contact, with
 ghost avoidance (a pair whose orientations agree with the whole-curve correspondence, or, for
-closed contours, the epipolar partner of the better-conditioned image's nearest point) and an
-open contour's end pair. Stateless: a function of the tip's pixels and the contour geometry."""
+closed contours, the epipolar partner of the better-conditioned image's nearest point, or of the
+nearest well-conditioned point where both nearest points lie in a tangency zone) and an open
+contour's end pair. Stateless: a function of the tip's pixels and the contour geometry."""
 
 from __future__ import annotations
 
@@ -96,14 +97,23 @@ class Approach:
         root of θ_other = θ_master ± δ (δ: the tip's own epipolar error) whose slope agrees with
         the whole-curve orientation and that lies nearest the tip's image there. Eq. (4)'s two
         independent nearest points can be a ghost pair (non-corresponding points on one
-        epipolar plane); this pair is, to G_q's accuracy corrected at the tip, a point of C."""
+        epipolar plane); this pair is, to G_q's accuracy corrected at the tip, a point of C.
+        Where both nearest points are ill-conditioned (a tangency zone), the kept point is the
+        nearest well-conditioned one along that image instead (:meth:`_conditioned_near`)."""
         ec, mc = self.epipolar, self.config.min_conditioning
         c = (float(ec.conditioning(0, n1.s)), float(ec.conditioning(1, n2.s)))
         m = 0 if c[0] >= c[1] else 1
-        if c[m] < mc:
-            return n1, n2
         o = 1 - m
         nm = (n1, n2)[m]
+        if c[m] < mc:
+            # Both nearest points lie in a tangency zone: there eq. (4)'s two nearest points
+            # need not correspond, and the depth is unseen (a depth offset moves both images
+            # along their contours), so the law can settle with the tip's two images on either
+            # side of the two curves, tens of mm off C (the plant family's `stuck` approaches).
+            # Approach the nearest well-conditioned point of image m and its partner instead.
+            nm = self._conditioned_near(m, y[2 * m : 2 * m + 2], nm)
+            if nm is None:
+                return n1, n2
         delta = ec.epipolar_error(y)
         target = float(ec.theta(m, nm.s)) + (delta if m == 0 else -delta)
         sm = float(ec.slope(m, nm.s))
@@ -118,6 +128,27 @@ class Approach:
         if best is None:
             return n1, n2
         return (nm, best) if m == 0 else (best, nm)
+
+    def _conditioned_near(self, i: int, y_i: np.ndarray, n: NearestPoint) -> NearestPoint | None:
+        """The point of image contour i nearest along it to ``n`` (either way, within half its
+        length) where it crosses the epipolar lines at a conditioning of at least twice
+        ``min_conditioning`` (past the zone, as a zone's exit pair is); None if there is none."""
+        ec, c = self.epipolar, self.contours[i]
+        h = ec.grid(i)
+        half = 0.5 * c.length if c.closed else c.length
+        off = h * np.arange(1, int(half / h) + 1)
+        ds = np.empty(2 * len(off))
+        ds[0::2], ds[1::2] = off, -off
+        s = n.s + ds
+        if not c.closed:
+            s = s[(s >= 0.0) & (s <= c.length)]
+        ok = np.flatnonzero(ec.conditioning(i, s) >= 2.0 * self.config.min_conditioning)
+        if not len(ok):
+            return None
+        r = float(s[ok[0]])
+        r = r % c.length if c.closed else r
+        p = c.point_at(r)
+        return NearestPoint(p, float(np.linalg.norm(y_i - p)), 0, r)
 
     def feet(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint) -> tuple[NearestPoint, NearestPoint]:
         """Where the tip is on each image curve near the approached set-points. For eq. (4)'s
