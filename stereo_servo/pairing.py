@@ -722,9 +722,15 @@ class CorrespondenceTracker:
         ill-conditioning that defeats matching there. Near it g ≈ g* + g''u²/2 and
         θ_2 ≈ θ_2* + θ_2''v²/2, so the map's slope there is √(g''/θ_2'')."""
         d1, d2 = self.dirs
-        dd = self.delta_model()[2]  # δ's tangent line: its curvature term extrapolates worse (measured)
-        e1 = self._extremum(0, a1, z1, d1, dd)
+        s_now, _, dd, curv = self.delta_model()
+        e1 = self._extremum(0, a1, z1, d1, dd)  # δ's tangent line: its curvature term extrapolates worse (measured)
         if e1 is None:
+            return None
+        # The tangent line's slope is off by about 2·curv·(distance ahead) there, which moves
+        # image 1's extremum by that over its curvature: a flat tangency far ahead of the tip
+        # under a varying model error is not located (the elongated tilted ellipse's was 0.7 mm
+        # worse than the plain interpolation on the plant).
+        if 2.0 * abs(curv) * abs(e1[0] - s_now) / abs(e1[1]) > self.knot_max_error_px:
             return None
         e2 = self._extremum(1, a2, zc, d2, 0.0)
         if e2 is None:
@@ -777,6 +783,10 @@ class CorrespondenceTracker:
         θ_i + dslope·s over s0 ± w, or None where it has none within w / 2."""
         c = self.coord
         h = c.grid(i)
+        if not c.contours[i].closed:  # θ is not defined past an open contour's ends
+            w = min(w, s0, c.contours[i].length - s0)
+            if w < self.knot_half_px:
+                return None
         u = np.arange(-w, w + 0.5 * h, h)
         g = c.theta(i, s0 + u) + dslope * u
         A = np.stack([np.ones_like(u), u / w, (u / w) ** 2, (u / w) ** 3], axis=1)
