@@ -124,6 +124,12 @@ class StereoRenderer:
             self._win_model.vis.quality.offsamples = self.samples  # read when a GL context is made
         r = self._windows.get((w, h))
         if r is None:
+            # The offscreen buffer is allocated at the context's creation, of the model's
+            # offwidth × offheight (with its MSAA samples): the window's size, not the full
+            # frame's, or every window renderer holds a full 1280×960 multisample buffer
+            # (~40 MB on llvmpipe, in the process's RSS).
+            g = self._win_model.vis.global_
+            g.offwidth, g.offheight = w, h
             r = self._windows[(w, h)] = mujoco.Renderer(self._win_model, height=h, width=w)
             if self._segmentation:
                 r.enable_segmentation_rendering()

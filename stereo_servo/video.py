@@ -138,6 +138,8 @@ class VideoPipeline:
                 if views is None:
                     if renderer is None:  # its GL context belongs to this thread
                         w, h = self.view_size
+                        g = self._model.vis.global_  # its own buffer at the video's size, not the camera's
+                        g.offwidth, g.offheight = w, h
                         renderer = mujoco.Renderer(self._model, height=h, width=w)
                     self._data.qpos[:] = item.qpos
                     mujoco.mj_kinematics(self._model, self._data)
