@@ -1,4 +1,4 @@
-"""Benchmark of the vision pipeline on a rendered 640×480 stereo pair of a shipped scene.
+"""Benchmark of the vision pipeline on a rendered stereo pair of a shipped scene (at its resolution).
 
     python scripts/bench_vision.py [SCENE]
     python scripts/bench_vision.py --accuracy      # accuracy table over every shipped scene
@@ -58,7 +58,7 @@ def accuracy() -> None:
                 cover.append(np.mean([min(f.nearest(q).distance for f in found) <= 1.0 for q in pts]))
             terr = []
             for _ in range(40):
-                world.set_q(scene.initial_q + rng.normal(0.0, 0.02, 6))
+                world.set_q(scene.initial_q + rng.normal(0.0, 0.02, len(scene.initial_q)))
                 for cam, img in zip(scene.rig.cameras, r.render()):
                     o = segment_tip(img)
                     if o.visible and not o.partial:
