@@ -77,7 +77,8 @@ def test_capture_key_is_checked():
 
 def test_a_tip_half_hidden_by_its_own_tool_rod_is_not_a_completion():
     """The tool axis turned so that the rod covers about 100° of the tip's disk in both images on
-    every step: the partial-disk fit is biased (the 3-D following p95 is above 1 mm), so the
+    every step: the centre rests on a partial outline on every step (at 640×480 the fit was
+    biased, 3-D p95 1.3 mm; at 1280×960 0.37 mm, but the images cannot show that), so the
     episode must not say ``completed``: it ends ``ambiguous``, naming the weak measurements."""
     r = run_episode("circle", overrides=["arm.tool_axis=[-0.853,0.522,0]", "arm.initial_tip_m=[0.46,-0.12,0.42]",
                                          "vision.capture=survey"], video=False, figure=False)
