@@ -146,9 +146,7 @@ class Approach:
         if not len(ok):
             return None
         r = float(s[ok[0]])
-        r = r % c.length if c.closed else r
-        p = c.point_at(r)
-        return NearestPoint(p, float(np.linalg.norm(y_i - p)), 0, r)
+        return c.nearest_in_range(y_i, r, r)  # the curve's point at r, as epipolar_partner takes its partner
 
     def feet(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint) -> tuple[NearestPoint, NearestPoint]:
         """Where the tip is on each image curve near the approached set-points. For eq. (4)'s
