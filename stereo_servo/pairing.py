@@ -63,6 +63,7 @@ __all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker"]
 
 
 def _h01(tt: float) -> float:
+    """Hermite's h01 (the end point's weight) at tt clipped to [0, 1]."""
     tt = min(max(tt, 0.0), 1.0)
     return -2 * tt**3 + 3 * tt**2
 
@@ -72,9 +73,8 @@ def _hermite(x: float, X: float, Y: float, m0: float, m1: float) -> float:
     if X <= 1e-9:
         return Y
     tt = min(max(x / X, 0.0), 1.0)
-    h10 = tt**3 - 2 * tt**2 + tt
-    h01, h11 = -2 * tt**3 + 3 * tt**2, tt**3 - tt**2
-    return h10 * X * m0 + h01 * Y + h11 * X * m1  # h00's term: the start itself, 0 here
+    h10, h11 = tt**3 - 2 * tt**2 + tt, tt**3 - tt**2
+    return h10 * X * m0 + _h01(tt) * Y + h11 * X * m1  # h00's term: the start itself, 0 here
 
 
 class EpipolarCoordinate:
