@@ -23,7 +23,7 @@ import numpy as np
 from .errors import StereoServoError
 from .world import World
 
-__all__ = ["StereoRenderer", "Window", "window_around", "window_intrinsics"]
+__all__ = ["StereoRenderer", "Window", "sized_renderer", "window_around", "window_intrinsics"]
 
 #: A window (region of interest) of a camera image: (x0, y0, width, height) [px], the
 #: top-left pixel and the size, inside the image.
@@ -60,6 +60,17 @@ def window_intrinsics(sensor_size: np.ndarray, intrinsic: np.ndarray, resolution
     intr[3] += (y0 + h / 2.0 - H / 2.0) * pix[1]
     return sensor, intr
 
+
+
+def sized_renderer(model: mujoco.MjModel, width: int, height: int) -> mujoco.Renderer:
+    """A ``mujoco.Renderer`` of ``width`` × ``height`` on ``model`` (a copy the caller owns),
+    whose offscreen buffer is that size too. The buffer is allocated when the GL context is
+    created, at the model's offwidth × offheight with its MSAA samples: left at the full
+    frame's, every window or video renderer would hold a 1280×960 multisample buffer (~40 MB
+    each on llvmpipe, in the process's RSS)."""
+    g = model.vis.global_
+    g.offwidth, g.offheight = int(width), int(height)
+    return mujoco.Renderer(model, height=int(height), width=int(width))
 
 
 class StereoRenderer:
@@ -124,13 +135,7 @@ class StereoRenderer:
             self._win_model.vis.quality.offsamples = self.samples  # read when a GL context is made
         r = self._windows.get((w, h))
         if r is None:
-            # The offscreen buffer is allocated at the context's creation, of the model's
-            # offwidth × offheight (with its MSAA samples): the window's size, not the full
-            # frame's, or every window renderer holds a full 1280×960 multisample buffer
-            # (~40 MB on llvmpipe, in the process's RSS).
-            g = self._win_model.vis.global_
-            g.offwidth, g.offheight = w, h
-            r = self._windows[(w, h)] = mujoco.Renderer(self._win_model, height=h, width=w)
+            r = self._windows[(w, h)] = sized_renderer(self._win_model, w, h)
             if self._segmentation:
                 r.enable_segmentation_rendering()
         return r, self._win_model

@@ -33,6 +33,7 @@ import numpy as np
 
 from .errors import StereoServoError
 from .records import VideoWriter
+from .render import sized_renderer
 
 __all__ = ["VideoPipeline", "video_shape"]
 
@@ -137,10 +138,7 @@ class VideoPipeline:
                 views = item.images
                 if views is None:
                     if renderer is None:  # its GL context belongs to this thread
-                        w, h = self.view_size
-                        g = self._model.vis.global_  # its own buffer at the video's size, not the camera's
-                        g.offwidth, g.offheight = w, h
-                        renderer = mujoco.Renderer(self._model, height=h, width=w)
+                        renderer = sized_renderer(self._model, *self.view_size)
                     self._data.qpos[:] = item.qpos
                     mujoco.mj_kinematics(self._model, self._data)
                     mujoco.mj_camlight(self._model, self._data)
