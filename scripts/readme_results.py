@@ -65,6 +65,11 @@ def tangency_table() -> str:
     return "\n".join(rows)
 
 
+def _verdict(targets: dict, key: str) -> str:
+    """A bench target's verdict as the README prints it."""
+    return "met" if targets[key]["met"] else "**missed**"
+
+
 def _bench_main_rows(b: dict) -> list[str]:
     """The step's cost and split, full frames against windows, and the targets."""
     off, on = b["step_ms"], b["step_video_ms"]
@@ -83,15 +88,13 @@ def _bench_main_rows(b: dict) -> list[str]:
         rows.append(f"| · {k} | {split_full[k]:.2f} ms | {split_off[k]:.2f} ms | {split_on[k]:.2f} ms | |")
     t = b["targets"]
 
-    def verdict(key):
-        return "met" if t[key]["met"] else "**missed**"
     rows += [f"| step / two full renders | {b['full_overhead_ratio']:.3f} | {b['overhead_ratio']:.3f} | "
-             f"{b['video_ratio']:.3f} | ≤ 0.35 off: {verdict('overhead_ratio')}, ≤ 0.5 on: {verdict('video_ratio')} |",
+             f"{b['video_ratio']:.3f} | ≤ 0.35 off: {_verdict(t, 'overhead_ratio')}, ≤ 0.5 on: {_verdict(t, 'video_ratio')} |",
              f"| speedup over full frames | | {b['speedup']:.2f}× | | |",
              f"| realtime factor | {1.0 / (b['control_rate_hz'] * 1e-3 * b['step_full_ms']):.2f} | "
-             f"{b['realtime_factor']:.2f} | {b['realtime_factor_video']:.2f} | ≥ 3 off: {verdict('realtime_factor')} |",
+             f"{b['realtime_factor']:.2f} | {b['realtime_factor_video']:.2f} | ≥ 3 off: {_verdict(t, 'realtime_factor')} |",
              f"| both tips / controller step | | {split_off['vision']:.2f} / {split_off['control']:.2f} ms | | "
-             f"≤ 1 / ≤ 0.3 ms: {verdict('vision_ms')}, {verdict('control_ms')} |"]
+             f"≤ 1 / ≤ 0.3 ms: {_verdict(t, 'vision_ms')}, {_verdict(t, 'control_ms')} |"]
     return rows
 
 
@@ -101,9 +104,6 @@ def bench_table() -> str:
     b = json.loads((BENCH / "circle.json").read_text())
     rows = _bench_main_rows(b)
     t = b["targets"]
-
-    def verdict(key):
-        return "met" if t[key]["met"] else "**missed**"
     small = BENCH / "circle_640.json"
     if small.exists():
         rows += ["", "The same at 640×480 (`stereo-servo bench circle --set rig.resolution=[640,480] -o "
@@ -123,12 +123,12 @@ def bench_table() -> str:
         rows.append(f"| {z['vertices']} | {z['controller_step_ms']:.3f} | {z['controller_approach_ms']:.3f} | {z['nearest_us']:.1f} |")
     rows.append(f"| growth exponent | {sc['controller_exponent']:.2f} | {sc['controller_approach_exponent']:.2f} | "
                 f"{sc['nearest_exponent']:.2f} |")
-    rows.append(f"| target at 5,000 | ≤ 0.5 ms: {verdict('controller_follow_ms_at_5000')} | ≤ 0.5 ms: "
-                f"{verdict('controller_approach_ms_at_5000')} | |")
+    rows.append(f"| target at 5,000 | ≤ 0.5 ms: {_verdict(t, 'controller_follow_ms_at_5000')} | ≤ 0.5 ms: "
+                f"{_verdict(t, 'controller_approach_ms_at_5000')} | |")
     mem = b["memory"]
     rows += ["", f"Peak memory with video on (Python + ffmpeg): 10-s episode {mem['short']['total_peak_mib']:.0f} MiB, "
              f"60-s episode {mem['long']['total_peak_mib']:.0f} MiB ({100 * mem['growth']:+.1f}%; targets ≤ 10% and "
-             f"< 1 GiB: {verdict('memory_growth')}, {verdict('memory_peak_mib')})."]
+             f"< 1 GiB: {_verdict(t, 'memory_growth')}, {_verdict(t, 'memory_peak_mib')})."]
     return "\n".join(rows)
 
 
