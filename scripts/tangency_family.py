@@ -10,6 +10,7 @@ the scene's (k = 20, v_max = 50 mm/s, ε = 0.01 mm) with ``--set`` overrides of 
     python scripts/tangency_family.py                       # the recorded JSON
     python scripts/tangency_family.py --closed 20 --quick   # a smoke run
     python scripts/tangency_family.py --set pairing=frontier -o /tmp/frontier.json
+    python scripts/tangency_family.py --controller chang_adaptive -o docs/bench/tangency_adaptive.json
 """
 
 from __future__ import annotations
@@ -36,8 +37,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--spline", type=int, default=20)
     ap.add_argument("--noise-px", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--controller", default="chang", metavar="KIND",
+                    help="controller.kind to run (default chang; e.g. chang_adaptive)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                    help="override a ControllerConfig field (e.g. pairing=frontier)")
+                    help="override a ControllerConfig field (e.g. pairing=frontier); with --controller "
+                         "another kind, a key of its [controller] table")
     ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "bench" / "tangency.json")
     ap.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"), default=None,
                     help="the rigs' image size [px] (default: the shipped scenes'); ε and the pixel noise stay in pixels of it")
@@ -49,6 +53,15 @@ def main(argv: list[str] | None = None) -> int:
         sc = load_scene(name, over)
         rigs[model] = (sc.rig, sc.model_rig)
     cfg = controller_config(load_scene("circle", over))
+    kind, settings = None, None
+    if args.controller != "chang":
+        # Another kind: circle.toml's [controller] table with that kind and the --set keys, checked
+        # as a scene's are (a bad key names the kind's allowed keys).
+        sc = load_scene("circle", [*over, f"controller.kind={args.controller}", *(f"controller.{a}" for a in args.set)])
+        kind = args.controller
+        settings = {k: v for k, v in sc.settings["controller"].items() if k != "kind"}
+        cfg = controller_config(sc)
+        args.set = []
     fields = {f.name: f for f in dataclasses.fields(cfg)}
     for item in args.set:
         key, val = parse_override(item)  # TOML values, as the scene's --set (true/false, numbers, bare strings)
@@ -62,7 +75,7 @@ def main(argv: list[str] | None = None) -> int:
     for fam in ("closed", "knot", "line", "spline"):
         n = getattr(args, fam)
         for case in make_family(fam, n, rigs, seed=args.seed):
-            row = run_case(case, rigs, cfg, noise_px=args.noise_px)
+            row = run_case(case, rigs, cfg, noise_px=args.noise_px, controller=kind, settings=settings)
             rows.append(row)
             if row["false_completion"]:
                 print(f"  false completion: {fam} #{case.index} {case.model}: {case.description}, "
@@ -83,7 +96,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         cmd = "python scripts/tangency_family.py" + "".join(f" {a}" for a in (argv if argv is not None else sys.argv[1:]))
-        args.output.write_text(json.dumps({"command": cmd, "controller": dataclasses.asdict(cfg),
+        args.output.write_text(json.dumps({"command": cmd, "controller_kind": args.controller,
+                                           "controller": dataclasses.asdict(cfg) if kind is None else settings,
                                            "noise_px": args.noise_px, "resolution": list(rigs["exact"][0].cameras[0].resolution), "summary": groups, "episodes": rows}, indent=1) + "\n")
         print(f"written {args.output}")
     return 0

@@ -179,11 +179,16 @@ def make_family(family: str, n: int, rigs: dict[str, tuple[StereoRig, StereoRig]
 
 
 def run_case(case: Case, rigs: dict[str, tuple[StereoRig, StereoRig]], config: ControllerConfig, *,
-             duration_s: float = 60.0, noise_px: float = 0.0) -> dict[str, Any]:
-    """Run one case on the plant; the ground-truth summary (lengths in mm, speeds in mm/s)."""
+             duration_s: float = 60.0, noise_px: float = 0.0, controller: str | None = None,
+             settings: dict[str, Any] | None = None) -> dict[str, Any]:
+    """Run one case on the plant; the ground-truth summary (lengths in mm, speeds in mm/s).
+
+    ``controller``: a registered ``controller.kind`` built from the ``[controller]`` table
+    ``settings`` (its defaults where absent; ``config`` still gives ε in px), instead of
+    Chang's controller with ``config``."""
     true_rig, model_rig = rigs[case.model]
     run = simulate(true_rig, model_rig, case.contour, case.r0, config=config, duration_s=duration_s,
-                   noise_px=noise_px, seed=case.index)
+                   noise_px=noise_px, seed=case.index, controller=controller, settings=settings)
     stats = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
     out: dict[str, Any] = {"family": case.family, "index": case.index, "model": case.model,
                            "description": case.description, "status": run.final_status.value, **stats}
