@@ -250,6 +250,16 @@ class StereoServoController:
         else:
             n1, n2 = self.approach.setpoints(y)
             f1, f2 = self.approach.feet(y, n1, n2)
+            if self.closed and self.stall.stalled(t, cfg.stuck_time_s):
+                # Settled on both image curves short of the chosen pair: under an inexact G_q
+                # the pair (partner of one image's point through the tip's own epipolar error)
+                # can move with the tip and never be reached. The tip within ε of both curves is
+                # eq. (5)'s contact; the follower's checks (orientation, degeneracy) and the
+                # verdict judge that pair as any other.
+                m1, m2 = self.contours[0].nearest(y[:2]), self.contours[1].nearest(y[2:])
+                if m1.distance < eps and m2.distance < eps:
+                    n1, n2 = f1, f2 = m1, m2
+                    r_c = eps
         yd = np.concatenate([n1.point, n2.point])
         # A target is a point, not a curve to follow: it is reached when G_q also puts the tip
         # within target_tolerance_m of it (a fraction of a pixel along an epipolar line is mm).

@@ -296,3 +296,61 @@ def test_an_approach_into_a_tangency_zone_still_makes_contact(rigs, config):
     assert np.nanmin(run.distance) < 1e-3  # contact (the old approach's closest: 34 mm)
     st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
     assert st["p95_mm"] is not None and st["p95_mm"] < 0.3
+
+
+def _rotated_case(rigs, index):
+    return [c for c in make_family("closed", index + 1, rigs) if c.index == index and c.model == "rotated"][0]
+
+
+def test_an_approach_whose_partner_lies_in_the_other_images_zone_makes_contact(rigs, config):
+    """Family contour 111 with the 20° model (a 90×48-mm ellipse): image 2's nearest point is
+    just conditioned (0.23), its partner in image 1 is not (0.13: the zones differ by image),
+    and eq. (4)'s nearest pair, the old fallback, was a ghost that both images see on their
+    curves: "contact" 25 mm off C after 12 steps, status degenerate. The approach now moves on
+    to the nearest point well past the zone and its partner."""
+    case = _rotated_case(rigs, 111)
+    true_rig, model_rig = rigs["rotated"]
+    run = simulate(true_rig, model_rig, case.contour, case.r0, config=config, duration_s=30.0, seed=case.index)
+    assert run.final_status is not Status.DEGENERATE
+    assert np.nanmin(run.distance) < 0.5e-3  # real contact (the old one: 25 mm off)
+    st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
+    assert st["p95_mm"] is not None and st["p95_mm"] < 1.0
+
+
+def test_an_approach_settled_on_both_curves_short_of_its_pair_makes_contact(rigs, config):
+    """Family contour 76 with the 20° model (a 62-mm circle, normal 57° off axis): the approach
+    pair (image 2's point and its partner through the tip's own epipolar error) moves with the
+    tip and is never reached: the tip sat on both image curves 0.7 px from the pair in image 1
+    until the stall clock said stuck. Settled within ε of both curves is eq. (5)'s contact; the
+    follower and the verdict judge that pair."""
+    case = _rotated_case(rigs, 76)
+    row = run_case(case, rigs, config, duration_s=45.0)
+    assert row["status"] != "stuck"
+    assert row["coverage"] >= 0.95 and not row["false_completion"]
+
+
+def test_adaptive_jacobian_removes_the_rotated_models_following_bias(rigs, config):
+    """Family closed #19 with the 20° model: Chang's fixed G_q follows a steady 0.6 mm off the
+    contour (its depth gain too high, the tip 0.1-0.2 px off both image contours at a lead of
+    ~2 px) and too fast; the Jacobian learnt online (``chang_adaptive``) follows the same
+    contour within 0.3 mm at the exact model's speed. The family-wide rates are benchmarked
+    (docs/bench/tangency_adaptive.json)."""
+    case = [c for c in make_family("closed", 20, rigs) if c.index == 19 and c.model == "rotated"][0]
+    fixed = run_case(case, rigs, config, duration_s=45.0)
+    learnt = run_case(case, rigs, config, duration_s=45.0, controller="chang_adaptive")
+    assert learnt["status"] == "completed" and not learnt["false_completion"]
+    assert learnt["p95_mm"] <= 0.3 and learnt["coverage"] >= 0.99
+    assert fixed["p95_mm"] > 2.0 * learnt["p95_mm"]
+    assert 15.0 <= learnt["speed_mm_s"] <= fixed["speed_mm_s"]  # not bought by crawling
+
+
+def test_run_case_builds_a_named_controller_kind(rigs, config):
+    """``run_case(controller=...)`` runs that kind from its ``[controller]`` table; a key the
+    kind does not have is an error naming the allowed keys."""
+    from stereo_servo.errors import StereoServoError
+
+    case = make_family("line", 1, rigs, seed=2)[0]
+    row = run_case(case, rigs, config, duration_s=2.0, controller="chang_adaptive", settings={"max_update": 0.2})
+    assert row["status"] in {s.value for s in Status}
+    with pytest.raises(StereoServoError, match="allowed"):
+        run_case(case, rigs, config, duration_s=2.0, controller="chang_adaptive", settings={"no_such_key": 1})

@@ -1,8 +1,10 @@
 """The approach (eq. 3, 4): the set-point pair the tip is driven to before contact, with
 ghost avoidance (a pair whose orientations agree with the whole-curve correspondence, or, for
 closed contours, the epipolar partner of the better-conditioned image's nearest point, or of the
-nearest well-conditioned point where both nearest points lie in a tangency zone) and an open
-contour's end pair. Stateless: a function of the tip's pixels and the contour geometry."""
+nearest well-conditioned point where both nearest points lie in a tangency zone or the kept
+point's partner does) and an open contour's end pair. Stateless: a function of the tip's pixels
+and the contour geometry (the controller makes contact at the nearest points instead when the
+approach has settled on both curves short of its pair)."""
 
 from __future__ import annotations
 
@@ -98,12 +100,12 @@ class Approach:
         the whole-curve orientation and that lies nearest the tip's image there. Eq. (4)'s two
         independent nearest points can be a ghost pair (non-corresponding points on one
         epipolar plane); this pair is, to G_q's accuracy corrected at the tip, a point of C.
-        Where both nearest points are ill-conditioned (a tangency zone), the kept point is the
-        nearest well-conditioned one along that image instead (:meth:`_conditioned_near`)."""
+        Where both nearest points are ill-conditioned (a tangency zone), or the kept point's
+        partner is, the kept point is the nearest well-conditioned one along that image instead
+        (:meth:`_conditioned_near`)."""
         ec, mc = self.epipolar, self.config.min_conditioning
         c = (float(ec.conditioning(0, n1.s)), float(ec.conditioning(1, n2.s)))
         m = 0 if c[0] >= c[1] else 1
-        o = 1 - m
         nm = (n1, n2)[m]
         if c[m] < mc:
             # Both nearest points lie in a tangency zone: there eq. (4)'s two nearest points
@@ -115,6 +117,24 @@ class Approach:
             if nm is None:
                 return n1, n2
         delta = ec.epipolar_error(y)
+        best = self._partner(m, nm, y, delta)
+        if best is None and c[m] >= mc:
+            # The kept point is conditioned but its partner is not (it lies just outside image
+            # m's tangency zone and inside image o's: the zones differ by image). Eq. (4)'s
+            # nearest pair there can be a ghost tens of mm off C that both images see on their
+            # curves (the 20° family's `degenerate` contacts); move on to the nearest point well
+            # past the zone, as above.
+            nm = self._conditioned_near(m, y[2 * m : 2 * m + 2], nm)
+            best = None if nm is None else self._partner(m, nm, y, delta)
+        if best is None:
+            return n1, n2
+        return (nm, best) if m == 0 else (best, nm)
+
+    def _partner(self, m: int, nm: NearestPoint, y: np.ndarray, delta: float) -> NearestPoint | None:
+        """Image o = 1 - m's point paired with image m's ``nm``: the root of θ_o = θ_m ± δ whose
+        slope agrees with the whole-curve orientation, conditioned at least ``min_conditioning``,
+        nearest the tip's image o; None if there is none."""
+        ec, mc, o = self.epipolar, self.config.min_conditioning, 1 - m
         target = float(ec.theta(m, nm.s)) + (delta if m == 0 else -delta)
         sm = float(ec.slope(m, nm.s))
         best = None
@@ -125,9 +145,7 @@ class Approach:
             npnt = self.contours[o].nearest_in_range(y_o, r, r)
             if best is None or npnt.distance < best.distance:
                 best = npnt
-        if best is None:
-            return n1, n2
-        return (nm, best) if m == 0 else (best, nm)
+        return best
 
     def _conditioned_near(self, i: int, y_i: np.ndarray, n: NearestPoint) -> NearestPoint | None:
         """The point of image contour i nearest along it to ``n`` (either way, within half its
