@@ -3,8 +3,10 @@
     python scripts/readme_results.py            # print the tables
     python scripts/readme_results.py --write    # replace them between the README markers
 
-Sources: docs/bench/paper.json (scripts/reproduce_paper.py), docs/bench/accuracy.json
-(scripts/accuracy_table.py), docs/bench/tangency.json (scripts/tangency_family.py), docs/bench/comparison.json
+Sources: docs/bench/paper.json (scripts/reproduce_paper.py), docs/bench/accuracy.json and
+accuracy_adaptive.json (scripts/accuracy_table.py), docs/bench/tangency.json and
+tangency_adaptive.json (scripts/tangency_family.py), tangency_rendered.json and
+tangency_rendered_adaptive.json (scripts/tangency_rendered.py), docs/bench/comparison.json
 (scripts/compare_controllers.py), docs/bench/circle.json (stereo-servo bench) and
 docs/bench/vision.md (scripts/bench_vision.py --accuracy).
 """
@@ -40,14 +42,14 @@ def paper_table() -> str:
     return "\n".join(rows)
 
 
-def accuracy_table() -> str:
-    return json.loads((BENCH / "accuracy.json").read_text())["table"]
+def accuracy_table(name: str = "accuracy.json") -> str:
+    return json.loads((BENCH / name).read_text())["table"]
 
 
-def tangency_table() -> str:
+def tangency_table(name: str = "tangency.json") -> str:
     from stereo_servo.family import summarize
 
-    d = json.loads((BENCH / "tangency.json").read_text())
+    d = json.loads((BENCH / name).read_text())
     rows = ["| family | model | n | completed | false completions | other statuses | p95 median [mm] | p95 90th pct [mm] "
             "| p95 ≤ 0.3 / ≤ 0.5 mm | completed: worst p95 [mm] | coverage median | speed median [mm/s] |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -237,9 +239,9 @@ def comparison_table() -> str:
 BLOCKS["comparison-table"] = comparison_table
 
 
-def tangency_rendered_table() -> str:
+def tangency_rendered_table(name: str = "tangency_rendered.json") -> str:
     """The family's closed-loop subset on rendered images (scripts/tangency_rendered.py)."""
-    d = json.loads((BENCH / "tangency_rendered.json").read_text())
+    d = json.loads((BENCH / name).read_text())
     rows = ["| model | episodes | completed | false completions | other statuses | p95 median [mm] "
             "| completed: median / worst p95 [mm] | speed median [mm/s] |", "|---|---|---|---|---|---|---|---|"]
     for model, g in d["summary"].items():
@@ -255,6 +257,10 @@ def tangency_rendered_table() -> str:
 
 
 BLOCKS["tangency-rendered-table"] = tangency_rendered_table
+# The same benchmarks with controller.kind = chang_adaptive (the Jacobian learnt online).
+BLOCKS["tangency-adaptive-table"] = lambda: tangency_table("tangency_adaptive.json")
+BLOCKS["tangency-rendered-adaptive-table"] = lambda: tangency_rendered_table("tangency_rendered_adaptive.json")
+BLOCKS["accuracy-adaptive-table"] = lambda: accuracy_table("accuracy_adaptive.json")
 
 
 def main(argv: list[str] | None = None) -> int:
