@@ -354,3 +354,32 @@ def test_run_case_builds_a_named_controller_kind(rigs, config):
     assert row["status"] in {s.value for s in Status}
     with pytest.raises(StereoServoError, match="allowed"):
         run_case(case, rigs, config, duration_s=2.0, controller="chang_adaptive", settings={"no_such_key": 1})
+
+
+def _tangency_family_script():
+    import importlib.util
+
+    from stereo_servo.robot import REPO_ROOT
+
+    spec = importlib.util.spec_from_file_location("tangency_family", REPO_ROOT / "scripts" / "tangency_family.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_tangency_family_script_runs_another_kind_and_records_it(tmp_path):
+    """``--controller chang_adaptive``: the cases run with that kind, the JSON names it and
+    holds its ``[controller]`` table (with the ``--set`` key applied); a key the kind does not
+    have is refused with the scene's error."""
+    import json
+
+    mod = _tangency_family_script()
+    out = tmp_path / "t.json"
+    assert mod.main(["--controller", "chang_adaptive", "--set", "max_update=0.2", "--closed", "1", "--knot", "0",
+                     "--line", "0", "--spline", "0", "-o", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["controller_kind"] == "chang_adaptive" and d["controller"]["max_update"] == 0.2
+    assert "kind" not in d["controller"] and len(d["episodes"]) == 2
+    with pytest.raises(SceneError, match="no_such_key"):
+        mod.main(["--controller", "chang_adaptive", "--set", "no_such_key=1", "--closed", "1", "--knot", "0",
+                  "--line", "0", "--spline", "0", "--quick"])
