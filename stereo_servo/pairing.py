@@ -59,7 +59,7 @@ import numpy as np
 from .camera import StereoRig
 from .polyline import Polyline
 
-__all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker"]
+__all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker", "WholeCurveMap", "whole_curve_map"]
 
 
 def _h01(tt: float) -> float:
@@ -204,6 +204,151 @@ class EpipolarCoordinate:
             x = s[j] + (s[j + 1] - s[j]) * (a / (a - b)) if a != b else s[j]
             out.append((float(x), float((b - a) / (s[j + 1] - s[j]))))
         return out
+
+
+@dataclass(frozen=True)
+class WholeCurveMap:
+    """A closed contour pair's correspondence s_1 → s_2 as a whole (:func:`whole_curve_map`),
+    sampled where both images cross the epipolar lines well. Coarse: G_q's epipolar error is
+    not known away from the tip, so it tells *which* of several epipolar partners corresponds
+    (on a self-crossing image they lie on different strands, tens of px apart), not exactly
+    where it lies.
+
+    Attributes:
+        s1: (n,) arc lengths on image 1, unwrapped, increasing over one loop [px].
+        t2: (n,) orientation · s_2 on image 2, unwrapped, increasing over one loop [px].
+        orientation: +1 if s_2 increases with s_1, else −1.
+        lengths: the two contours' lengths [px].
+    """
+
+    s1: np.ndarray
+    t2: np.ndarray
+    orientation: int
+    lengths: tuple[float, float]
+
+    def partner(self, i: int, s: float) -> float:
+        """The other image's arc length (in [0, its length)) paired with image i's ``s`` [px]."""
+        L1, L2 = self.lengths
+        o = self.orientation
+        if i == 0:
+            x, y, Lx, Ly, q = self.s1, self.t2, L1, L2, float(s)
+        else:
+            x, y, Lx, Ly, q = self.t2, self.s1, L2, L1, float(o * s)
+        q = x[0] + (q - x[0]) % Lx  # one period of the periodic extension below
+        xp = np.concatenate([x - Lx, x, x + Lx])
+        yp = np.concatenate([y - Ly, y, y + Ly])
+        v = float(np.interp(q, xp, yp))
+        return (o * v) % L2 if i == 0 else v % L1
+
+
+def whole_curve_map(coord: "EpipolarCoordinate", orientation: int, min_conditioning: float,
+                    step_px: float = 3.0, max_candidates: int = 6) -> WholeCurveMap | None:
+    """The correspondence of two closed image contours as a whole, or None where it cannot be
+    told: every well-conditioned sample of image 1 (every ``step_px``) has as candidates its
+    epipolar partners on image 2 (roots of θ_2 = θ_1, slope agreeing with ``orientation``,
+    conditioned at least ``min_conditioning``); a dynamic programme picks one per sample so
+    that the partners run once round image 2, monotonically, at the rate closest to steady
+    (cost: the squared log-ratio of each step's Δs_2 to the mean rate's). This is the paper's
+    assumption used globally: the two images show the same curve as a whole. A ghost partner
+    (another strand on the same epipolar line) is a jump of tens of px in s_2 for a few px in
+    s_1, and a path through one must jump back.
+
+    None where fewer than 8 samples have a partner, or the chosen path does not go round
+    image 2 exactly once (within a quarter of its length), or it jumps anywhere (a step of
+    more than 4× the mean rate plus 10 px): then only the other strand's partners were
+    conditioned over a stretch, and the map would guess."""
+    if not (coord.contours[0].closed and coord.contours[1].closed):
+        return None
+    L1, L2 = float(coord.contours[0].length), float(coord.contours[1].length)
+    xs = np.arange(0.0, L1, step_px)
+    xs = xs[coord.conditioning(0, xs) >= min_conditioning]
+    if len(xs) < 8:
+        return None
+    h = coord.grid(1)
+    g = np.linspace(0.0, L2, int(math.ceil(L2 / h)) + 1)
+    th = coord.theta(1, g)
+    F = th[None, :] - coord.theta(0, xs)[:, None]
+    a0, a1 = F[:, :-1], F[:, 1:]
+    cross = (a0 <= 0) != (a1 <= 0)
+    sl1 = coord.slope(0, xs)
+    cand_t = []
+    keep = []
+    for i in range(len(xs)):
+        j = np.flatnonzero(cross[i] & ((a1[i] - a0[i]) * sl1[i] * orientation > 0))
+        if len(j) == 0:
+            continue
+        den = np.where(a0[i, j] != a1[i, j], a0[i, j] - a1[i, j], 1.0)
+        r = g[j] + (g[j + 1] - g[j]) * (a0[i, j] / den)
+        r = r[coord.conditioning(1, r) >= min_conditioning]
+        if len(r) == 0 or len(r) > max_candidates:
+            continue
+        keep.append(i)
+        cand_t.append((orientation * r) % L2)
+    if len(keep) < 8:
+        return None
+    s1 = xs[keep]
+    # Start the cycle at the sample with the fewest candidates.
+    k0 = int(np.argmin([len(c) for c in cand_t]))
+    order = list(range(k0, len(s1))) + list(range(k0))
+    s1o = s1[order]
+    T = [cand_t[k] for k in order]
+    rate = L2 / L1
+    a = 4.0  # [px] so a near-zero step is not an infinite log-ratio
+
+    def step_cost(t_from: np.ndarray, t_to: np.ndarray, ds1: float) -> np.ndarray:
+        dt = (t_to[None, :] - t_from[:, None]) % L2
+        return np.log((dt + a) / (rate * ds1 + a)) ** 2
+
+    # The cheapest path through the samples' candidates: from sample k a step may skip up to
+    # ``max_skip`` samples (a partner missed where image 2 is ill-conditioned), at
+    # ``skip_cost`` each; a strand switch (a jump of tens of px) costs more than a few skips.
+    n, max_skip, skip_cost = len(T), 16, 0.3
+    best = None
+    for j0 in range(len(T[0])):
+        cost = [np.full(len(T[0]), np.inf)]
+        cost[0][j0] = 0.0
+        back: list[tuple[np.ndarray, np.ndarray]] = [(np.zeros(len(T[0]), int), np.zeros(len(T[0]), int))]
+        for k in range(1, n + 1):  # k = n: back to the start sample, one loop on
+            tk = T[k % n] if k < n else T[0][j0:j0 + 1]
+            top = np.full(len(tk), np.inf)
+            arg_k, arg_j = np.zeros(len(tk), int), np.zeros(len(tk), int)
+            for d in range(1, max_skip + 2):
+                p = k - d
+                if p < 0:
+                    break
+                c = step_cost(T[p], tk, float((s1o[k % n] - s1o[p]) % L1) or L1)
+                tot = cost[p][:, None] + c + skip_cost * (d - 1)
+                j = np.argmin(tot, axis=0)
+                v = tot[j, np.arange(len(tk))]
+                better = v < top
+                top[better], arg_k[better], arg_j[better] = v[better], p, j[better]
+            cost.append(top)
+            back.append((arg_k, arg_j))
+        if best is None or cost[n][0] < best[0]:
+            best = (float(cost[n][0]), j0, back)
+    if best is None or not math.isfinite(best[0]):
+        return None
+    _, j0, back = best
+    nodes = []
+    k, j = n, 0
+    while k > 0:
+        pk, pj = int(back[k][0][j]), int(back[k][1][j])
+        nodes.append((pk, pj))
+        k, j = pk, pj
+    nodes.reverse()  # from (0, j0) to the last sample before the loop closes
+    s1o = s1o[[k for k, _ in nodes]]
+    t = np.array([T[k][j] for k, j in nodes])
+    dt = np.diff(np.concatenate([t, t[:1]])) % L2
+    if abs(float(dt.sum()) - L2) > 0.25 * L2:
+        return None
+    # A path that had to jump (a stretch where only another strand's partners are conditioned)
+    # is no evidence of which strand corresponds there: no map.
+    d1 = np.diff(np.concatenate([s1o, s1o[:1] + L1])) % L1
+    if np.any(dt > 4.0 * rate * d1 + 10.0):
+        return None
+    t_un = t[0] + np.concatenate([[0.0], np.cumsum(dt[:-1])])
+    s1_un = np.where(s1o < s1o[0], s1o + L1, s1o)  # one loop from the start sample on
+    return WholeCurveMap(s1_un, t_un, int(orientation), (L1, L2))
 
 
 @dataclass(frozen=True)

@@ -383,3 +383,39 @@ def test_tangency_family_script_runs_another_kind_and_records_it(tmp_path):
     with pytest.raises(SceneError, match="no_such_key"):
         mod.main(["--controller", "chang_adaptive", "--set", "no_such_key=1", "--closed", "1", "--knot", "0",
                   "--line", "0", "--spline", "0", "--quick"])
+
+
+def test_whole_curve_map_pairs_a_self_crossing_knot(rigs):
+    """pairing.whole_curve_map on a trefoil whose images cross themselves (family knot #3):
+    the map's partner of each image-1 point is its true correspondent, to a pixel with the exact
+    model and to G_q's epipolar error with the 20° one (its δ is unknown away from the tip),
+    though each epipolar line meets two strands of the right orientation there."""
+    from stereo_servo.controllers.chang.geometry import whole_curve_orientation
+    from stereo_servo.pairing import whole_curve_map
+
+    for model, tol in (("exact", 1.0), ("rotated", 3.0)):
+        case = [c for c in make_family("knot", 4, rigs) if c.index == 3 and c.model == model][0]
+        true_rig, model_rig = rigs[model]
+        cs = image_contours(true_rig, case.contour.dense(5e-4), True)
+        wm = whole_curve_map(EpipolarCoordinate(model_rig, cs), whole_curve_orientation(model_rig, cs), 0.2)
+        assert wm is not None
+        P, s1, s2 = _true_pairs(true_rig, case.contour, cs)
+        L2 = cs[1].length
+        err = np.abs((np.array([wm.partner(0, a) for a in s1]) - s2 + 0.5 * L2) % L2 - 0.5 * L2)
+        assert np.median(err) < tol and np.percentile(err, 90) < 5 * tol, (model, np.median(err), np.percentile(err, 90))
+        L1 = cs[0].length  # and back
+        err1 = np.abs((np.array([wm.partner(1, b) for b in s2]) - s1 + 0.5 * L1) % L1 - 0.5 * L1)
+        assert np.median(err1) < tol
+    open_cs = image_contours(rigs["exact"][0], np.array([[0.45, -0.05, 0.4], [0.55, 0.05, 0.42]]), False)
+    assert whole_curve_map(EpipolarCoordinate(rigs["exact"][1], open_cs), 1, 0.2) is None
+
+
+def test_an_approach_on_a_self_crossing_image_takes_the_corresponding_strand(rigs, config):
+    """Family knot #3 (exact model): image 1's nearest point has two epipolar partners of the
+    right orientation on image 2's self-crossing curve, 14 and 39 px from the tip's image. The
+    nearer is another strand: the tip "contacted" a ghost 50 mm off C and followed a ghost
+    branch until stuck (138 mm off). The whole-curve correspondence picks the other."""
+    case = [c for c in make_family("knot", 4, rigs) if c.index == 3 and c.model == "exact"][0]
+    row = run_case(case, rigs, config, duration_s=45.0)
+    assert row["status"] == "completed" and not row["false_completion"]
+    assert row["p95_mm"] < 0.3 and row["coverage"] >= 0.99

@@ -2,7 +2,8 @@
 ghost avoidance (a pair whose orientations agree with the whole-curve correspondence, or, for
 closed contours, the epipolar partner of the better-conditioned image's nearest point, or of the
 nearest well-conditioned point where both nearest points lie in a tangency zone or the kept
-point's partner does) and an open contour's end pair. Stateless: a function of the tip's pixels
+point's partner does; on a self-crossing image, the partner on the strand the whole-curve
+correspondence names) and an open contour's end pair. Stateless: a function of the tip's pixels
 and the contour geometry (the controller makes contact at the nearest points instead when the
 approach has settled on both curves short of its pair)."""
 
@@ -10,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...pairing import WholeCurveMap, whole_curve_map
 from ...polyline import NearestPoint
 from .config import ControllerConfig
 from .geometry import CurveGeometry
@@ -27,6 +29,7 @@ class Approach:
         self.closed = geom.closed
         self.orientation = geom.orientation
         self.epipolar = geom.epipolar
+        self._whole: WholeCurveMap | None | bool = False  # False: not computed yet
         #: The target camera's fixed set-point: its contour point nearest ``target_px``.
         self.target: NearestPoint | None = None
         if config.target_camera is not None:
@@ -137,15 +140,29 @@ class Approach:
         ec, mc, o = self.epipolar, self.config.min_conditioning, 1 - m
         target = float(ec.theta(m, nm.s)) + (delta if m == 0 else -delta)
         sm = float(ec.slope(m, nm.s))
-        best = None
         y_o = y[2 * o : 2 * o + 2]
-        for r, sl in ec.roots(o, target, 0.0, self.contours[o].length):
-            if sl * sm * self.orientation <= 0 or float(ec.conditioning(o, r)) < mc:
-                continue
-            npnt = self.contours[o].nearest_in_range(y_o, r, r)
-            if best is None or npnt.distance < best.distance:
-                best = npnt
-        return best
+        roots = [r for r, sl in ec.roots(o, target, 0.0, self.contours[o].length)
+                 if sl * sm * self.orientation > 0 and float(ec.conditioning(o, r)) >= mc]
+        if not roots:
+            return None
+        if len(roots) > 1 and (wm := self._whole_curve()) is not None:
+            # Several partners with the right orientation: a self-crossing image (another
+            # strand on the same epipolar line). The nearest to the tip's image can be a ghost
+            # (the family's knots: 14 px against the true one's 39, and the tip "contacted" C
+            # 50 mm off it); the whole-curve correspondence says which strand corresponds.
+            L = self.contours[o].length
+            want = wm.partner(m, nm.s)
+            r = min(roots, key=lambda r: abs((r - want + 0.5 * L) % L - 0.5 * L))
+            return self.contours[o].nearest_in_range(y_o, r, r)
+        points = [self.contours[o].nearest_in_range(y_o, r, r) for r in roots]
+        return min(points, key=lambda p: p.distance)
+
+    def _whole_curve(self) -> WholeCurveMap | None:
+        """The contours' whole-curve correspondence (:func:`~stereo_servo.pairing.whole_curve_map`),
+        computed once, on first need (a closed contour with a self-crossing image)."""
+        if self._whole is False:
+            self._whole = whole_curve_map(self.epipolar, self.orientation, self.config.min_conditioning)
+        return self._whole
 
     def _conditioned_near(self, i: int, y_i: np.ndarray, n: NearestPoint) -> NearestPoint | None:
         """The point of image contour i nearest along it to ``n`` (either way, within half its
