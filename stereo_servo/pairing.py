@@ -11,7 +11,7 @@ see it, and that part carries the leads. Leads that do not correspond (equal pix
 frontier rule) then put the tip off the contour by ~2.5 mm per pixel of pairing error while
 both images show it on the contour's image, and the tip may slide onto a "ghost branch".
 
-The rule here, in three facts:
+The rule here, in five facts:
 
 1. **An epipolar coordinate.** Every pixel p of camera i lies on one epipolar plane of the model
    rig G_q, the plane through the baseline and p's ray; its angle θ_i(p) about the baseline is
@@ -43,6 +43,12 @@ The rule here, in three facts:
    rendered circle the zone's pairing error fell from 0.5–0.7 px to 0.2–0.3 px and the episode's
    p95 from 0.47 to 0.25 mm. Where no clear single extremum shows in both images (an
    inflection, a flat stretch) the zone keeps the plain interpolation.
+5. **Which strand, where an image crosses itself.** On a knot's image an epipolar line can meet
+   two strands with the right slope sign, and only one corresponds. The whole-curve
+   correspondence (:func:`whole_curve_map`) settles it globally, from the paper's assumption
+   that both images show the same curve as a whole: one candidate per well-conditioned sample
+   of image 1, chosen so that the partners go once round image 2 at the steadiest rate. The
+   approach takes its partner there (the tracker then follows the map locally from contact).
 
 Each answer carries how it was obtained (``matched``, ``interpolated``, ``extrapolated``) and its
 conditioning, and each zone the evidence of how well it was paired (:class:`Zone`), so the
