@@ -54,22 +54,22 @@ def main(argv: list[str] | None = None) -> int:
         rigs[model] = (sc.rig, sc.model_rig)
     cfg = controller_config(load_scene("circle", over))
     kind, settings = None, None
-    if args.controller != "chang":
+    if args.controller == "chang":
+        fields = {f.name: f for f in dataclasses.fields(cfg)}
+        for item in args.set:
+            key, val = parse_override(item)  # TOML values, as the scene's --set (true/false, numbers, bare strings)
+            if key not in fields:
+                ap.error(f"--set {item}: unknown ControllerConfig field {key!r}; allowed: {', '.join(fields)}")
+            if isinstance(getattr(cfg, key), float) and isinstance(val, int) and not isinstance(val, bool):
+                val = float(val)
+            cfg = dataclasses.replace(cfg, **{key: val})
+    else:
         # Another kind: circle.toml's [controller] table with that kind and the --set keys, checked
         # as a scene's are (a bad key names the kind's allowed keys).
         sc = load_scene("circle", [*over, f"controller.kind={args.controller}", *(f"controller.{a}" for a in args.set)])
         kind = args.controller
         settings = {k: v for k, v in sc.settings["controller"].items() if k != "kind"}
         cfg = controller_config(sc)
-        args.set = []
-    fields = {f.name: f for f in dataclasses.fields(cfg)}
-    for item in args.set:
-        key, val = parse_override(item)  # TOML values, as the scene's --set (true/false, numbers, bare strings)
-        if key not in fields:
-            ap.error(f"--set {item}: unknown ControllerConfig field {key!r}; allowed: {', '.join(fields)}")
-        if isinstance(getattr(cfg, key), float) and isinstance(val, int) and not isinstance(val, bool):
-            val = float(val)
-        cfg = dataclasses.replace(cfg, **{key: val})
     rows = []
     t0 = time.time()
     for fam in ("closed", "knot", "line", "spline"):

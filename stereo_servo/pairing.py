@@ -74,6 +74,19 @@ def _h01(tt: float) -> float:
     return -2 * tt**3 + 3 * tt**2
 
 
+def _grid_roots(grid: np.ndarray, values: np.ndarray, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the sampled function ``values`` (on ``grid``) crosses each of ``targets`` (n,),
+    cell by cell: ``(cross, roots, rise)``, each (n, len(grid) − 1): whether the cell holds a
+    crossing, its linearly interpolated position, and the function's change across the cell
+    (its sign: the slope's at the root)."""
+    F = values[None, :] - targets[:, None]
+    a0, a1 = F[:, :-1], F[:, 1:]
+    cross = (a0 <= 0) != (a1 <= 0)
+    den = np.where(a0 != a1, a0 - a1, 1.0)
+    roots = grid[None, :-1] + np.clip(a0 / den, 0.0, 1.0) * np.diff(grid)[None, :]
+    return cross, roots, a1 - a0
+
+
 def _hermite(x: float, X: float, Y: float, m0: float, m1: float) -> float:
     """The cubic Hermite curve from (0, 0) with slope m0 to (X, Y) with slope m1, at x."""
     if X <= 1e-9:
@@ -272,19 +285,12 @@ def whole_curve_map(coord: "EpipolarCoordinate", orientation: int, min_condition
         return None
     h = coord.grid(1)
     g = np.linspace(0.0, L2, int(math.ceil(L2 / h)) + 1)
-    th = coord.theta(1, g)
-    F = th[None, :] - coord.theta(0, xs)[:, None]
-    a0, a1 = F[:, :-1], F[:, 1:]
-    cross = (a0 <= 0) != (a1 <= 0)
-    sl1 = coord.slope(0, xs)
+    cross, roots, rise = _grid_roots(g, coord.theta(1, g), coord.theta(0, xs))
+    ok = cross & (rise * (coord.slope(0, xs) * orientation)[:, None] > 0)
     cand_t = []
     keep = []
     for i in range(len(xs)):
-        j = np.flatnonzero(cross[i] & ((a1[i] - a0[i]) * sl1[i] * orientation > 0))
-        if len(j) == 0:
-            continue
-        den = np.where(a0[i, j] != a1[i, j], a0[i, j] - a1[i, j], 1.0)
-        r = g[j] + (g[j + 1] - g[j]) * (a0[i, j] / den)
+        r = roots[i, ok[i]]
         r = r[coord.conditioning(1, r) >= min_conditioning]
         if len(r) == 0 or len(r) > max_candidates:
             continue
@@ -682,13 +688,8 @@ class CorrespondenceTracker:
         grid = np.linspace(lo, hi, int(math.ceil((hi - lo) / hg)) + 1)
         if not c.contours[1].closed:
             grid = np.clip(grid, 0.0, c.contours[1].length)
-        F = c.theta(1, grid)[None, :] - targets[:, None]  # (n, m)
-        a0, a1_ = F[:, :-1], F[:, 1:]
-        cross = (a0 <= 0) != (a1_ <= 0)
-        den = np.where(a0 != a1_, a0 - a1_, 1.0)
-        frac = np.clip(a0 / den, 0.0, 1.0)
-        roots = grid[None, :-1] + frac * np.diff(grid)[None, :]
-        ok = cross & ((a1_ - a0) * d2 * sgn[:, None] > 0) & (np.abs(roots - guesses[:, None]) <= reach[:, None])
+        cross, roots, rise = _grid_roots(grid, c.theta(1, grid), targets)  # (n, m - 1) each
+        ok = cross & (rise * d2 * sgn[:, None] > 0) & (np.abs(roots - guesses[:, None]) <= reach[:, None])
         dist = np.where(ok, np.abs(roots - guesses[:, None]), np.inf)
         j = np.argmin(dist, axis=1)
         have = np.isfinite(dist[np.arange(len(xs)), j])

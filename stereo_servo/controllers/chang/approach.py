@@ -9,6 +9,8 @@ approach has settled on both curves short of its pair)."""
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 
 from ...pairing import WholeCurveMap, whole_curve_map
@@ -29,7 +31,6 @@ class Approach:
         self.closed = geom.closed
         self.orientation = geom.orientation
         self.epipolar = geom.epipolar
-        self._whole: WholeCurveMap | None | bool = False  # False: not computed yet
         #: The target camera's fixed set-point: its contour point nearest ``target_px``.
         self.target: NearestPoint | None = None
         if config.target_camera is not None:
@@ -145,7 +146,7 @@ class Approach:
                  if sl * sm * self.orientation > 0 and float(ec.conditioning(o, r)) >= mc]
         if not roots:
             return None
-        if len(roots) > 1 and (wm := self._whole_curve()) is not None:
+        if len(roots) > 1 and (wm := self._whole_curve) is not None:
             # Several partners with the right orientation: a self-crossing image (another
             # strand on the same epipolar line). The nearest to the tip's image can be a ghost
             # (the family's knots: 14 px against the true one's 39, and the tip "contacted" C
@@ -157,12 +158,11 @@ class Approach:
         points = [self.contours[o].nearest_in_range(y_o, r, r) for r in roots]
         return min(points, key=lambda p: p.distance)
 
+    @cached_property
     def _whole_curve(self) -> WholeCurveMap | None:
         """The contours' whole-curve correspondence (:func:`~stereo_servo.pairing.whole_curve_map`),
         computed once, on first need (a closed contour with a self-crossing image)."""
-        if self._whole is False:
-            self._whole = whole_curve_map(self.epipolar, self.orientation, self.config.min_conditioning)
-        return self._whole
+        return whole_curve_map(self.epipolar, self.orientation, self.config.min_conditioning)
 
     def _conditioned_near(self, i: int, y_i: np.ndarray, n: NearestPoint) -> NearestPoint | None:
         """The point of image contour i nearest along it to ``n`` (either way, within half its
