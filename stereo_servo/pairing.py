@@ -32,6 +32,10 @@ The rule here, in five facts:
    and the first conditioned pair beyond the zone (matched past the image-2 tangency by the slope
    sign), with slopes ds_2/ds_1 = (θ_1' + δ')/θ_2' at both ends. The map is smooth and monotone, so an
    interpolation over a short zone errs far less than the ill-conditioned matching would.
+   A zone that runs into an open contour's end has no pair beyond it; the images' end points
+   correspond (the whole-curve assumption, on which the end approach rests too), so the
+   interpolation runs to that end pair (mode ``end``; family spline #16, exact model: p95
+   0.21 → 0.03 mm against carrying the last slope on), and the zone stays unconfirmed.
 4. **The tangency itself is a pair.** Where θ_1 + δ has its extremum along image 1, θ_2 has
    its extremum along image 2 (the epipolar plane tangent to C touches it at one point, seen in
    both images), and near it the map's slope is √((θ_1 + δ)''/θ_2''). Each extremum is
@@ -50,7 +54,7 @@ The rule here, in five facts:
    of image 1, chosen so that the partners go once round image 2 at the steadiest rate. The
    approach takes its partner there (the tracker then follows the map locally from contact).
 
-Each answer carries how it was obtained (``matched``, ``interpolated``, ``extrapolated``) and its
+Each answer carries how it was obtained (``matched``, ``interpolated``, ``end``, ``extrapolated``) and its
 conditioning, and each zone the evidence of how well it was paired (:class:`Zone`), so the
 controller can refuse to call a traversal ``completed`` on evidence the images do not give.
 """
@@ -370,8 +374,11 @@ class Pairing:
     Attributes:
         s2: arc length on image contour 2 (unwrapped like the caller's) [px].
         mode: ``"matched"`` (epipolar root, well conditioned), ``"interpolated"`` (across a
-            tangency zone between conditioned pairs), ``"extrapolated"`` (no conditioned pair
-            ahead within reach: the map's last slope carried on).
+            tangency zone between conditioned pairs), ``"end"`` (no conditioned pair left before
+            an open contour's end: interpolated towards the images' end points, which
+            correspond), ``"extrapolated"`` (no conditioned pair ahead within reach: the map's
+            last slope carried on). A zone with ``"end"`` or ``"extrapolated"`` pairs is
+            unconfirmed (:attr:`Zone.extrapolated`).
         conditioning: the smaller conditioning of the two images at the pair, in [0, 1].
     """
 
@@ -388,7 +395,8 @@ class Zone:
         s1_start, s1_end: its ends on image contour 1 (unwrapped) [px].
         exit_jump_px: on leaving it, the matched partner minus where the interpolation was
             heading [px along image 2]; NaN while the zone is still open.
-        extrapolated: part of it had no conditioned pair within reach ahead.
+        extrapolated: part of it had no conditioned pair within reach ahead (the map's slope
+            carried on, or interpolated to an open contour's end pair): unconfirmed.
         drift_px: the largest error of the pair past the zone (the interpolation's far anchor)
             while the tip crossed it, judged on leaving by the match at the same place with the
             δ measured since, and weighted by its share in that step's set-point [px along
@@ -757,7 +765,7 @@ class CorrespondenceTracker:
         if pr.mode != "matched":
             if self._zone is None:
                 self._zone = {"s1_start": float(s1), "extrapolated": False}
-            self._zone["extrapolated"] |= pr.mode == "extrapolated"
+            self._zone["extrapolated"] |= pr.mode in ("extrapolated", "end")
             self._zone["pred"] = (float(s1), pr.s2)
             if pr.mode == "interpolated" and self._last_exit is not None:
                 self._zone.setdefault("exits", []).append((*self._last_exit, self._last_exit_weight))
@@ -834,12 +842,23 @@ class CorrespondenceTracker:
         ex = self._exit_pair(s1)
         x = d1 * (s1 - a1)
         cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, guess)))
+        end = ex is None and not c.contours[0].closed
+        if end:
+            # No conditioned pair left before an open contour's end: the two images' end
+            # points correspond (the whole-curve assumption the approach's end pair rests
+            # on), so the zone runs from the anchor to the end pair. It stays open, hence
+            # unverified: nothing past it can confirm the interpolation.
+            L1, L2 = c.contours[0].length, c.contours[1].length
+            z1, zc = (L1 if d1 > 0 else 0.0), (L2 if d2 > 0 else 0.0)
+            X, Y = d1 * (z1 - a1), d2 * (zc - a2)
+            if X > 1e-9 and Y > 0.0:
+                ex = (z1, zc, Y / X)
         if ex is None:
             s2 = a2 + d2 * ma * x
             self.last = (s1, s2)
             return Pairing(s2, "extrapolated", cond)
         z1, zc, mc = ex
-        self._last_exit = ex
+        self._last_exit = None if end else ex
         self._last_exit_weight = 1.0
         X = d1 * (z1 - a1)
         Y = d2 * (zc - a2)
@@ -860,7 +879,7 @@ class CorrespondenceTracker:
                 s2 = a2 + d2 * (Y1 + _hermite(x - X1, X - X1, Y - Y1, mk, mc))
                 self._last_exit_weight = _h01((x - X1) / (X - X1))
         self.last = (s1, s2)
-        return Pairing(s2, "interpolated", cond)
+        return Pairing(s2, "end" if end else "interpolated", cond)
 
     def _tangency_knot(self, a1: float, a2: float, z1: float, zc: float) -> tuple[float, float, float] | None:
         """The pair at the epipolar tangency inside a zone, (s1, s2, ds2/ds1 in progress

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from stereo_servo.contour import Circle, Ellipse
-from stereo_servo.controller import Status
+from stereo_servo.controller import Status, StereoServoController
 from stereo_servo.episode import controller_config
 from stereo_servo.errors import SceneError
 from stereo_servo.family import make_family, run_case, summarize
@@ -419,3 +419,26 @@ def test_an_approach_on_a_self_crossing_image_takes_the_corresponding_strand(rig
     row = run_case(case, rigs, config, duration_s=45.0)
     assert row["status"] == "completed" and not row["false_completion"]
     assert row["p95_mm"] < 0.3 and row["coverage"] >= 0.99
+
+
+def test_an_open_contour_ending_in_a_tangency_zone_is_paired_to_its_end_points(rigs, config):
+    """Family spline #16 (exact model) ends along the epipolar planes: no conditioned pair is
+    left before its end, and the map's last slope, carried on (``"extrapolated"``), put the
+    tip 0.21 mm off at p95. The two images' end points correspond (the whole-curve
+    assumption the end approach rests on), so the tracker now interpolates to that end pair
+    (mode ``"end"``): p95 0.03 mm. Nothing past the end confirms that pairing, so the zone
+    stays unconfirmed and the traversal is not claimed ``completed``."""
+    case = [c for c in make_family("spline", 17, rigs) if c.index == 16 and c.model == "exact"][0]
+    true_rig, model_rig = rigs["exact"]
+    ctrl = StereoServoController(model_rig, config=config)
+    run = simulate(true_rig, model_rig, case.contour, case.r0, controller=ctrl, duration_s=60.0, seed=case.index)
+    st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
+    tracker = ctrl.tracker
+    assert tracker is not None
+    zone = tracker.open_zone()
+    assert zone is not None and zone.extrapolated  # unconfirmed: it runs into the end
+    assert st["p95_mm"] < 0.1 and st["coverage"] >= 0.99
+    assert run.final_status is Status.AMBIGUOUS and not false_completion(run.final_status.value, st["p95_mm"], st["coverage"])
+    # the last pairs lie on image 2's end, reached with image 1's
+    s2_end = ctrl.contours[1].length if tracker.dirs[1] > 0 else 0.0
+    assert abs(float(ctrl.follower.state.sd[1]) - s2_end) < 2.0 * config.epsilon_px
