@@ -16,6 +16,11 @@ Families (:func:`make_family`):
   epipolar plane through their midpoint.
 - ``spline``: open smooth splines through 5 random points.
 
+Rigs (:func:`other_rigs`): besides the shipped scenes' rigs (the paper's horizontal baseline),
+three that no scene uses (a diagonal baseline, a vertical one, a wide verged pair off to one
+side), each exact and with a small calibration error on both cameras, for the question a user
+with their own rig asks: does it still follow, and does it still never claim a false success?
+
 Pure numpy + scipy (no MuJoCo).
 """
 
@@ -27,13 +32,13 @@ from typing import Any
 
 import numpy as np
 
-from .camera import StereoRig
+from .camera import CameraSpec, StereoRig, look_at_rotation
 from .contour import Circle, Contour, Ellipse, Line, Spline
 from .controller import ControllerConfig
 from .metrics import false_completion, following_stats
 from .plant import simulate
 
-__all__ = ["Case", "make_family", "run_case", "summarize", "FAMILIES"]
+__all__ = ["Case", "make_family", "run_case", "summarize", "other_rigs", "FAMILIES", "OTHER_RIG_NAMES"]
 
 FAMILIES = ("closed", "knot", "line", "spline")
 
@@ -48,6 +53,38 @@ class Case:
     contour: Contour
     r0: np.ndarray
     description: str
+
+
+#: The rigs of :func:`other_rigs`: camera centres [m] (both look at the family's centre) and
+#: the world direction that appears upwards in their images.
+_OTHER_RIGS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]] = {
+    "diagonal": ((1.45, -0.2, 0.3), (1.45, 0.2, 0.5), (0.0, 0.0, 1.0)),      # baseline 45° to the floor
+    "vertical": ((1.45, 0.0, 0.2), (1.45, 0.0, 0.6), (0.0, 1.0, 0.0)),       # one camera above the other
+    "wide_verged": ((1.2, -0.4, 0.2), (1.3, 0.35, 0.25), (0.0, 0.0, 1.0)),   # 0.75 m apart, verged ~45°, low
+}
+OTHER_RIG_NAMES = tuple(_OTHER_RIGS)
+
+#: The ``approx`` models' calibration errors (:meth:`CameraSpec.with_errors`): a couple of
+#: degrees, percent of focal length, millimetres and pixels on each camera, none shared.
+_APPROX_ERRORS = (
+    {"rotation_deg": 2.0, "focal_pct": 3.0, "position_m": (0.005, 0.0, -0.003), "principal_px": (4.0, -3.0)},
+    {"rotation_deg": -1.5, "rotation_axis": (1.0, 0.0, 0.0), "focal_pct": -2.0, "position_m": (0.0, 0.004, 0.002),
+     "principal_px": (-3.0, 5.0)},
+)
+
+
+def other_rigs(name: str, center: np.ndarray = (0.5, 0.0, 0.4)) -> dict[str, tuple[StereoRig, StereoRig]]:
+    """Rig ``name`` (one of :data:`OTHER_RIG_NAMES`) as {"exact": (G, G), "approx": (G, G_q)}:
+    the shipped scenes' cameras (12 mm, 2/3-inch sensor, 1280×960) placed elsewhere, looking
+    at ``center``; G_q carries a small calibration error on both cameras."""
+    if name not in _OTHER_RIGS:
+        raise ValueError(f"unknown rig {name!r}: allowed {', '.join(OTHER_RIG_NAMES)}")
+    p1, p2, up = _OTHER_RIGS[name]
+    target = np.asarray(center, float)
+    cams = tuple(CameraSpec(cam, np.array(p), look_at_rotation(np.array(p), target, np.array(up)), 12e-3,
+                            (8.8e-3, 6.6e-3), (1280, 960)) for cam, p in (("left", p1), ("right", p2)))
+    rig = StereoRig(cams)
+    return {"exact": (rig, rig), "approx": (rig, rig.with_errors(_APPROX_ERRORS))}
 
 
 def _rand_unit(rng: np.random.Generator) -> np.ndarray:

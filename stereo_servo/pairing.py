@@ -504,16 +504,22 @@ class CorrespondenceTracker:
             # The contact pair is only as good as the images' depth resolution there: trust it
             # as an anchor only where the contour crosses the epipolar lines well.
             # Contact inside a tangency zone: the tip's feet need not correspond there (the
-            # ghost branch touches C at the tangency). Anchor on the first well-conditioned pair
-            # behind instead, and mark the zone: its entry was never confirmed by the images.
+            # ghost branch touches C at the tangency), so mark the zone: its entry was never
+            # confirmed by the images. The map's slope comes from the first well-conditioned
+            # pair behind; the interpolation still starts at the contact pair, where the tip
+            # is: a Hermite from the pair behind ignored it, and the first set-point of a
+            # 40-mm circle lay 8 px behind the tip in image 2 (an 80-mm ellipse's 20 px), a
+            # pair the law could not reach, and the episode ended stuck.
             self.anchor = None
             self._fallback_anchor = (float(s1), float(s2), self._length_ratio())
             self.dirs = (-self.dirs[0], -self.dirs[1])
             back = self._exit_pair(float(s1))
             self.dirs = (int(directions[0]), int(directions[1]))
             if back is not None:
-                self.anchor = back
-                self._fallback_anchor = back
+                # Interpolate on from the contact pair itself (the tip was on both image
+                # curves there), at the slope of the conditioned map behind it.
+                self.anchor = (float(s1), float(s2), back[2])
+                self._fallback_anchor = self.anchor
             self._zone = {"s1_start": float(back[0]) if back is not None else float(s1), "extrapolated": False,
                           "unanchored": True, "pred": (float(s1), float(s2)),
                           "slope": self._fallback_anchor[2]}
@@ -854,7 +860,8 @@ class CorrespondenceTracker:
             if X > 1e-9 and Y > 0.0:
                 ex = (z1, zc, Y / X)
         if ex is None:
-            s2 = a2 + d2 * ma * x
+            # On from the map's last pair (the interpolation may have left the anchor's line).
+            s2 = guess
             self.last = (s1, s2)
             return Pairing(s2, "extrapolated", cond)
         z1, zc, mc = ex

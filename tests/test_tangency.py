@@ -12,7 +12,7 @@ from stereo_servo.contour import Circle, Ellipse
 from stereo_servo.controller import Status, StereoServoController
 from stereo_servo.episode import controller_config
 from stereo_servo.errors import SceneError
-from stereo_servo.family import make_family, run_case, summarize
+from stereo_servo.family import OTHER_RIG_NAMES, make_family, other_rigs, run_case, summarize
 from stereo_servo.metrics import false_completion, following_stats
 from stereo_servo.pairing import CorrespondenceTracker, EpipolarCoordinate
 from stereo_servo.plant import image_contours, simulate
@@ -442,3 +442,69 @@ def test_an_open_contour_ending_in_a_tangency_zone_is_paired_to_its_end_points(r
     # the last pairs lie on image 2's end, reached with image 1's
     s2_end = ctrl.contours[1].length if tracker.dirs[1] > 0 else 0.0
     assert abs(float(ctrl.follower.state.sd[1]) - s2_end) < 2.0 * config.epsilon_px
+
+
+# --- rigs that no shipped scene uses (family.other_rigs; benchmarked by scripts/rig_family.py) ---
+def _other_case(rig: str, family: str, index: int, model: str):
+    rigs = other_rigs(rig)
+    case = [c for c in make_family(family, index + 1, rigs, seed=7) if c.index == index and c.model == model][0]
+    return case, rigs
+
+
+def test_other_rigs_are_the_shipped_cameras_placed_elsewhere():
+    for name in OTHER_RIG_NAMES:
+        r = other_rigs(name)
+        true_rig, exact = r["exact"]
+        _, approx = r["approx"]
+        assert exact is true_rig and r["approx"][0] is true_rig
+        c = true_rig.cameras[0]
+        assert c.resolution == (1280, 960) and c.focal_length == pytest.approx(12e-3)
+        # both look at the family's centre; the approx model is off by a few px there
+        y = true_rig.project(np.array([0.5, 0.0, 0.4]))
+        assert np.allclose(y, [639.5, 479.5, 639.5, 479.5], atol=1e-6)
+        assert 3.0 < np.max(np.abs(approx.project(np.array([0.5, 0.0, 0.4])) - y)) < 200.0
+    with pytest.raises(ValueError, match="allowed diagonal, vertical, wide_verged"):
+        other_rigs("no_such_rig")
+
+
+def test_a_contact_inside_a_tangency_zone_pairs_on_from_the_contact_pair():
+    """Diagonal baseline, small calibration error, family closed #18 (contact 0.2-0.4
+    conditioned: inside a zone). The interpolation used to start at the conditioned pair behind
+    the contact and ignore the contact pair itself: the first set-point lay px behind the tip in
+    image 2 and the tip followed 7 mm off C at p95 (ambiguous). It now starts at the contact
+    pair, with the slope of the map behind it."""
+    case, rigs = _other_case("diagonal", "closed", 18, "approx")
+    row = run_case(case, rigs, controller_config(load_scene("circle")))
+    assert row["p95_mm"] is not None and row["p95_mm"] < 1.0 and row["coverage"] >= 0.95
+    assert not row["false_completion"]
+
+
+def test_an_interpolation_that_loses_its_exit_goes_on_from_its_last_pair():
+    """Wide verged pair, exact model, family closed #23: inside a zone whose exit pair vanished
+    (image 1 conditioned again, image 2 not yet), the map was extrapolated from the anchor
+    behind the zone, 23 px behind where the interpolation had got to: the set-point jumped
+    back, the tip stopped 5.6 mm off C and the episode ended stuck at 27% coverage. The
+    extrapolation now goes on from the map's last pair."""
+    case, rigs = _other_case("wide_verged", "closed", 23, "exact")
+    row = run_case(case, rigs, controller_config(load_scene("circle")))
+    assert row["status"] != "stuck" and row["coverage"] >= 0.95
+    assert row["p95_mm"] < 1.0 and not row["false_completion"]
+
+
+def test_rig_family_script_records_each_rig_and_model(tmp_path):
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "rig_family.py"
+    spec = importlib.util.spec_from_file_location("rig_family", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "r.json"
+    assert mod.main(["--closed", "1", "--knot", "0", "--line", "1", "--spline", "0", "--rigs", "vertical",
+                     "-o", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert {(r["rig"], r["model"], r["family"]) for r in d["episodes"]} == {
+        ("vertical", m, f) for m in ("exact", "approx") for f in ("closed", "line")}
+    assert set(d["summary"]) == {f"vertical/{m}/{f}" for m in ("exact", "approx") for f in ("closed", "line")}
+    assert d["command"].startswith("python scripts/rig_family.py")
