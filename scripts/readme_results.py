@@ -6,7 +6,8 @@
 Sources: docs/bench/paper.json (scripts/reproduce_paper.py), docs/bench/accuracy.json and
 accuracy_adaptive.json (scripts/accuracy_table.py), docs/bench/tangency.json and
 tangency_adaptive.json (scripts/tangency_family.py), tangency_rendered.json and
-tangency_rendered_adaptive.json (scripts/tangency_rendered.py), docs/bench/comparison.json
+tangency_rendered_adaptive.json (scripts/tangency_rendered.py), docs/bench/rigs.json
+(scripts/rig_family.py), docs/bench/comparison.json
 (scripts/compare_controllers.py), docs/bench/circle.json (stereo-servo bench) and
 docs/bench/vision.md (scripts/bench_vision.py --accuracy).
 """
@@ -261,6 +262,35 @@ BLOCKS["tangency-rendered-table"] = tangency_rendered_table
 BLOCKS["tangency-adaptive-table"] = lambda: tangency_table("tangency_adaptive.json")
 BLOCKS["tangency-rendered-adaptive-table"] = lambda: tangency_rendered_table("tangency_rendered_adaptive.json")
 BLOCKS["accuracy-adaptive-table"] = lambda: accuracy_table("accuracy_adaptive.json")
+
+
+def rigs_table(name: str = "rigs.json") -> str:
+    """docs/bench/rigs.json (scripts/rig_family.py): one row per rig and model, the families
+    side by side (p95 ≤ 0.5 mm share; completed; false completions)."""
+    d = json.loads((BENCH / name).read_text())
+    fams = ("closed", "knot", "line", "spline")
+    rows = ["| rig | model | " + " | ".join(f"{f}: ≤ 0.5 mm / completed / n" for f in fams)
+            + " | false completions | p95 median, closed [mm] | speed median [mm/s] |",
+            "|---|---|" + "---|" * len(fams) + "---|---|---|"]
+    rigs = list(dict.fromkeys(r["rig"] for r in d["episodes"]))
+    for rig in rigs:
+        for model in ("exact", "approx"):
+            sel = [r for r in d["episodes"] if r["rig"] == rig and r["model"] == model]
+            cells = []
+            for f in fams:
+                g = [r for r in sel if r["family"] == f]
+                ok = sum(r["p95_mm"] is not None and r["p95_mm"] <= 0.5 for r in g)
+                cells.append(f"{ok} / {sum(r['status'] == 'completed' for r in g)} / {len(g)}")
+            closed = [r["p95_mm"] for r in sel if r["family"] == "closed" and r["p95_mm"] is not None]
+            speed = [r["speed_mm_s"] for r in sel if r["speed_mm_s"] is not None]
+            rows.append(f"| {rig} | {model} | " + " | ".join(cells) + f" | **{sum(bool(r['false_completion']) for r in sel)}** | "
+                        f"{_f(float(np.median(closed)) if closed else None, '.3f')} | "
+                        f"{_f(float(np.median(speed)) if speed else None, '.1f')} |")
+    rows += ["", f"`{d['command']}`: {len(d['episodes'])} episodes."]
+    return "\n".join(rows)
+
+
+BLOCKS["rigs-table"] = rigs_table
 
 
 def main(argv: list[str] | None = None) -> int:

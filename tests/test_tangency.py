@@ -508,3 +508,19 @@ def test_rig_family_script_records_each_rig_and_model(tmp_path):
         ("vertical", m, f) for m in ("exact", "approx") for f in ("closed", "line")}
     assert set(d["summary"]) == {f"vertical/{m}/{f}" for m in ("exact", "approx") for f in ("closed", "line")}
     assert d["command"].startswith("python scripts/rig_family.py")
+
+
+def test_an_open_contour_is_approached_at_its_end_that_is_not_degenerate():
+    """Diagonal baseline, exact model, family spline #4: the nearer end runs within 5° of an
+    epipolar plane, so contact there ended ``degenerate`` at once (1.6% covered). The other
+    end is not degenerate: the approach now heads there and the tip follows the spline."""
+    case, rigs = _other_case("diagonal", "spline", 4, "exact")
+    config = controller_config(load_scene("circle"))
+    ctrl = StereoServoController(rigs["exact"][1], config=config)
+    run = simulate(*rigs["exact"], case.contour, case.r0, controller=ctrl, duration_s=60.0, seed=case.index)
+    st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
+    assert run.final_status is not Status.DEGENERATE
+    assert st["coverage"] >= 0.95 and st["p95_mm"] < 1.0
+    assert not false_completion(run.final_status.value, st["p95_mm"], st["coverage"])
+    angles = ctrl.approach._end_angles
+    assert min(angles) < config.min_epipolar_angle_deg <= max(angles)  # one end degenerate, one not

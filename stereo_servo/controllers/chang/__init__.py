@@ -16,7 +16,7 @@ __all__ = ["KIND", "SCENE_KEYS", "config_from_settings", "check"]
 #: Chang's own ``[controller]`` keys (the common ones are in :data:`..COMMON_KEYS`).
 SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
     "tangent_weight": ("float", 0.1, "weight γ ∈ (0, 1] of the along-contour error components in the law (1: the paper's law)"),
-    "open_approach": ("str", "end", "open contours: approach the nearer end pair (`end`) or eq. 4's nearest point (`nearest`)"),
+    "open_approach": ("str", "end", "open contours: approach the nearer end pair (`end`; the farther one where only the nearer end is within `min_epipolar_angle_deg` of an epipolar plane) or eq. 4's nearest point (`nearest`)"),
     "window_px": ("float", 30.0, "length of the local set-point search window beyond the falsified chain [px]"),
     "min_epipolar_angle_deg": ("float", 5.0, "contact with the contour closer than this to an epipolar plane ends `degenerate` [deg]"),
     "avoid_ghosts": ("bool", True, "approach: prefer the nearest pair whose orientations agree (whole-curve correspondence)"),

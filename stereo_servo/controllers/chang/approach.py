@@ -75,7 +75,17 @@ class Approach:
                 pair.append(NearestPoint(p.copy(), float(np.linalg.norm(yi - p)), min(j, c.n_segments - 1),
                                          0.0 if end == 0 else c.length))
             pairs.append(tuple(pair))
-        return min(pairs, key=lambda ab: ab[0].distance ** 2 + ab[1].distance ** 2)
+        # An end where the contour runs within min_epipolar_angle_deg of an epipolar plane
+        # ends DEGENERATE at contact; the other end, when it is not, is the one to approach.
+        ok = [ab for ab, angle in zip(pairs, self._end_angles) if angle >= self.config.min_epipolar_angle_deg]
+        return min(ok or pairs, key=lambda ab: ab[0].distance ** 2 + ab[1].distance ** 2)
+
+    @cached_property
+    def _end_angles(self) -> tuple[float, float]:
+        """The contour's angle to the epipolar plane at each end pair [deg] (start, end of image 1)."""
+        L1, L2 = self.contours[0].length, self.contours[1].length
+        ends = ((0.0, 0.0 if self.orientation > 0 else L2), (L1, L2 if self.orientation > 0 else 0.0))
+        return tuple(self.geom.epipolar_angle(s) for s in ends)
 
     def setpoints(self, y: np.ndarray) -> tuple[NearestPoint, NearestPoint]:
         c1, c2 = self.contours

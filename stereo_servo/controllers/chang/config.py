@@ -55,7 +55,9 @@ class ControllerConfig:
             other still has more than this fraction of its length ahead means a GHOST, in (0, 1].
         open_approach: for an open contour, ``"end"`` approaches the nearer end pair (the
             images' end points correspond by the whole-curve assumption, so the tip reaches a
-            true point of C and then follows it in one pass); ``"nearest"`` is eq. (4)'s nearest
+            true point of C and then follows it in one pass), or the farther one where only
+            the nearer end runs within ``min_epipolar_angle_deg`` of an epipolar plane (contact
+            there would be DEGENERATE); ``"nearest"`` is eq. (4)'s nearest
             point, after which the tip follows to the nearer end and travels back to the other
             frontier.
         tangent_weight: γ in (0, 1]: while following, the law weights each image's error
