@@ -22,7 +22,7 @@ import time
 from pathlib import Path
 
 from stereo_servo.episode import controller_config
-from stereo_servo.family import OTHER_RIG_NAMES, make_family, other_rigs, run_case, summarize
+from stereo_servo.family import OTHER_RIG_NAMES, make_family, other_rigs, run_case, summarize, summary_lines
 from stereo_servo.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,12 +57,7 @@ def main(argv: list[str] | None = None) -> int:
                 sel = [r for r in rows if r["rig"] == name and r["family"] == fam and r["model"] == model]
                 if sel:
                     groups[f"{name}/{model}/{fam}"] = summarize(sel)
-    print(f"{'rig/model/family':<28}{'n':>4}{'done':>6}{'false':>6}{'p95 med':>9}{'≤0.5':>7}{'cover':>8}{'mm/s':>7}  statuses")
-    for k, g in groups.items():
-        f = lambda v, fmt: (fmt % v) if v is not None else "—"
-        print(f"{k:<28}{g['n']:>4}{g['completed']:>6}{g['false_completions']:>6}{f(g['p95_mm_median'], '%.3f'):>9}"
-              f"{100 * g['share_p95_le_0.5']:>6.0f}%{f(g['coverage_median'], '%.3f'):>8}"
-              f"{f(g['speed_mm_s_median'], '%.1f'):>7}  {g['statuses']}")
+    print("\n".join(summary_lines(groups, "rig/model/family")))
     print(f"{len(rows)} episodes in {time.time() - t0:.0f} s")
     if not args.quick:
         args.output.parent.mkdir(parents=True, exist_ok=True)

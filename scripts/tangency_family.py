@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from stereo_servo.episode import controller_config
-from stereo_servo.family import make_family, run_case, summarize
+from stereo_servo.family import make_family, run_case, summarize, summary_lines
 from stereo_servo.scene import load_scene, parse_override
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,12 +86,7 @@ def main(argv: list[str] | None = None) -> int:
             sel = [r for r in rows if r["family"] == fam and r["model"] == model]
             if sel:
                 groups[f"{fam}/{model}"] = summarize(sel)
-    print(f"{'family':<18}{'n':>4}{'done':>6}{'false':>6}{'p95 med':>9}{'p95 90%':>9}{'≤0.3':>7}{'≤0.5':>7}{'cover':>8}{'mm/s':>7}  statuses")
-    for k, g in groups.items():
-        f = lambda v, fmt: (fmt % v) if v is not None else "—"
-        print(f"{k:<18}{g['n']:>4}{g['completed']:>6}{g['false_completions']:>6}{f(g['p95_mm_median'], '%.3f'):>9}"
-              f"{f(g['p95_mm_90th'], '%.3f'):>9}{100 * g['share_p95_le_0.3']:>6.0f}%{100 * g['share_p95_le_0.5']:>6.0f}%"
-              f"{f(g['coverage_median'], '%.3f'):>8}{f(g['speed_mm_s_median'], '%.1f'):>7}  {g['statuses']}")
+    print("\n".join(summary_lines(groups, "family")))
     print(f"{len(rows)} episodes in {time.time() - t0:.0f} s")
     if not args.quick:
         args.output.parent.mkdir(parents=True, exist_ok=True)
