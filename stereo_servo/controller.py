@@ -67,7 +67,7 @@ from .controllers.chang.approach import Approach
 from .controllers.chang.config import PAPER_EPSILON_M, ControllerConfig, epsilon_px_from_sensor
 from .controllers.chang.falsifier import Falsifier
 from .controllers.chang.follow import Follower
-from .controllers.chang.geometry import CurveGeometry
+from .controllers.chang.geometry import CurveGeometry, whole_curve_orientation
 from .controllers.inputs import check_contours, check_measurement
 from .controllers.chang.law import (Stall, along_contour_weight, encoded_error, model_left_inverse, model_offset,
                                     saturated_law)
@@ -162,11 +162,14 @@ class StereoServoController:
         if self.config.target_camera is not None and self.config.open_approach != "nearest":
             # From a target inside an open contour: to the nearer end, then back (no end pair).
             self.config = dataclasses.replace(self.config, open_approach="nearest")
-        self.geometry = CurveGeometry(self.rig, self.contours, self.config)
+        self._build(None)
+        self.reset()
+
+    def _build(self, tip_px: np.ndarray | None) -> None:
+        self.geometry = CurveGeometry(self.rig, self.contours, self.config, tip_px)
         self.orientation = self.geometry.orientation
         self.epipolar = self.geometry.epipolar
         self.approach = Approach(self.geometry, self.config)
-        self.reset()
 
     def reset(self) -> None:
         """Forget the episode: M(0) = G_1(C) × G_2(C), approaching."""
@@ -177,6 +180,9 @@ class StereoServoController:
         self._last_u = np.zeros(3)
         self._last_t = -math.inf
         self._terminal_yd: np.ndarray | None = None
+        # An open contour's end-to-end orientation is settled at the first measurement, with
+        # G_q's residual at the tip taken off (:func:`whole_curve_orientation`).
+        self._orient_pending = not self.closed
 
     def _make_follower(self, geom: CurveGeometry, falsifier: Falsifier, stall: Stall) -> Follower:
         """The following phase's rule (a variant overrides this one method)."""
@@ -228,6 +234,12 @@ class StereoServoController:
         t = float(t)
         if not math.isfinite(t):
             raise ControllerError(f"time must be finite, got {t}")
+        if self._orient_pending:
+            self._orient_pending = False
+            if whole_curve_orientation(self.rig, self.contours, y) != self.orientation:
+                self._build(y)
+                self.reset()
+                self._orient_pending = False
         r_model, Jq = self._model_jacobian(y)
         self.stall.start(t)
         if self._phase.terminal:

@@ -524,3 +524,23 @@ def test_an_open_contour_is_approached_at_its_end_that_is_not_degenerate():
     assert not false_completion(run.final_status.value, st["p95_mm"], st["coverage"])
     angles = ctrl.approach._end_angles
     assert min(angles) < config.min_epipolar_angle_deg <= max(angles)  # one end degenerate, one not
+
+
+def test_an_open_contours_orientation_takes_the_models_error_at_the_tip_off():
+    """Wide verged pair with the calibration error (2°, 4 px: 20-25 px of reprojection residual
+    on every pair), family line #4, 12° from the epipolar plane: the two end pairings' residuals
+    differed by 0.7 px of ~46, and the plain rule paired the wrong ends; the tip headed for a
+    point far off the line and the episode ended ``stuck`` before contact. The tip's two pixels
+    always correspond, so G_q's residual there is its own error: taken off, the true pairing's
+    residual is a few px against tens, and the line is followed."""
+    from stereo_servo.controllers.chang.geometry import whole_curve_orientation
+
+    case, rigs = _other_case("wide_verged", "line", 4, "approx")
+    true_rig, model_rig = rigs["approx"]
+    contours = image_contours(true_rig, case.contour.dense(1e-3), False)
+    tip = true_rig.project(case.r0)
+    assert whole_curve_orientation(model_rig, contours) == -1  # the plain rule: wrong ends
+    assert whole_curve_orientation(model_rig, contours, tip) == 1  # the polylines run the same way
+    row = run_case(case, rigs, controller_config(load_scene("circle")))
+    assert row["status"] != "stuck" and row["coverage"] >= 0.95 and row["p95_mm"] < 0.5
+    assert not row["false_completion"]

@@ -23,23 +23,40 @@ def _signed_area(V: np.ndarray) -> float:
     return 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
 
 
-def whole_curve_orientation(rig: StereoRig, contours: tuple[Polyline, Polyline]) -> int:
+def whole_curve_orientation(rig: StereoRig, contours: tuple[Polyline, Polyline], tip_px: np.ndarray | None = None) -> int:
     """+1 if increasing s_1 corresponds to increasing s_2 along the curve, else -1.
 
     Closed: the two images of one loop have the same winding (signed area) when both
     cameras see it from the same side, which holds for any stereo pair whose baseline does
     not pierce the loop's surface. Open: the end-to-end pairing (start↔start, end↔end or
     start↔end) whose triangulations under G_q reproject better.
+
+    ``tip_px`` (the tip's pixels [u1, v1, u2, v2], which always correspond): the reprojection
+    residual G_q(G_q⁻¹(y)) − y there is G_q's own error, not a pairing's, and it is taken off
+    each end pair's residual first. A model 2° and 4 px off puts 20–25 px of residual on
+    every pair, true or not; a line 6° from an epipolar plane differs between its two pairings
+    by less than a pixel of that, and the uncorrected rule paired the wrong ends (the tip
+    then headed for a point 270 mm off the line). Corrected, the true pairing's residual is
+    2–9 px against 22–73 px.
     """
     c1, c2 = contours
     if c1.closed:
         a1, a2 = _signed_area(c1.vertices), _signed_area(c2.vertices)
         return 1 if a1 * a2 >= 0 else -1
 
-    def res(p1: np.ndarray, p2: np.ndarray) -> float:
-        y = np.concatenate([p1, p2])
+    def residual(y: np.ndarray) -> np.ndarray:
+        return rig.project(rig.triangulate(y)) - y
+
+    ref = np.zeros(4)
+    if tip_px is not None:
         try:
-            return float(np.linalg.norm(rig.project(rig.triangulate(y)) - y))
+            ref = residual(np.asarray(tip_px, float).reshape(4))
+        except ModelError:
+            pass  # the tip's rays parallel under G_q: no reference, the plain rule
+
+    def res(p1: np.ndarray, p2: np.ndarray) -> float:
+        try:
+            return float(np.linalg.norm(residual(np.concatenate([p1, p2])) - ref))
         except ModelError:
             return math.inf
 
@@ -58,12 +75,13 @@ class CurveGeometry:
         epipolar: G_q's epipolar coordinate on the two contours (:mod:`stereo_servo.pairing`).
     """
 
-    def __init__(self, rig: StereoRig, contours: tuple[Polyline, Polyline], config: ControllerConfig) -> None:
+    def __init__(self, rig: StereoRig, contours: tuple[Polyline, Polyline], config: ControllerConfig,
+                 tip_px: np.ndarray | None = None) -> None:
         self.rig = rig
         self.contours = contours
         self.closed = contours[0].closed
         self.config = config
-        self.orientation = whole_curve_orientation(rig, contours)
+        self.orientation = whole_curve_orientation(rig, contours, tip_px)
         self.epipolar = EpipolarCoordinate(rig, contours)
 
     def tangent_plane_normal(self, cam_index: int, p: np.ndarray, direction: np.ndarray) -> np.ndarray:
