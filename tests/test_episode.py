@@ -133,3 +133,29 @@ def test_following_off_the_contour_is_not_a_completion():
     assert r.status == "ambiguous" and not r.metrics["false_completion"]
     cfg = controller_config(r.scene)
     assert r.metrics["offset_px"] > max(cfg.max_offset_eps * r.scene.epsilon_px, OFFSET_FLOOR_PX)
+
+
+def test_a_user_rig_no_scene_uses_follows_on_rendered_images(tmp_path):
+    """circle.toml with the cameras moved as a user would write them: one above the other
+    (a vertical baseline, each aimed at the contour with look_at_m). Every shipped scene has the
+    paper's horizontal baseline; the rendered loop (segmentation, the epipolar pairing, the
+    arm) must not depend on it. Measured: p95 0.25 mm at 17 mm/s, coverage 99.8%; the verdict
+    says ``ambiguous`` (9.7% of the contour through tangency zones the images did not confirm,
+    above ``max_unverified_fraction``), which is allowed here: following, not the verdict's
+    thresholds, is what this rig tests, and a claim of success must still be true."""
+    from stereo_servo.robot import REPO_ROOT
+
+    text = (REPO_ROOT / "scenes" / "circle.toml").read_text()
+    for old, new in (("position_m = [1.45, -0.2, 0.40]", "position_m = [1.45, 0.0, 0.20]"),
+                     ("position_m = [1.45, 0.2, 0.40]", "position_m = [1.45, 0.0, 0.60]")):
+        assert old in text
+        text = text.replace(old, new)
+    text = text.replace('direction = [-1.0, 0.0, 0.0]', 'look_at_m = [0.5, 0.0, 0.4]\nup = [0.0, 1.0, 0.0]')
+    path = tmp_path / "circle_vertical.toml"
+    path.write_text(text)
+    r = run_episode(path, video=False, figure=False)
+    m = r.metrics
+    assert r.scene.rig.cameras[1].position[2] - r.scene.rig.cameras[0].position[2] == pytest.approx(0.4)
+    assert m["status"] in ("completed", "ambiguous"), (m["status"], m["error"])
+    assert m["following_error_mm"]["p95"] < 0.6 and m["coverage"] >= 0.99
+    assert m["mean_speed_mm_s"] >= 15.0 and not m["false_completion"]
