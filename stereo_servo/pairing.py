@@ -520,7 +520,11 @@ class CorrespondenceTracker:
                 # curves there), at the slope of the conditioned map behind it.
                 self.anchor = (float(s1), float(s2), back[2])
                 self._fallback_anchor = self.anchor
-            self._zone = {"s1_start": float(back[0]) if back is not None else float(s1), "extrapolated": False,
+            # The zone starts where the tip does: the stretch behind the contact is followed
+            # at the end of the pass (a closed contour's chain closes there) and judged then,
+            # as a zone of its own; counting it here too put a rendered circle whose
+            # re-traversal of it was confirmed (0.09 px) at 9.7% unverified.
+            self._zone = {"s1_start": float(s1), "extrapolated": False,
                           "unanchored": True, "pred": (float(s1), float(s2)),
                           "slope": self._fallback_anchor[2]}
         else:

@@ -139,10 +139,11 @@ def test_a_user_rig_no_scene_uses_follows_on_rendered_images(tmp_path):
     """circle.toml with the cameras moved as a user would write them: one above the other
     (a vertical baseline, each aimed at the contour with look_at_m). Every shipped scene has the
     paper's horizontal baseline; the rendered loop (segmentation, the epipolar pairing, the
-    arm) must not depend on it. Measured: p95 0.25 mm at 17 mm/s, coverage 99.8%; the verdict
-    says ``ambiguous`` (9.7% of the contour through tangency zones the images did not confirm,
-    above ``max_unverified_fraction``), which is allowed here: following, not the verdict's
-    thresholds, is what this rig tests, and a claim of success must still be true."""
+    arm) must not depend on it. Measured: completed, p95 0.25 mm at 17 mm/s, coverage 99.8%.
+    It used to end ``ambiguous``: the tip made contact inside a tangency zone, and the zone
+    counted as unverified included the 62 px behind the contact, which the tip only follows at
+    the end of the loop, where that stretch was confirmed as a zone of its own (0.09 px): 9.7% of
+    the contour counted twice. The contact's zone now starts at the contact (0.2%)."""
     from stereo_servo.robot import REPO_ROOT
 
     text = (REPO_ROOT / "scenes" / "circle.toml").read_text()
@@ -156,6 +157,7 @@ def test_a_user_rig_no_scene_uses_follows_on_rendered_images(tmp_path):
     r = run_episode(path, video=False, figure=False)
     m = r.metrics
     assert r.scene.rig.cameras[1].position[2] - r.scene.rig.cameras[0].position[2] == pytest.approx(0.4)
-    assert m["status"] in ("completed", "ambiguous"), (m["status"], m["error"])
+    assert m["status"] == "completed", (m["status"], m["error"], m["unverified_fraction"])
+    assert m["unverified_fraction"] < 0.05
     assert m["following_error_mm"]["p95"] < 0.6 and m["coverage"] >= 0.99
     assert m["mean_speed_mm_s"] >= 15.0 and not m["false_completion"]
