@@ -235,11 +235,10 @@ class StereoServoController:
         if not math.isfinite(t):
             raise ControllerError(f"time must be finite, got {t}")
         if self._orient_pending:
-            self._orient_pending = False
             if whole_curve_orientation(self.rig, self.contours, y) != self.orientation:
                 self._build(y)
                 self.reset()
-                self._orient_pending = False
+            self._orient_pending = False
         r_model, Jq = self._model_jacobian(y)
         self.stall.start(t)
         if self._phase.terminal:

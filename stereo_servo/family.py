@@ -262,11 +262,12 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
 
 def summary_lines(groups: dict[str, dict[str, Any]], label: str = "family") -> list[str]:
     """A plain-text table of :func:`summarize` results by group name (the scripts' console output)."""
+    def f(v, fmt):
+        return (fmt % v) if v is not None else "—"
+
     w = max([len(label), *(len(k) for k in groups)]) + 2
     out = [f"{label:<{w}}{'n':>4}{'done':>6}{'false':>6}{'p95 med':>9}{'p95 90%':>9}{'≤0.3':>7}{'≤0.5':>7}{'cover':>8}{'mm/s':>7}  statuses"]
     for k, g in groups.items():
-        def f(v, fmt):
-            return (fmt % v) if v is not None else "—"
         out.append(f"{k:<{w}}{g['n']:>4}{g['completed']:>6}{g['false_completions']:>6}{f(g['p95_mm_median'], '%.3f'):>9}"
                    f"{f(g['p95_mm_90th'], '%.3f'):>9}{100 * g['share_p95_le_0.3']:>6.0f}%{100 * g['share_p95_le_0.5']:>6.0f}%"
                    f"{f(g['coverage_median'], '%.3f'):>8}{f(g['speed_mm_s_median'], '%.1f'):>7}  {g['statuses']}")
