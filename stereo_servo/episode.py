@@ -17,7 +17,10 @@ A failing episode ends with an explicit status and keeps everything it logged.
 
 from __future__ import annotations
 
+import signal
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping
@@ -251,6 +254,24 @@ def run_episode(
     return result
 
 
+@contextmanager
+def _sigint_deferred():
+    """Hold a SIGINT that arrives inside the block and raise its KeyboardInterrupt on leaving
+    it (main thread with a Python-level handler only; elsewhere the block runs as is)."""
+    prev = signal.getsignal(signal.SIGINT) if threading.current_thread() is threading.main_thread() else None
+    if not callable(prev):
+        yield
+        return
+    got: list[int] = []
+    signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, prev)
+    if got:
+        raise KeyboardInterrupt
+
+
 class _Recorder:
     """The episode's ``on_step`` hook: the log row, the video frame and the progress bar."""
 
@@ -266,6 +287,12 @@ class _Recorder:
         self.bar = tqdm(total=n_steps, desc=self.scene.name, unit="step", leave=False, disable=None)  # off without a TTY
 
     def __call__(self, rec: StepRecord) -> None:
+        # The log row and the video frame are one record: Ctrl-C between them left an
+        # interrupted episode with one row more than frames (88 frames for 89 steps).
+        with _sigint_deferred():
+            self._record(rec)
+
+    def _record(self, rec: StepRecord) -> None:
         m, cmd, plant = rec.measurement, rec.command, self.plant
         dist = float(self.scene.contour.distance(rec.tip))
         info = cmd.info if cmd is not None else {}

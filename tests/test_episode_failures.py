@@ -188,3 +188,33 @@ def test_an_occluder_on_the_path_ends_held_tips_and_is_coasted_through(monkeypat
         k = np.flatnonzero(hidden)
         assert np.all(np.linalg.norm(r.log["u"][k], axis=1) > 5e-3)  # it kept moving while unseen
         assert r.metrics["following_error_mm"]["p95"] < 1.0 and r.metrics["coverage"] > 0.95
+
+
+def test_ctrl_c_between_the_log_row_and_the_video_frame_keeps_them_together(tmp_path, monkeypatch):
+    """SIGINT delivered while a step is being recorded (here: inside the video submission,
+    after the log row was appended) used to end the episode with one log row more than video
+    frames (CI: 88 frames for 89 steps). The recorder now holds the signal until the step's
+    row and frame are both written, then ends the episode `interrupted`."""
+    import os
+    import signal
+
+    from stereo_servo.records import read_video
+    from stereo_servo.video import VideoPipeline
+
+    monkeypatch.delenv("STEREO_SERVO_NO_VIDEO", raising=False)
+    calls = {"n": 0}
+    submit = VideoPipeline.submit
+
+    def interrupting_submit(self, *args, **kwargs):
+        calls["n"] += 1
+        if calls["n"] == 6:
+            os.kill(os.getpid(), signal.SIGINT)  # the default handler raises at the next bytecode
+        return submit(self, *args, **kwargs)
+
+    monkeypatch.setattr(VideoPipeline, "submit", interrupting_submit)
+    r = episode_mod.run_episode("circle", overrides=["episode.duration_s=2.0"], out_dir=tmp_path / "run",
+                                video=True, figure=False)
+    assert r.metrics["status"] == "interrupted"
+    assert r.metrics["steps"] == 6 == len(r.log["t"])
+    frames, _ = read_video(tmp_path / "run" / "video.mp4")
+    assert len(frames) == r.metrics["steps"]
