@@ -23,8 +23,9 @@ class Status(str, Enum):
     AMBIGUOUS: M(t) was exhausted, but over more than ``max_unverified_fraction`` of the
         contour the images could not confirm the pairing of the two set-points (epipolar
         tangency zones that the map crossed without a conditioned match, or whose observed
-        pairing uncertainty exceeded ``max_exit_jump_mm``): the traversal may have left the contour
-        there, so it is not reported as ``completed``; u = 0.
+        pairing uncertainty exceeded ``max_exit_jump_mm``), or the chain skipped arcs the tip's
+        image never came within ε of (the tip cut across them): the traversal may have left the
+        contour there, so it is not reported as ``completed``; u = 0.
     REACHED: the set-point chosen in one image (``controller.target_camera``/``target_px``) was
         reached and, with ``after_target = "hold"``, the tip stays there; u = 0.
     """

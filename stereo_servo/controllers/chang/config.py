@@ -83,7 +83,9 @@ class ControllerConfig:
             share in each set-point) and the inconsistency with the weak in-zone matches
             (:class:`~stereo_servo.pairing.Zone`), converted with G_q's depth per pixel at the tip.
         max_unverified_fraction: the largest fraction of image 1's contour followed through
-            unverified zones that still ends ``completed`` (beyond it: AMBIGUOUS), in [0, 1).
+            unverified zones, plus the largest fraction of either image skipped (arcs the chain
+            closed over without the tip's image within ε), that still ends ``completed``
+            (beyond it: AMBIGUOUS), in [0, 1).
         max_zone_fraction: a tangency zone longer than this fraction of image 1's contour is
             unverified whatever its exit evidence: over such a stretch the interpolated
             correspondence is a guess the images cannot check (an 87 × 44 mm ellipse at 55° hugs

@@ -63,7 +63,9 @@ class Falsifier:
     y_i(t_j). Rectangles are stored as they come (an append, O(1)); the per-image projections
     (for overlays and coverage) are kept merged, and ``chain`` is the connected run of
     rectangles the tip has traced while following: per image an unwrapped interval [a_i, b_i]
-    (for a closed curve b_i - a_i ≤ L_i).
+    (for a closed curve b_i - a_i ≤ L_i). ``skipped`` is, per image, the arc length [px] the
+    chain took in by closing a gap to a rectangle ahead of it: arc the tip's image never came
+    within ε of (the tip cut across it), so the traversal did not cover it.
     """
 
     def __init__(self, contours: tuple[Polyline, Polyline]) -> None:
@@ -71,6 +73,7 @@ class Falsifier:
         self.rectangles: list[tuple[float, float, float, float]] = []
         self.projections = tuple(_Intervals(c.length, c.closed) for c in contours)
         self.chain: list[list[float]] | None = None
+        self.skipped = [0.0, 0.0]
 
     def falsify(self, i1: tuple[float, float], i2: tuple[float, float], extend_chain: bool, gap: float = 0.0) -> float:
         """Remove I_1 × I_2 from M (eq. 6). With ``extend_chain`` grow the chain by it if it
@@ -90,7 +93,8 @@ class Falsifier:
         )
         if not touching:
             return 0.0
-        for c, (iv, ch) in zip(self.contours, zip((i1, i2), self.chain)):
+        for k, (c, iv, ch) in enumerate(zip(self.contours, (i1, i2), self.chain)):
+            self.skipped[k] += max(iv[0] - ch[1], 0.0) + max(ch[0] - iv[1], 0.0)
             lo, hi = min(ch[0], iv[0]), max(ch[1], iv[1])
             if c.closed and hi - lo > c.length:
                 # Closing the loop: cap the chain at one full turn.

@@ -315,6 +315,9 @@ class Follower:
         frac = self.unverified_px(y) / self.contours[0].length
         # stretches of either contour image bridged across an occluder at t = 0 were never seen
         frac += max(getattr(c, "unobserved_px", 0.0) / c.length for c in self.contours)
+        # arcs the chain closed over without the tip's image passing within ε (the tip cut
+        # across them): not traversed, whatever the pairing
+        frac += max(sk / c.length for sk, c in zip(self.falsifier.skipped, self.contours))
         self.state.unverified_fraction = frac
         ct = self.state.cross_track_px
         self.state.offset_px = float(np.median(ct)) if ct else 0.0
