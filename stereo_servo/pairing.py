@@ -674,6 +674,24 @@ class CorrespondenceTracker:
                 best = s2
         return best
 
+    def match_inverse(self, s2: float, guess: float, lo: float, hi: float) -> float | None:
+        """The map read backwards: the conditioned root s1 in [lo, hi] of θ_1 = θ_2(s2) − δ
+        nearest ``guess`` whose slope agrees in sign with image 2's (in progress units), or
+        None. No bookkeeping: the tracker's state is unchanged."""
+        c = self.coord
+        mid = guess
+        target = float(c.theta(1, s2)) - self.delta_at(mid)
+        sgn = math.copysign(1.0, float(c.slope(1, s2)) * self.dirs[1])
+        best = None
+        for r, sl in c.roots(0, target, lo, hi):
+            if sl * self.dirs[0] * sgn <= 0 or float(c.conditioning(0, r)) < self.min_conditioning:
+                continue
+            if best is None or abs(r - mid) < abs(best - mid):
+                best = r
+        if best is None or float(c.conditioning(1, s2)) < self.min_conditioning:
+            return None
+        return best
+
     def _smoothed(self, s1: float, guess: float, slope: float) -> float | None:
         """The map at s1 from a weighted local cubic fit s_2(s_1) to epipolar matches over
         ±``smooth_px`` around s1 (weights cond² × tricube kernel: a match's error is the

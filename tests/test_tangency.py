@@ -445,9 +445,9 @@ def test_an_open_contour_ending_in_a_tangency_zone_is_paired_to_its_end_points(r
 
 
 # --- rigs that no shipped scene uses (family.other_rigs; benchmarked by scripts/rig_family.py) ---
-def _other_case(rig: str, family: str, index: int, model: str):
+def _other_case(rig: str, family: str, index: int, model: str, seed: int = 7):
     rigs = other_rigs(rig)
-    case = [c for c in make_family(family, index + 1, rigs, seed=7) if c.index == index and c.model == model][0]
+    case = [c for c in make_family(family, index + 1, rigs, seed=seed) if c.index == index and c.model == model][0]
     return case, rigs
 
 
@@ -544,3 +544,42 @@ def test_an_open_contours_orientation_takes_the_models_error_at_the_tip_off():
     row = run_case(case, rigs, controller_config(load_scene("circle")))
     assert row["status"] != "stuck" and row["coverage"] >= 0.95 and row["p95_mm"] < 0.5
     assert not row["false_completion"]
+
+
+@pytest.mark.parametrize("model", ["exact", "approx"])
+def test_a_stretch_along_one_cameras_rays_is_followed_not_cut_across(model):
+    """Diagonal baseline, family spline #6 of seed 3 (a family never tuned on): just after
+    contact the spline runs nearly along camera 1's rays, so image 1 shows 30 mm of it within
+    a few pixels. Image 1's frontier ran 30 mm ahead of the tip, its partner landed 25 px ahead
+    in image 2, and the law drove the tip straight at that pair, across the bend: 4.5 mm off C,
+    27% of the spline never traversed, and yet ``completed`` (a false completion, p95 3.5 mm).
+    Image 2 now leads where image 1's pair lies beyond the law's proportional range, paired
+    back by the map read backwards: the tip follows the bend."""
+    case, rigs = _other_case("diagonal", "spline", 6, model, seed=3)
+    config = controller_config(load_scene("circle"))
+    ctrl = StereoServoController(rigs[model][1], config=config)
+    run = simulate(*rigs[model], case.contour, case.r0, controller=ctrl, duration_s=60.0, seed=case.index)
+    st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
+    assert ctrl.follower.state.lead_limited > 0  # image 2 led through the foreshortened stretch
+    assert st["p95_mm"] < 0.5 and st["max_mm"] < 1.5 and st["coverage"] >= 0.95
+    assert run.final_status is Status.COMPLETED
+    assert not false_completion(run.final_status.value, st["p95_mm"], st["coverage"])
+
+
+def test_arcs_the_chain_closes_over_are_counted_as_skipped():
+    """The chain may close a gap to a falsified rectangle ahead of it (the tip reached a pair a
+    little beyond the frontier); the arc in the gap was never within ε of the tip's image, so
+    it is counted, per image, as skipped, and the verdict does not count it as traversed."""
+    from stereo_servo.controllers.chang.falsifier import Falsifier
+    from stereo_servo.polyline import Polyline
+
+    line = Polyline(np.stack([np.linspace(0.0, 100.0, 101), np.zeros(101)], axis=1), closed=False)
+    f = Falsifier((line, line))
+    f.falsify((0.0, 3.0), (0.0, 3.0), extend_chain=True)
+    f.falsify((2.0, 5.0), (2.5, 5.5), extend_chain=True, gap=30.0)  # overlapping: nothing skipped
+    assert f.skipped == [0.0, 0.0]
+    f.falsify((6.0, 9.0), (25.5, 28.5), extend_chain=True, gap=30.0)  # image 2 jumped 20 px ahead
+    assert f.skipped == pytest.approx([1.0, 20.0])
+    assert f.chain == [[0.0, 9.0], [0.0, 28.5]]
+    f.falsify((70.0, 73.0), (70.0, 73.0), extend_chain=True, gap=30.0)  # beyond the gap: not joined
+    assert f.skipped == pytest.approx([1.0, 20.0]) and f.chain == [[0.0, 9.0], [0.0, 28.5]]

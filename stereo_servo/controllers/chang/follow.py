@@ -62,6 +62,7 @@ class FollowState:
     offset_px: float | None = None
     commands: int = 0
     reversals: int = 0
+    lead_limited: int = 0
 
 
 class Follower:
@@ -352,8 +353,58 @@ class Follower:
         if not c2.closed:
             s2 = min(max(s2, 0.0), c2.length)
         self.state.pairing = pr
+        own2 = self.unwrap(1, self.state.sd[1], s2)  # image 2's own set-point, beyond its frontier
+        s1n, s2 = self._lead_limited(y, s1, s2, own2, pr)
+        if s1n != s1:
+            yd[:2] = c1.point_at(s1n)
+            self.state.sd[0] = float(s1n % c1.length) if c1.closed else float(s1n)
         yd[2:] = c2.point_at(s2)
         self.state.sd[1] = float(s2 % c2.length) if c2.closed else float(s2)
+
+    def _lead_limited(self, y: np.ndarray, s1: float, s2: float, own2: float, pr) -> tuple[float, float]:
+        """The pair (s1, s2), or one nearer the tip when image 1 leads too far.
+
+        Image 1's set-point sits just beyond its frontier, and its partner is where the map
+        sends it. Where the contour runs nearly along camera 1's rays, image 1 shows a long
+        stretch of it within a few pixels: the tip's ε-interval in image 1 spans that whole
+        stretch, image 1's frontier runs ahead of the tip in 3-D, and the partner lands far
+        ahead in image 2 (25 px, 30 mm along C, on a spline seen by the diagonal rig). The law
+        then drives the tip straight at that pair, across the bend (4.5 mm off C), instead
+        of along C. So when the partner lies more than ε beyond image 2's own set-point and
+        G_q puts the pair farther from the tip than the law's proportional range v_max / k
+        (beyond it the tip moves at v_max straight at the pair), image 2 leads instead: its
+        own set-point, paired back in image 1 by the map read backwards
+        (:meth:`~stereo_servo.pairing.CorrespondenceTracker.match_inverse`), between the
+        tip's foot and image 1's set-point. Matched pairs only (inside a tangency zone the
+        interpolation decides), and only when the new pair is nearer the tip."""
+        if pr.mode != "matched" or self.state.feet is None:
+            return s1, s2
+        d2 = self.state.tracker.dirs[1]
+        if d2 * (s2 - own2) <= self.config.epsilon_px:
+            return s1, s2
+        c1, c2 = self.contours
+        try:
+            x_tip = model_left_inverse(self.rig, y)
+            lead = float(np.linalg.norm(model_left_inverse(self.rig, np.concatenate([c1.point_at(s1), c2.point_at(s2)])) - x_tip))
+        except ModelError:
+            return s1, s2
+        if lead <= self.config.v_max / self.config.k:
+            return s1, s2
+        f1, f2 = self.state.feet[0][1], self.state.feet[1][1]
+        f2 = self.unwrap(1, f2, s2)
+        frac = min(max((own2 - f2) / (s2 - f2), 0.0), 1.0) if s2 != f2 else 0.0
+        eps = self.config.epsilon_px
+        s1n = self.state.tracker.match_inverse(own2, f1 + frac * (s1 - f1), min(f1, s1) - eps, max(f1, s1) + eps)
+        if s1n is None:
+            return s1, s2
+        try:
+            lead_n = float(np.linalg.norm(model_left_inverse(self.rig, np.concatenate([c1.point_at(s1n), c2.point_at(own2)])) - x_tip))
+        except ModelError:
+            return s1, s2
+        if lead_n >= lead:
+            return s1, s2
+        self.state.lead_limited += 1
+        return s1n, own2
 
     def confidence(self, status: Status) -> float:
         if status is not Status.FOLLOWING or self.state.pairing is None:
