@@ -5,6 +5,7 @@ rotated: ``circle_rotated``), rendered at the rigs' resolution (1280×960 as shi
 
     python scripts/tangency_rendered.py              # 20 contours × 2 models → docs/bench/tangency_rendered.json
     python scripts/tangency_rendered.py -n 4 -o /tmp/t.json
+    python scripts/tangency_rendered.py -n 10 --seed 5 -o /tmp/held_out.json   # contours never tuned on
 
 A contour whose start the UR5 cannot reach (or that leaves a view) is skipped and listed.
 Per episode: status, p95 / max following error, speed, coverage, false completion.
@@ -60,6 +61,8 @@ def case_scene(case, **tables):
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-n", type=int, default=20, help="contours (each with both models)")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="the family's seed (the recorded JSON uses 0; another one draws contours never tuned on)")
     ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "bench" / "tangency_rendered.json")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
                     help="a scene key for every episode (e.g. controller.max_exit_jump_mm=1.0)")
@@ -70,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         table, _, leaf = key.partition(".")
         tables.setdefault(table, {})[leaf] = value
     rigs = {m: (load_scene(s).rig, load_scene(s).model_rig) for m, s in SCENES.items()}
-    cases = make_family("closed", 3 * args.n, rigs)  # drawn as in the plant family; more than needed: some are out of reach
+    cases = make_family("closed", 3 * args.n, rigs, seed=args.seed)  # drawn as in the plant family; more than needed: some are out of reach
     rows, skipped, done = [], [], set()
     t0 = time.time()
     for case in cases:
@@ -89,6 +92,8 @@ def main(argv: list[str] | None = None) -> int:
                "p95_mm": fe.get("p95"), "max_mm": fe.get("max"), "speed_mm_s": m.get("mean_speed_mm_s"),
                "coverage": m.get("coverage"), "false_completion": m.get("false_completion"),
                "unverified_fraction": m.get("unverified_fraction"), "wall_s": m.get("wall_s")}
+        if m.get("error"):
+            row["error"] = m["error"]  # an episode that ended `error` says why
         rows.append(row)
         done.add((case.index, case.model))
         print(f"{case.index:3d} {case.model:8s} {r.status:10s} p95={row['p95_mm']} cov={row['coverage']:.3f} "
