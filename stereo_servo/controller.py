@@ -69,8 +69,8 @@ from .controllers.chang.falsifier import Falsifier
 from .controllers.chang.follow import Follower
 from .controllers.chang.geometry import CurveGeometry, whole_curve_orientation
 from .controllers.inputs import check_contours, check_measurement
-from .controllers.chang.law import (Stall, along_contour_weight, encoded_error, model_left_inverse, model_offset,
-                                    saturated_law)
+from .controllers.chang.law import (DepthGainGuard, Stall, along_contour_weight, encoded_error, model_left_inverse,
+                                    model_offset, saturated_law)
 from .errors import ControllerError, ModelError
 from .polyline import Polyline
 from .status import Status
@@ -108,6 +108,8 @@ class ControlStep:
             in [0, 1]: the conditioning (sine of the contour-to-epipolar-line angle) of a
             matched pair, 0 for one interpolated or extrapolated across a tangency zone, NaN
             while no pair is formed (approaching, a terminal status, ``pairing = "frontier"``).
+        gain_factor: the depth-gain guard's factor on k after this step, in (0, 1]
+            (:class:`~stereo_servo.controllers.chang.law.DepthGainGuard`; 1: the paper's k).
     """
 
     t: float
@@ -120,12 +122,14 @@ class ControlStep:
     falsified: tuple[tuple[tuple[float, float], ...], tuple[tuple[float, float], ...]]
     visited_fraction: tuple[float, float]
     confidence: float = math.nan
+    gain_factor: float = 1.0
 
     @property
     def info(self) -> dict[str, object]:
         """What the log and the overlay read, by key (:class:`stereo_servo.loop.Command`)."""
         return {"yd": self.yd, "e": self.e, "sd": self.sd, "r_model": self.r_model, "falsified": self.falsified,
-                "visited_fraction": self.visited_fraction, "confidence": self.confidence}
+                "visited_fraction": self.visited_fraction, "confidence": self.confidence,
+                "gain_factor": self.gain_factor}
 
 
 class StereoServoController:
@@ -175,6 +179,7 @@ class StereoServoController:
         """Forget the episode: M(0) = G_1(C) × G_2(C), approaching."""
         self.falsifier = Falsifier(self.contours)
         self.stall = Stall()
+        self.gain_guard = DepthGainGuard(self.config.gain_backoff)
         self.follower = self._make_follower(self.geometry, self.falsifier, self.stall)
         self._phase = Status.APPROACHING
         self._last_u = np.zeros(3)
@@ -210,6 +215,11 @@ class StereoServoController:
         """The median cross-contour image distance of the tip while following [px] (set when
         M(t) is exhausted; AMBIGUOUS above ``max_offset_eps`` ε and ``OFFSET_FLOOR_PX``)."""
         return self.follower.state.offset_px
+
+    @property
+    def gain_backoffs(self) -> int:
+        """How many times the depth-gain guard lowered k this episode."""
+        return self.gain_guard.backoffs
 
     @property
     def chatter_fraction(self) -> float | None:
@@ -288,7 +298,7 @@ class StereoServoController:
         st.sd = np.array([n1.s, n2.s])
         e = encoded_error(y, yd)
         self.stall.update(float(np.linalg.norm(e)), t, eps)
-        u = saturated_law(e, Jq, cfg.k, cfg.v_max, cfg.max_condition)
+        u = self._law(e, Jq, t)
         status = Status.STUCK if self.stall.stalled(t, cfg.stuck_time_s) else Status.APPROACHING
         return self._command(t, y, yd, u, status, r_model)
 
@@ -305,12 +315,18 @@ class StereoServoController:
             return self._result(t, y, yd, np.zeros(3), outcome, r_model)
         e = encoded_error(y, yd)
         W = along_contour_weight(self.contours, st.sd, cfg.tangent_weight)
-        u = saturated_law(e, Jq, cfg.k, cfg.v_max, cfg.max_condition, W)
+        u = self._law(e, Jq, t, W)
         self.stall.update(float(np.linalg.norm(e)), t, eps)  # closing in on a distant frontier is progress too
         stuck = self.stall.stalled(t, cfg.stuck_time_s) and float(np.max(np.abs(e))) > 0.5 * eps
         st.commands += 1
         st.reversals += int(float(u @ self._last_u) < 0.0)
         return self._command(t, y, yd, u, Status.STUCK if stuck else Status.FOLLOWING, r_model)
+
+    def _law(self, e: np.ndarray, Jq: np.ndarray, t: float, W: np.ndarray | None = None) -> np.ndarray:
+        """Eq. (10) with the gain k times the depth-gain guard's factor (:class:`DepthGainGuard`)."""
+        cfg, guard = self.config, self.gain_guard
+        guard.observe(e, Jq, t)
+        return saturated_law(e, Jq, cfg.k * guard.factor, cfg.v_max, cfg.max_condition, W)
 
     def _command(self, t: float, y: np.ndarray, yd: np.ndarray, u: np.ndarray, status: Status,
                  r_model: np.ndarray) -> ControlStep:
@@ -342,4 +358,5 @@ class StereoServoController:
             falsified=(f.projections[0].as_tuple(), f.projections[1].as_tuple()),
             visited_fraction=f.visited_fraction(),
             confidence=self.follower.confidence(status),
+            gain_factor=self.gain_guard.factor,
         )

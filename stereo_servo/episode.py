@@ -345,6 +345,8 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         # The share of the following commands that reversed the previous one (AMBIGUOUS above
         # controller.max_chatter_fraction: the law chattered about the contour).
         chatter_fraction=getattr(controller, "chatter_fraction", None),
+        # How many times the depth-gain guard lowered k (controller.gain_backoff).
+        gain_backoffs=getattr(controller, "gain_backoffs", None),
         settings=scene.settings,
     )
     return metrics

@@ -49,9 +49,10 @@ def tip_poses_across_view(scene, world):
                 yield
 
 
-def verged(name: str, deg: float):
+def verged(name: str, deg: float, **controller):
     """The shipped ``*_rotated`` scene with both true cameras verged ``deg`` inwards (G_q still
-    parallel, so the model's error is ``deg`` per camera) instead of 20°, for 40 s."""
+    parallel, so the model's error is ``deg`` per camera) instead of 20°, for 40 s; ``controller``:
+    keys of its ``[controller]`` table to set."""
     from stereo_servo.scene import _read_toml, load_scene, scene_from_dict
 
     path = load_scene(name).path
@@ -61,5 +62,6 @@ def verged(name: str, deg: float):
     raw["model_error"] = {"left": {"rotation_deg": -deg, "rotation_axis": [0.0, 1.0, 0.0]},
                           "right": {"rotation_deg": deg, "rotation_axis": [0.0, 1.0, 0.0]}}
     raw["episode"] = {**raw.get("episode", {}), "duration_s": 40.0}
+    raw["controller"] = {**raw.get("controller", {}), **controller}
     return scene_from_dict(raw, str(path))
 

@@ -213,6 +213,54 @@ def test_saturation_and_small_error_gain():
     np.testing.assert_allclose(small, -20.0 * np.linalg.solve(J.T @ J, J.T @ e))
 
 
+def test_depth_gain_guard_backs_off_on_alternation_only():
+    """k is lowered when the error along the depth (e's component along the image motion of
+    J_q's weakest direction) swings sign by more than DEPTH_PX on two consecutive steps, never
+    for one reversal (a contour's depth turning back) or for noise-sized swings, and grows back
+    by e per GAIN_RECOVERY_S; ``backoff = 1`` is the paper's fixed k."""
+    from stereo_servo.controllers.chang.law import DEPTH_PX, GAIN_RECOVERY_S, DepthGainGuard
+
+    J = rig().jacobian(CENTER)
+    m = J @ np.linalg.svd(J)[2][-1]
+    m /= np.linalg.norm(m)
+    side = J[:, 1] - (J[:, 1] @ m) * m  # image motion of a lateral step, less its depth part
+    side /= np.linalg.norm(side)
+    dt = 1.0 / RATE
+
+    g = DepthGainGuard(0.5)
+    for k, sign in enumerate([1, 1, 1, -1, -1, -1]):  # one turn of the depth: no back-off
+        assert not g.observe(0.6 * sign * m + 2.0 * side, J, k * dt)
+    assert g.factor == 1.0 and g.backoffs == 0
+
+    g = DepthGainGuard(0.5)
+    for k in range(6):  # an overshooting loop: the depth error alternates every step
+        g.observe(0.4 * (-1) ** k * m + 1.5 * side, J, k * dt)
+    # backs off at steps 2-5; recovers over the three steps after the first back-off
+    assert g.backoffs == 4 and g.factor == pytest.approx(0.5 ** 4 * np.exp(3 * dt / GAIN_RECOVERY_S))
+    f = g.factor
+    g.observe(-0.4 * m, J, 5 * dt + GAIN_RECOVERY_S)  # same sign as the last one: recovery
+    assert g.factor == pytest.approx(min(1.0, f * np.e))
+
+    g = DepthGainGuard(0.5)
+    for k in range(6):  # an asymmetric swing about an offset (the lead): still an overshoot
+        g.observe((0.08 if k % 2 else -0.7) * m + 1.5 * side, J, k * dt)
+    assert g.backoffs == 4
+
+    g = DepthGainGuard(0.5)
+    for k in range(12):  # noise-sized alternation: not an overshoot
+        g.observe(0.4 * DEPTH_PX * (-1) ** k * m + 1.5 * side, J, k * dt)
+    assert g.backoffs == 0
+
+    off = DepthGainGuard(1.0)
+    for k in range(6):
+        assert not off.observe(0.7 * (-1) ** k * m, J, k * dt)
+    assert off.factor == 1.0
+    with pytest.raises(ControllerError, match="gain_backoff"):
+        ControllerConfig(gain_backoff=0.0)
+    with pytest.raises(ControllerError, match="gain_backoff"):
+        ControllerConfig(gain_backoff=1.5)
+
+
 def test_bad_input_raises_never_nan():
     ctl = controller()
     with pytest.raises(ControllerError):

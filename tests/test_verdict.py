@@ -1,7 +1,9 @@
 """Chang's verdict refuses `completed` when the following itself went wrong, whatever M(t) says:
 the law chattering about the contour (G_q's depth gain far off), or the tip's images staying
 off the contour's images. Found by the controller comparison: at 7–17° of vergence error the
-tip followed 1.2 mm off the contour and the episode said `completed`."""
+tip followed 1.2 mm off the contour and the episode said `completed`. The depth-gain guard
+(``controller.gain_backoff``) now stops that chatter; with the paper's fixed k
+(``gain_backoff = 1``) the verdict still has to catch it."""
 
 from __future__ import annotations
 
@@ -11,14 +13,15 @@ from conftest import verged
 
 from stereo_servo.controller import ControllerConfig, Status
 from stereo_servo.errors import ControllerError
-from stereo_servo.metrics import following_stats
-from stereo_servo.plant import simulate_scene
+from stereo_servo.metrics import false_completion, following_stats
+from stereo_servo.controllers import build_controller
+from stereo_servo.plant import simulate, simulate_scene
 
 
 @pytest.mark.parametrize("name", ["line_rotated", "circle_rotated", "helix_rotated"])
 @pytest.mark.parametrize("deg", [10.0, 15.0])
 def test_chattering_about_the_contour_is_not_a_completion(name, deg):
-    sc = verged(name, deg)
+    sc = verged(name, deg, gain_backoff=1.0)
     run = simulate_scene(sc)
     st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
     assert st["p95_mm"] > 1.0 or st["coverage"] < 0.95  # it really went wrong (ground truth)
@@ -26,6 +29,28 @@ def test_chattering_about_the_contour_is_not_a_completion(name, deg):
     fol = run.status == "following"
     U = run.u[fol]
     assert np.mean(np.einsum("ij,ij->i", U[1:], U[:-1]) < 0) > 0.4  # the signature: every command reverses
+
+
+@pytest.mark.parametrize("name", ["line_rotated", "circle_rotated", "helix_rotated"])
+@pytest.mark.parametrize("deg", [10.0, 15.0])
+def test_the_depth_gain_guard_stops_the_chatter(name, deg):
+    """The same rigs with the guard (the default): the depth error's alternation backs k off,
+    and the tip follows the contour (0.68–0.76 mm p95, at 8–16 mm/s) instead of bouncing about
+    it at v_max (1.0–1.25 mm p95 with 73–100% of the commands reversing, under the fixed k);
+    nothing ends falsely `completed`."""
+    sc = verged(name, deg)
+    ctrl = build_controller(sc)
+    ep = sc.config.episode
+    run = simulate(sc.rig, sc.model_rig, sc.contour, sc.start.tip_m, controller=ctrl, duration_s=ep.duration_s,
+                   rate_hz=ep.control_rate_hz)
+    st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
+    assert ctrl.gain_backoffs > 0  # the guard acted
+    assert st["p95_mm"] < 0.8  # it followed on C
+    fol = run.status == "following"
+    U = run.u[fol]
+    # the fixed k reverses 73-100% of the commands here
+    assert np.mean(np.einsum("ij,ij->i", U[1:], U[:-1]) < 0) < 0.6
+    assert not false_completion(run.final_status.value, st["p95_mm"], st["coverage"])
 
 
 @pytest.mark.parametrize("name", ["line_rotated", "circle_rotated", "helix_rotated"])

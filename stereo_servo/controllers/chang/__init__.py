@@ -27,6 +27,7 @@ SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
     "max_zone_fraction": ("float", 0.15, "a tangency zone longer than this fraction of the contour's image is unverified (its interpolated pairing cannot be checked)"),
     "max_offset_eps": ("float", 0.25, "M(t) exhausted with the tip's images off the contour's images while following (the median of the larger image distance) by more than this many ε, and more than 0.25 px, ends `ambiguous`: the tip followed off C"),
     "max_chatter_fraction": ("float", 0.4, "M(t) exhausted after more than this fraction of the following commands reversed the previous one (the law chattering about C: G_q's depth gain far off) ends `ambiguous`"),
+    "gain_backoff": ("float", 0.5, "k is multiplied by this each time the command's depth component reverses on two consecutive steps (the sampled loop overshooting: G_q's depth gain too high); it grows back by e per 0.7 s, up to k. 1: the paper's fixed k"),
     "target_camera": ("str", "", "a set-point chosen in one image: the camera (its name) whose pixel `target_px` picks the contour point the tip goes to (the contour point whose image there is nearest); that camera's error is taken to the fixed pixel, the other keeps the encoded error (`\"\"`: the paper's approach)"),
     "target_px": ("vec2", None, "the target pixel [u, v] in `target_camera` [px]"),
     "after_target": ("str", "follow", "at the target: `follow` the contour from there, or `hold` (the episode ends `reached`)"),
@@ -56,6 +57,8 @@ def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
         yield "min_epipolar_angle_deg", f"must be in [0, 90), got {c['min_epipolar_angle_deg']}"
     if not 0 < c["max_chatter_fraction"] <= 1:
         yield "max_chatter_fraction", f"must be in (0, 1], got {c['max_chatter_fraction']}"
+    if not 0 < c["gain_backoff"] <= 1:
+        yield "gain_backoff", f"must be in (0, 1] (1: the paper's fixed k), got {c['gain_backoff']}"
     if not c["max_offset_eps"] > 0:
         yield "max_offset_eps", f"must be > 0, got {c['max_offset_eps']}"
     if c["after_target"] not in ("follow", "hold"):
@@ -98,6 +101,7 @@ def config_from_settings(c: Mapping[str, Any], epsilon_px: float, camera_names: 
         after_target=c["after_target"],
         max_offset_eps=c["max_offset_eps"],
         max_chatter_fraction=c["max_chatter_fraction"],
+        gain_backoff=c["gain_backoff"],
     )
 
 

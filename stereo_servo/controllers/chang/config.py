@@ -117,6 +117,11 @@ class ControllerConfig:
             verged 7–17° while G_q assumes parallel axes) its depth gain is ~40× too high and the
             law overshoots every step: the tip oscillates about C at v_max, 1.2 mm off (every
             command reverses, on the ideal plant too); healthy following reverses at most 15%.
+        gain_backoff: the depth-gain guard's factor in (0, 1]: k is multiplied by it each time the
+            command's depth component reverses on two consecutive steps (the sampled loop
+            overshooting along the depth G_q resolves worst: its depth gain too high), and
+            grows back by e per 0.7 s, up to k (:class:`~stereo_servo.controllers.chang.law.DepthGainGuard`).
+            1 is the paper's fixed k.
         target_tolerance_m: the target is reached when the tip is within the contact radius of
             the set-points in both images and G_q's first-order 3-D offset ‖Q J_q' e‖ is below
             this [m], > 0.
@@ -146,6 +151,7 @@ class ControllerConfig:
     target_tolerance_m: float = 1e-4  # [m]
     max_offset_eps: float = 0.25
     max_chatter_fraction: float = 0.4
+    gain_backoff: float = 0.5
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:
@@ -190,6 +196,8 @@ class ControllerConfig:
         pos("target_tolerance_m")
         pos("max_offset_eps")
         need("max_chatter_fraction", 0 < self.max_chatter_fraction <= 1, "a number in (0, 1]")
+        need("gain_backoff", isinstance(self.gain_backoff, (int, float)) and 0 < self.gain_backoff <= 1,
+             "a number in (0, 1] (1: the paper's fixed k)")
 
     @classmethod
     def for_camera(cls, pixel_size_m: float, epsilon_m: float = PAPER_EPSILON_M, **overrides) -> "ControllerConfig":

@@ -1,5 +1,6 @@
 """The law: eq. (3)/(7)'s encoded error, eq. (10)'s saturated law at G_q⁻¹(y), the weight
-of the along-contour error components, and the stall detection both phases share."""
+of the along-contour error components, the depth-gain guard, and the stall detection both
+phases share."""
 
 from __future__ import annotations
 
@@ -11,7 +12,8 @@ import numpy as np
 from ...camera import StereoRig
 from ...errors import ControllerError, ModelError
 
-__all__ = ["encoded_error", "saturated_law", "model_left_inverse", "model_offset", "along_contour_weight", "Stall"]
+__all__ = ["encoded_error", "saturated_law", "model_left_inverse", "model_offset", "along_contour_weight",
+           "DepthGainGuard", "Stall"]
 
 
 # --- eq. (3), (4), (7) ----------------------------------------------------------------
@@ -117,6 +119,72 @@ def along_contour_weight(contours, sd: np.ndarray, gamma: float) -> np.ndarray |
         W[2 * i + 1, 2 * i] = tx * (-ty) + gamma * (ty * tx)
         W[2 * i + 1, 2 * i + 1] = tx * tx + gamma * (ty * ty)
     return W
+
+
+#: After a back-off the guard's gain factor grows back by a factor e in this time [s].
+GAIN_RECOVERY_S = 0.7
+#: The least gain factor the guard backs off to.
+MIN_GAIN_FACTOR = 0.05
+#: A reversal of the depth error by less than this [px] does not count as an overshoot: four
+#: times the step-to-step noise of the measured tip (0.03-0.05 px a sample and image), well
+#: below the 0.7-1.2 px swings of the overshooting loops measured on the plant.
+DEPTH_PX = 0.3
+
+
+@dataclass
+class DepthGainGuard:
+    """Backs eq. (10)'s gain k off while the error along the depth alternates.
+
+    The loop is sampled: each step moves the tip by k Δt Q J_q' J of the error (J the true
+    Jacobian), 0.67 along every direction with an exact model at k = 20 and 30 Hz. Along the
+    depth, the direction J_q resolves worst, G_q's error is largest: with the true cameras
+    verged inwards while G_q assumes parallel axes, G_q⁻¹(y) lies far too deep and its depth per
+    pixel is several times the true one. The per-step gain along depth then exceeds 1: each step
+    overshoots, and the depth error changes sign from one step to the next. Beyond a gain of 2
+    the overshoot grows until the saturation v_max holds it, a limit cycle of about
+    ±v_max Δt / 2 (±0.8 mm at 50 mm/s and 30 Hz: a 20° family ellipse's approach hovered 0.8 mm
+    off C for 2 s, ``|u|`` at v_max, and never made contact).
+
+    The alternation is the images' own evidence that the gain is too high, whatever G_q: a
+    contour's depth turns back now and then, an overshoot turns it back every step. The depth
+    error is e's component along J_q d (d: J_q's weakest right-singular vector, the image motion
+    of a depth step), in pixels. When it changes sign on two consecutive steps, each time
+    swinging by more than ``DEPTH_PX`` (above the measurement noise), the gain factor is multiplied by
+    ``backoff``; it grows back by e per ``GAIN_RECOVERY_S``, up to 1. With an exact model the
+    depth error never alternates and the law is the paper's. ``backoff = 1`` turns it off.
+    """
+
+    backoff: float = 0.5
+    factor: float = 1.0
+    backoffs: int = 0  # how many times it backed off
+    _c: float | None = None
+    _flipped: bool = False
+    _t: float | None = None
+
+    def observe(self, e: np.ndarray, Jq: np.ndarray, t: float) -> bool:
+        """Take this step's encoded error e [px] at J_q and time t [s]; True when the factor
+        changed (the caller computes u with the new one)."""
+        if self.backoff >= 1.0:
+            return False
+        before = self.factor
+        if self._t is not None and t > self._t:
+            self.factor = min(1.0, self.factor * math.exp((t - self._t) / GAIN_RECOVERY_S))
+        self._t = t
+        m = Jq @ np.linalg.svd(Jq)[2][-1]  # image motion of a unit depth step (sign arbitrary)
+        m /= float(np.linalg.norm(m))
+        if self._dir is not None and float(m @ self._dir) < 0.0:
+            m = -m  # keep one sense from step to step
+        self._dir = m
+        c = float(e @ m)
+        flipped = self._c is not None and c * self._c < 0.0 and abs(c - self._c) > DEPTH_PX
+        self._c = c
+        if flipped and self._flipped:
+            self.factor = max(self.factor * self.backoff, MIN_GAIN_FACTOR)
+            self.backoffs += 1
+        self._flipped = flipped
+        return self.factor != before
+
+    _dir: np.ndarray | None = None
 
 
 @dataclass
