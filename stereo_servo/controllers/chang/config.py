@@ -118,8 +118,9 @@ class ControllerConfig:
             law overshoots every step: the tip oscillates about C at v_max, 1.2 mm off (every
             command reverses, on the ideal plant too); healthy following reverses at most 15%.
         gain_backoff: the depth-gain guard's factor in (0, 1]: k is multiplied by it each time the
-            command's depth component reverses on two consecutive steps (the sampled loop
-            overshooting along the depth G_q resolves worst: its depth gain too high), and
+            error along the depth (e along the image motion of J_q's weakest direction) swings
+            sign by more than 0.3 px on two consecutive steps (the sampled loop overshooting
+            along the depth G_q resolves worst: its depth gain too high), and
             grows back by e per 0.7 s, up to k (:class:`~stereo_servo.controllers.chang.law.DepthGainGuard`).
             1 is the paper's fixed k.
         target_tolerance_m: the target is reached when the tip is within the contact radius of
