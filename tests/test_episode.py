@@ -121,18 +121,35 @@ def test_a_short_episode_times_out_and_writes_everything(tmp_path, monkeypatch):
 
 
 def test_following_off_the_contour_is_not_a_completion():
-    """At 10° vergence error (G_q parallel) the law cannot place the tip on the line: it follows
-    ~1.3 mm off it with both images a fraction of a pixel off the curves. That used to end
-    ``completed``; the median image offset (0.46 px at 1280×960, above 0.25 ε = 0.36 px and
-    the 0.25 px floor) makes it ``ambiguous``, whatever the other evidence says."""
+    """At 10° vergence error (G_q parallel) the paper's fixed-k law (``gain_backoff = 1``)
+    cannot place the tip on the line: it follows ~1.3 mm off it with both images a fraction of
+    a pixel off the curves. That used to end ``completed``; the median image offset (0.46 px at
+    1280×960, above 0.25 ε = 0.36 px and the 0.25 px floor) makes it ``ambiguous``, whatever
+    the other evidence says."""
     from stereo_servo.controllers.chang.config import OFFSET_FLOOR_PX
     from conftest import verged
 
-    r = run_episode(verged("line_rotated", 10.0), video=False, figure=False)
+    r = run_episode(verged("line_rotated", 10.0, gain_backoff=1.0), video=False, figure=False)
     assert r.metrics["following_error_mm"]["p95"] > 1.0  # really off (ground truth)
     assert r.status == "ambiguous" and not r.metrics["false_completion"]
     cfg = controller_config(r.scene)
     assert r.metrics["offset_px"] > max(cfg.max_offset_eps * r.scene.epsilon_px, OFFSET_FLOOR_PX)
+
+
+def test_the_depth_gain_guard_holds_the_tip_on_the_contour_on_rendered_images():
+    """The same episode with the depth-gain guard (the default): the depth error's step-to-step
+    alternation, seen in the rendered images, backs k off, and the tip follows within 1 mm
+    (measured 0.58 mm, at 11 mm/s: too slowly to finish in 40 s, so it ends ``timeout``,
+    never a false ``completed``)."""
+    from conftest import verged
+
+    r = run_episode(verged("line_rotated", 10.0), video=False, figure=False)
+    assert r.metrics["gain_backoffs"] > 0
+    assert r.metrics["following_error_mm"]["p95"] < 1.0
+    assert not r.metrics["false_completion"]
+    log = r.log
+    assert np.all((log["info_gain_factor"] > 0) & (log["info_gain_factor"] <= 1.0))
+    assert np.min(log["info_gain_factor"]) < 0.5  # backed off at least twice in a row
 
 
 def test_a_user_rig_no_scene_uses_follows_on_rendered_images(tmp_path):

@@ -202,6 +202,10 @@ def test_ctrl_c_between_the_log_row_and_the_video_frame_keeps_them_together(tmp_
     from stereo_servo.video import VideoPipeline
 
     monkeypatch.delenv("STEREO_SERVO_NO_VIDEO", raising=False)
+    # Python's own SIGINT handler, whatever this process inherited: a test run started in the
+    # background of a non-interactive shell inherits SIGINT ignored, and the kill below would
+    # then do nothing.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     calls = {"n": 0}
     submit = VideoPipeline.submit
 
@@ -212,8 +216,11 @@ def test_ctrl_c_between_the_log_row_and_the_video_frame_keeps_them_together(tmp_
         return submit(self, *args, **kwargs)
 
     monkeypatch.setattr(VideoPipeline, "submit", interrupting_submit)
-    r = episode_mod.run_episode("circle", overrides=["episode.duration_s=2.0"], out_dir=tmp_path / "run",
-                                video=True, figure=False)
+    try:
+        r = episode_mod.run_episode("circle", overrides=["episode.duration_s=2.0"], out_dir=tmp_path / "run",
+                                    video=True, figure=False)
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert r.metrics["status"] == "interrupted"
     assert r.metrics["steps"] == 6 == len(r.log["t"])
     frames, _ = read_video(tmp_path / "run" / "video.mp4")
