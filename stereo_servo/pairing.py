@@ -679,17 +679,16 @@ class CorrespondenceTracker:
         nearest ``guess`` whose slope agrees in sign with image 2's (in progress units), or
         None. No bookkeeping: the tracker's state is unchanged."""
         c = self.coord
-        mid = guess
-        target = float(c.theta(1, s2)) - self.delta_at(mid)
+        if float(c.conditioning(1, s2)) < self.min_conditioning:
+            return None
+        target = float(c.theta(1, s2)) - self.delta_at(guess)
         sgn = math.copysign(1.0, float(c.slope(1, s2)) * self.dirs[1])
         best = None
         for r, sl in c.roots(0, target, lo, hi):
             if sl * self.dirs[0] * sgn <= 0 or float(c.conditioning(0, r)) < self.min_conditioning:
                 continue
-            if best is None or abs(r - mid) < abs(best - mid):
+            if best is None or abs(r - guess) < abs(best - guess):
                 best = r
-        if best is None or float(c.conditioning(1, s2)) < self.min_conditioning:
-            return None
         return best
 
     def _smoothed(self, s1: float, guess: float, slope: float) -> float | None:

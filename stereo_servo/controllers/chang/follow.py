@@ -383,9 +383,15 @@ class Follower:
         if d2 * (s2 - own2) <= self.config.epsilon_px:
             return s1, s2
         c1, c2 = self.contours
+
+        def lead_m(a: float, b: float) -> float:
+            """G_q's distance [m] from the tip to the pair (a, b)."""
+            return float(np.linalg.norm(model_left_inverse(self.rig, np.concatenate([c1.point_at(a), c2.point_at(b)]))
+                                        - x_tip))
+
         try:
             x_tip = model_left_inverse(self.rig, y)
-            lead = float(np.linalg.norm(model_left_inverse(self.rig, np.concatenate([c1.point_at(s1), c2.point_at(s2)])) - x_tip))
+            lead = lead_m(s1, s2)
         except ModelError:
             return s1, s2
         if lead <= self.config.v_max / self.config.k:
@@ -398,7 +404,7 @@ class Follower:
         if s1n is None:
             return s1, s2
         try:
-            lead_n = float(np.linalg.norm(model_left_inverse(self.rig, np.concatenate([c1.point_at(s1n), c2.point_at(own2)])) - x_tip))
+            lead_n = lead_m(s1n, own2)
         except ModelError:
             return s1, s2
         if lead_n >= lead:

@@ -157,9 +157,10 @@ class DepthGainGuard:
     backoff: float = 0.5
     factor: float = 1.0
     backoffs: int = 0  # how many times it backed off
-    _c: float | None = None
-    _flipped: bool = False
-    _t: float | None = None
+    _dir: np.ndarray | None = None  # last step's depth direction in the images (its sense kept)
+    _c: float | None = None  # last step's depth error [px]
+    _flipped: bool = False  # it changed sign by more than DEPTH_PX at the last step
+    _t: float | None = None  # last step's time [s]
 
     def observe(self, e: np.ndarray, Jq: np.ndarray, t: float) -> bool:
         """Take this step's encoded error e [px] at J_q and time t [s]; True when the factor
@@ -183,8 +184,6 @@ class DepthGainGuard:
             self.backoffs += 1
         self._flipped = flipped
         return self.factor != before
-
-    _dir: np.ndarray | None = None
 
 
 @dataclass
