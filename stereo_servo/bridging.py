@@ -11,6 +11,13 @@ bridged: the join fails and says why.
 The bridged stretches are not observations: they are returned as arc-length intervals on the
 joined curve (:attr:`BridgedPolyline.unobserved`), and Chang's verdict counts them as followed
 without the images' confirmation (``controller.max_unverified_fraction``).
+
+Once the arm has moved on, the hidden stretch is usually in view. :func:`check_bridge` compares
+a bridge with a later look at that part of the image (the centreline the vision extracts there):
+where that centreline runs along the whole bridge within ``tol_px``, the curve the controller
+was given is what the camera sees, and :meth:`BridgedPolyline.confirm` takes the stretch off the
+unobserved list. A bridge that is still partly hidden, or that strays from what is seen, stays
+unobserved (the episode's sensor looks again later; :class:`~stereo_servo.sensors.RenderedSensor`).
 """
 
 from __future__ import annotations
@@ -22,20 +29,74 @@ import numpy as np
 
 from .polyline import Polyline
 
-__all__ = ["BridgedPolyline", "JoinResult", "join_pieces"]
+__all__ = ["BridgeCheck", "BridgedPolyline", "JoinResult", "check_bridge", "join_pieces"]
 
 
 class BridgedPolyline(Polyline):
-    """A :class:`Polyline` with the arc-length intervals ``unobserved`` [(s0, s1), ...] that
-    were bridged across an occluder rather than seen."""
+    """A :class:`Polyline` with the arc-length intervals that were bridged across an occluder
+    rather than seen: ``bridged`` [(s0, s1), ...] as joined at t = 0, and ``unobserved``, those
+    of them no later image has confirmed (:meth:`confirm`)."""
 
     def __init__(self, vertices: np.ndarray, closed: bool, unobserved: tuple[tuple[float, float], ...]) -> None:
         super().__init__(vertices, closed=closed)
-        self.unobserved = tuple((float(a), float(b)) for a, b in unobserved)
+        self.bridged = tuple((float(a), float(b)) for a, b in unobserved)
+        self.unobserved = self.bridged
 
     @property
     def unobserved_px(self) -> float:
+        """The bridged arc [px] that no image has confirmed yet."""
         return float(sum(b - a for a, b in self.unobserved))
+
+    def confirm(self, interval: tuple[float, float]) -> None:
+        """A later image showed the curve along the bridged ``interval`` (one of ``bridged``)."""
+        key = (float(interval[0]), float(interval[1]))
+        if key not in self.bridged:
+            raise ValueError(f"{key} is not one of the bridged intervals {self.bridged}")
+        self.unobserved = tuple(iv for iv in self.unobserved if iv != key)
+
+
+@dataclass(frozen=True)
+class BridgeCheck:
+    """One later look at a bridged stretch.
+
+    Attributes:
+        status: ``"confirmed"`` (the seen centreline runs along the whole bridge within the
+            tolerance), ``"deviates"`` (seen along all of it, but farther than the tolerance
+            somewhere) or ``"hidden"`` (part of it is not seen).
+        max_offset_px: the largest distance from the bridge's samples to the seen centreline
+            [px] (over the samples that were seen; NaN when none was).
+        seen_fraction: the fraction of the bridge's samples with a seen centreline within
+            ``reach_px``.
+    """
+
+    status: str
+    max_offset_px: float
+    seen_fraction: float
+
+
+def check_bridge(polyline: Polyline, interval: tuple[float, float], seen, *, tol_px: float,
+                 reach_px: float = 4.0, spacing_px: float = 1.0) -> BridgeCheck:
+    """Compare the stretch ``interval`` (s0, s1) [px of arc] of ``polyline`` with the centreline
+    ``seen`` in a later image (polylines or (N, 2) arrays of the same image's pixels): samples
+    every ``spacing_px`` along the stretch, each one's distance to the nearest seen centreline.
+    A sample with no seen centreline within ``reach_px`` is not seen (still hidden, or the
+    bridge is that far off: either way nothing confirms it)."""
+    if not tol_px > 0 or not reach_px >= tol_px:
+        raise ValueError(f"need 0 < tol_px ≤ reach_px, got tol_px={tol_px}, reach_px={reach_px}")
+    s0, s1 = float(interval[0]), float(interval[1])
+    n = max(int(math.ceil((s1 - s0) / spacing_px)), 1) + 1
+    pts = polyline.point_at(np.linspace(s0, s1, n))
+    curves = [c if isinstance(c, Polyline) else Polyline(np.asarray(c, float), closed=False)
+              for c in seen if len(c) >= 2]
+    if not curves:
+        return BridgeCheck("hidden", math.nan, 0.0)
+    d = np.array([min(c.nearest(p).distance for c in curves) for p in pts])
+    on = d <= reach_px
+    frac = float(on.mean())
+    worst = float(d[on].max()) if on.any() else math.nan
+    if not on.all():
+        return BridgeCheck("hidden", worst, frac)
+    return BridgeCheck("confirmed" if worst <= tol_px else "deviates", worst, frac)
 
 
 @dataclass(frozen=True)

@@ -335,6 +335,9 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         roi=sensor.stats(),
         # per camera, the t = 0 contour image bridged across an occluder [px] (vision.max_bridge_px)
         bridged_px=dict(sensor.bridged_px),
+        # per bridged stretch: the later looks at it and whether one confirmed it
+        # (vision.bridge_confirm_px); a confirmed one no longer counts as unverified
+        bridges=[dict(b) for b in sensor.bridges],
         video=video_stats,
         # The share of the contour followed without the images confirming the pairing (set
         # when M(t) is exhausted; AMBIGUOUS above controller.max_unverified_fraction).

@@ -136,6 +136,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "noise_sigma": ("float", 0.0, "Gaussian pixel noise added to rendered images [grey levels]"),
         "capture": ("str", "start", "where the t = 0 contour capture (M(0)) is taken: `start` (the arm at its start pose, possibly hiding part of the contour) or `survey` (the arm moved clear of both views for the capture, then back)"),
         "max_bridge_px": ("float", 80.0, "a contour image split at t = 0 by an occluder (the arm) is joined into one curve across gaps up to this long, the bridged stretches counted as unverified (0: never join; the episode then needs one whole curve per image) [px]"),
+        "bridge_confirm_px": ("float", 0.5, "a bridged stretch is looked at again every 0.5 s once the tip is clear of it, and counts as observed when the centreline then seen runs along the whole bridge within this distance (0: never looked at again; it stays unverified) [px]"),
         "min_tip_arc_deg": ("float", 300.0, "a tip centre fitted to less than this arc of its outline (a partly hidden disk) is a weak measurement [deg]"),
         "max_weak_tip_fraction": ("float", 0.2, "more of the following steps than this with a weak tip measurement in either image turns `completed` into `ambiguous` (a persistently half-hidden tip biases the fit; brief ones, where the tube crosses in front of the tip, average out: 8% on `knot`)"),
     },
@@ -532,6 +533,8 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         raise _err(path, "vision.capture", f"must be 'start' or 'survey', got {settings['vision']['capture']!r}")
     if not settings["vision"]["max_bridge_px"] >= 0:
         raise _err(path, "vision.max_bridge_px", f"must be ≥ 0, got {settings['vision']['max_bridge_px']}")
+    if not settings["vision"]["bridge_confirm_px"] >= 0:
+        raise _err(path, "vision.bridge_confirm_px", f"must be ≥ 0, got {settings['vision']['bridge_confirm_px']}")
     if not 0 < settings["vision"]["min_tip_arc_deg"] <= 360:
         raise _err(path, "vision.min_tip_arc_deg", f"must be in (0, 360], got {settings['vision']['min_tip_arc_deg']}")
     if not 0 <= settings["vision"]["max_weak_tip_fraction"] < 1:

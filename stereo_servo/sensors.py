@@ -22,6 +22,13 @@ from .polyline import Polyline
 # MuJoCo, the renderer and OpenCV are imported by the rendered sensor only, so that the ideal
 # sensor (the kinematic plant's) stays numpy-only.
 
+#: How often a bridged stretch still unconfirmed is looked at again [s], how far [px] the tip's
+#: disk must stay from it for the look (next to the sphere the tube is not measured), and the
+#: margin [px] of the window around it (the centreline fit reads ±12 px along the tube).
+BRIDGE_LOOK_PERIOD_S = 0.5
+BRIDGE_TIP_CLEARANCE_PX = 8.0
+BRIDGE_WINDOW_MARGIN_PX = 24.0
+
 __all__ = ["RenderedSensor", "IdealSensor", "add_pixel_noise", "arm_clear", "check_captured"]
 
 
@@ -96,6 +103,12 @@ class RenderedSensor:
         rset = scene.config.render
         self._rset = rset
         self.bridged_px: dict[str, float] = {}  # per camera: the t = 0 contour bridged across occluders [px]
+        self.bridges: list[dict] = []  # per bridged stretch: what the later looks at it found (metrics)
+        self._pending: list[tuple[int, object, tuple[float, float], dict]] = []  # (camera, polyline, interval, log)
+        self._step = 0
+        rate = scene.config.episode.control_rate_hz
+        self._look_every = max(int(round(BRIDGE_LOOK_PERIOD_S * rate)), 1)
+        self._dt = 1.0 / rate
         self.trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
         self.renderer = StereoRenderer(world, samples=rset.samples)
         self.readout = RoiReadout(self.renderer, self.trackers,
@@ -121,7 +134,8 @@ class RenderedSensor:
                                     DEFAULT_VISION_CONFIG, closed_hint=scene.contour.closed)
         polylines = []
         self.bridged_px = {}
-        for c in scene.rig.cameras:
+        self.bridges, self._pending = [], []
+        for i, c in enumerate(scene.rig.cameras):
             obs = contours[c.name]
             try:
                 check_captured(c.name, obs, scene.contour.closed, survey)
@@ -133,6 +147,12 @@ class RenderedSensor:
                     raise VisionError(f"{exc} (joining the pieces across the gap failed: {joined.why})") from None
                 polylines.append(joined.polyline)
                 self.bridged_px[c.name] = joined.polyline.unobserved_px
+                for iv in joined.polyline.bridged:
+                    log = {"camera": c.name, "s0_px": iv[0], "s1_px": iv[1], "length_px": iv[1] - iv[0],
+                           "status": "unchecked", "looks": 0, "confirmed_t_s": None, "max_offset_px": None}
+                    self.bridges.append(log)
+                    if scene.config.vision.bridge_confirm_px > 0:
+                        self._pending.append((i, joined.polyline, iv, log))
         return polylines[0], polylines[1]
 
     def _join(self, obs, closed: bool):
@@ -149,9 +169,57 @@ class RenderedSensor:
 
     def measure(self, frames) -> Measurement:
         obs, _ = self.readout.measure(frames)
+        if self._pending and self._step % self._look_every == 0 and self._step > 0:
+            self._look_again(obs)
+        self._step += 1
         visible = np.array([o.visible for o in obs])
         y = np.concatenate([o.center_px if o.visible else np.full(2, np.nan) for o in obs])
         return Measurement(y=y, visible=visible, detail=obs)
+
+    def _look_again(self, tips) -> None:
+        """Render a window over each bridged stretch still unconfirmed, its camera's tip clear
+        of it, and compare the centreline seen there with the bridge
+        (:func:`~stereo_servo.bridging.check_bridge`); a match takes the stretch off its
+        polyline's unobserved list, the verdict's input. The window is rendered with the
+        episode's renderer and pixel noise, as a camera would read that region; nothing else
+        of the loop changes."""
+        from .bridging import check_bridge
+        from .render import window_around
+        from .vision import DEFAULT_VISION_CONFIG, extract_contour
+
+        W, H = self.readout.resolution
+        tol = self.scene.config.vision.bridge_confirm_px
+        still = []
+        for i, poly, iv, log in self._pending:
+            pts = poly.point_at(np.linspace(iv[0], iv[1], max(int(iv[1] - iv[0]), 1) + 1))
+            tip = tips[i]
+            if tip.visible:
+                r = tip.radius_px if tip.radius_px is not None else 0.0
+                if float(np.min(np.hypot(*(pts - tip.center_px).T))) < r + BRIDGE_TIP_CLEARANCE_PX:
+                    still.append((i, poly, iv, log))  # the tip sits on the stretch: look later
+                    continue
+            # a square window over the stretch and its margin, its side a multiple of 32 px
+            # (the renderer keeps one offscreen buffer per window size)
+            lo, hi = pts.min(axis=0), pts.max(axis=0)
+            side = 32 * int(np.ceil((float(np.max(hi - lo)) + 2 * BRIDGE_WINDOW_MARGIN_PX) / 32.0))
+            win = window_around((lo + hi) / 2.0, side, (W, H))
+            x0, y0 = win[0], win[1]
+            name = self.renderer.cameras[i]
+            img = add_pixel_noise((self.renderer.render_camera(name, win),), self._sigma, self._rng)[0]
+            seen = extract_contour(img, DEFAULT_VISION_CONFIG, closed_hint=False, camera=name)
+            chk = check_bridge(poly, iv, [p.vertices + (x0, y0) for p in seen.pieces], tol_px=tol)
+            log["looks"] += 1
+            log["status"] = chk.status
+            if np.isfinite(chk.max_offset_px):
+                best = log["max_offset_px"]
+                log["max_offset_px"] = chk.max_offset_px if best is None else min(best, chk.max_offset_px)
+            if chk.status == "confirmed":
+                poly.confirm(iv)
+                log["confirmed_t_s"] = self._step * self._dt
+                log["max_offset_px"] = chk.max_offset_px
+            else:
+                still.append((i, poly, iv, log))
+        self._pending = still
 
     @property
     def whole_frames(self) -> bool:

@@ -1,12 +1,13 @@
 """Joining a contour image split by an occluder (stereo_servo.bridging): the gap bridged along
-the pieces' tangents, the bridge marked unobserved, and refusals that say why."""
+the pieces' tangents, the bridge marked unobserved, refusals that say why, and a later look
+that confirms a bridge only where it runs along what is seen."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from stereo_servo.bridging import join_pieces
+from stereo_servo.bridging import check_bridge, join_pieces
 
 
 def circle(n=400, r=80.0, c=(300.0, 240.0)):
@@ -59,3 +60,40 @@ def test_too_long_a_gap_or_ends_that_do_not_face_are_refused():
     side_by_side = [np.c_[x, np.zeros_like(x)], np.c_[x, np.full_like(x, 20.0)]]  # parallel, not end to end
     r = join_pieces(side_by_side, closed=False)
     assert r.polyline is None and "no end facing" in r.why
+
+
+def _bridged_circle(gap_rad=0.5):
+    th, pts = circle()
+    hidden = (th > 1.0) & (th < 1.0 + gap_rad)
+    i0, i1 = np.flatnonzero(hidden)[[0, -1]]
+    P = join_pieces([np.vstack([pts[i1 + 1:], pts[:i0]])], closed=True).polyline
+    (iv,) = P.unobserved
+    return th, pts, P, iv
+
+
+def test_a_bridge_is_confirmed_by_the_curve_seen_later_and_leaves_the_unobserved_list():
+    th, pts, P, iv = _bridged_circle()
+    arc = (th > 0.8) & (th < 1.7)  # the stretch as a later image shows it, a little beyond the gap
+    chk = check_bridge(P, iv, [pts[arc]], tol_px=0.5)
+    assert chk.status == "confirmed" and chk.seen_fraction == 1.0
+    assert 0.0 <= chk.max_offset_px < 0.5
+    P.confirm(iv)
+    assert P.unobserved == () and P.unobserved_px == 0.0 and P.bridged == (iv,)
+    with pytest.raises(ValueError, match="not one of the bridged"):
+        P.confirm((iv[0], iv[1] + 1.0))
+
+
+def test_a_bridge_off_the_seen_curve_or_partly_hidden_is_not_confirmed():
+    th, pts, P, iv = _bridged_circle()
+    arc = (th > 0.8) & (th < 1.7)
+    c = np.array([300.0, 240.0])
+    wider = c + (pts[arc] - c) * (81.5 / 80.0)  # the seen curve 1.5 px outside the bridge
+    chk = check_bridge(P, iv, [wider], tol_px=0.5)
+    assert chk.status == "deviates" and chk.max_offset_px == pytest.approx(1.5, abs=0.2)
+    half = (th > 0.8) & (th < 1.25)  # the far half of the stretch still hidden (the arm)
+    chk = check_bridge(P, iv, [pts[half]], tol_px=0.5)
+    assert chk.status == "hidden" and 0.3 < chk.seen_fraction < 0.7
+    assert check_bridge(P, iv, [], tol_px=0.5).status == "hidden"
+    assert P.unobserved == (iv,)  # a check alone changes nothing
+    with pytest.raises(ValueError):
+        check_bridge(P, iv, [pts[arc]], tol_px=0.0)

@@ -42,7 +42,39 @@ def test_a_contour_split_by_the_arm_is_joined_and_the_episode_completes():
     assert max(bridged.values()) > 0.5 and min(bridged.values()) == 0.0  # one image was split
     fe = r.metrics["following_error_mm"]
     assert fe["p95"] < 1.0 and r.metrics["coverage"] > 0.95 and not r.metrics["false_completion"]
-    assert r.metrics["unverified_fraction"] > 0  # the bridged stretch counts
+    # Once the arm moved on, a window over the bridge showed the tube along it: the stretch
+    # was confirmed and no longer counts as unverified.
+    (b,) = r.metrics["bridges"]
+    assert b["status"] == "confirmed" and b["confirmed_t_s"] > 0 and b["max_offset_px"] < 0.5
+    assert b["length_px"] == pytest.approx(max(bridged.values()))
+
+
+def test_a_bridge_never_looked_at_again_counts_as_unverified():
+    """vision.bridge_confirm_px = 0: the bridged stretch stays unobserved, and the verdict
+    counts it."""
+    r = run_episode("circle", overrides=[IN_FRONT, "vision.bridge_confirm_px=0"], video=False, figure=False)
+    (b,) = r.metrics["bridges"]
+    assert b["status"] == "unchecked" and b["looks"] == 0 and b["confirmed_t_s"] is None
+    assert r.metrics["unverified_fraction"] > 0
+
+
+def test_a_wrong_bridge_is_not_confirmed(monkeypatch):
+    """A bridge 2 px off the hidden stretch (a bad join): the later looks see the tube beside
+    it, not along it, and the stretch stays unobserved."""
+    import stereo_servo.bridging as bridging
+
+    plain = bridging._bridge
+
+    def off(p0, t0, p1, t1, spacing=1.0):
+        v = plain(p0, t0, p1, t1, spacing)
+        c = (p1 - p0) / np.linalg.norm(p1 - p0)
+        return v + 2.0 * np.array([-c[1], c[0]])
+
+    monkeypatch.setattr(bridging, "_bridge", off)
+    r = run_episode("circle", overrides=[IN_FRONT, "episode.duration_s=3.0"], video=False, figure=False)
+    (b,) = r.metrics["bridges"]
+    assert b["looks"] >= 2 and b["confirmed_t_s"] is None
+    assert b["status"] in ("deviates", "hidden") and b["max_offset_px"] > 1.0
 
 
 def test_survey_capture_sees_the_whole_contour_and_leaves_the_arm_as_it_was():
@@ -73,6 +105,8 @@ def test_capture_key_is_checked():
         load_scene("circle", ["vision.capture=orbit"], check_reach=False)
     with pytest.raises(SceneError, match=r"vision\.max_bridge_px: must be ≥ 0"):
         load_scene("circle", ["vision.max_bridge_px=-1"], check_reach=False)
+    with pytest.raises(SceneError, match=r"vision\.bridge_confirm_px: must be ≥ 0"):
+        load_scene("circle", ["vision.bridge_confirm_px=-0.5"], check_reach=False)
 
 
 def test_a_tip_half_hidden_by_its_own_tool_rod_is_not_a_completion():
