@@ -94,6 +94,13 @@ def main(argv: list[str] | None = None) -> int:
                "unverified_fraction": m.get("unverified_fraction"), "wall_s": m.get("wall_s")}
         if m.get("error"):
             row["error"] = m["error"]  # an episode that ended `error` says why
+        if m.get("ambiguous_reason"):
+            row["ambiguous_reason"] = m["ambiguous_reason"]  # and one that ended `ambiguous`
+        if m.get("unverified"):
+            row["unverified"] = {k: v for k, v in m["unverified"].items() if v > 0}
+        if m.get("bridges"):
+            row["bridges"] = [{k: b[k] for k in ("camera", "length_px", "status", "confirmed_t_s", "max_offset_px")}
+                              for b in m["bridges"]]
         rows.append(row)
         done.add((case.index, case.model))
         print(f"{case.index:3d} {case.model:8s} {r.status:10s} p95={row['p95_mm']} cov={row['coverage']:.3f} "

@@ -75,6 +75,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     print(f"status: {m['status']}")
     if m.get("error"):
         print(f"   error: {m['error']}")
+    if m.get("ambiguous_reason"):
+        print(f"     why: {m['ambiguous_reason']}")
     fe = m.get("following_error_mm") or {}
     if m.get("time_to_contact_s") is not None:
         print(

@@ -211,6 +211,16 @@ class StereoServoController:
         return self.follower.state.unverified_fraction
 
     @property
+    def unverified_parts(self) -> dict[str, float] | None:
+        """:attr:`unverified_fraction` by cause (``follow.UNVERIFIED_CAUSES``), set with it."""
+        return self.follower.state.unverified_parts
+
+    @property
+    def ambiguous_reason(self) -> str | None:
+        """Why the verdict said ``ambiguous``, in words (None otherwise)."""
+        return self.follower.state.ambiguous_reason
+
+    @property
     def offset_px(self) -> float | None:
         """The median cross-contour image distance of the tip while following [px] (set when
         M(t) is exhausted; AMBIGUOUS above ``max_offset_eps`` ε and ``OFFSET_FLOOR_PX``)."""

@@ -342,6 +342,8 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         # The share of the contour followed without the images confirming the pairing (set
         # when M(t) is exhausted; AMBIGUOUS above controller.max_unverified_fraction).
         unverified_fraction=getattr(controller, "unverified_fraction", None),
+        # ... by cause, each a fraction of the contour (controllers.chang.follow.UNVERIFIED_CAUSES)
+        unverified=getattr(controller, "unverified_parts", None),
         # The tip's median image distance to the contours while following [px] (AMBIGUOUS above
         # controller.max_offset_eps ε: it followed off the contour).
         offset_px=getattr(controller, "offset_px", None),
@@ -352,6 +354,9 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         gain_backoffs=getattr(controller, "gain_backoffs", None),
         settings=scene.settings,
     )
+    reason = getattr(controller, "ambiguous_reason", None)
+    if end.status == "ambiguous" and reason:
+        metrics["ambiguous_reason"] = reason  # the verdict's own words (why the images could not tell)
     return metrics
 
 

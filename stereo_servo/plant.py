@@ -12,6 +12,7 @@ Pure numpy; no MuJoCo, no images.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -62,7 +63,9 @@ class PlantRun:
         s_contour: (n,) arc length on the 3-D contour of the nearest point to r [m];
         status: (n,) Status values (strings); contours: the two image polylines;
         contour_3d: the dense 3-D contour polyline; final_status: the last status;
-        confidence: (n,) the controller's per-step pairing confidence (see ``ControlStep``).
+        confidence: (n,) the controller's per-step pairing confidence (see ``ControlStep``);
+        controller: the controller that ran (its verdict's figures: ``unverified_fraction``,
+        ``unverified_parts``, ``ambiguous_reason``; its tracker).
     """
 
     t: np.ndarray
@@ -78,6 +81,7 @@ class PlantRun:
     contour_3d: Polyline
     final_status: Status
     confidence: np.ndarray | None = None
+    controller: Any = None
 
     @property
     def speed(self) -> np.ndarray:
@@ -173,7 +177,7 @@ def simulate(
         t=np.array(rec["t"]), r=np.array(rec["r"]), y=np.array(rec["y"]), yd=np.array(rec["yd"]),
         e=np.array(rec["e"]), u=np.array(rec["u"]), distance=np.array(rec["d"]), s_contour=np.array(rec["s"]),
         status=np.array(rec["status"]), contours=contours, contour_3d=c3, final_status=status,
-        confidence=np.array(rec["confidence"], float),
+        confidence=np.array(rec["confidence"], float), controller=ctrl,
     )
 
 

@@ -64,6 +64,10 @@ def test_tangency_scenes_never_claim_a_false_success(episodes, name):
     assert m["following_error_mm"]["p95"] < 1.5, m["following_error_mm"]
     assert m["coverage"] >= 0.9
     assert m["mean_speed_mm_s"] > 10.0
+    if m["status"] == "ambiguous":  # the verdict says why, and its parts add up
+        assert m["ambiguous_reason"], m
+        if m["unverified_fraction"] > 0.05:
+            assert sum(m["unverified"].values()) == pytest.approx(m["unverified_fraction"], abs=1e-9)
 
 
 @pytest.mark.parametrize("name", ["circle", "circle_panda"])
@@ -134,6 +138,7 @@ def test_following_off_the_contour_is_not_a_completion():
     assert r.status == "ambiguous" and not r.metrics["false_completion"]
     cfg = controller_config(r.scene)
     assert r.metrics["offset_px"] > max(cfg.max_offset_eps * r.scene.epsilon_px, OFFSET_FLOOR_PX)
+    assert "off the contour's images" in r.metrics["ambiguous_reason"]
 
 
 def test_the_depth_gain_guard_holds_the_tip_on_the_contour_on_rendered_images():

@@ -240,10 +240,16 @@ def test_long_tangency_zones_are_not_claimed_as_verified():
     sc = load_scene("ellipse_tilted")
     r0 = load_pinocchio_arm().tip_position(sc.initial_q)
     cfg = controller_config(sc)
-    run = simulate(sc.rig, sc.model_rig, sc.contour, r0, config=cfg, duration_s=sc.settings["episode"]["duration_s"])
+    ctrl = StereoServoController(sc.model_rig, config=cfg)
+    run = simulate(sc.rig, sc.model_rig, sc.contour, r0, controller=ctrl, duration_s=sc.settings["episode"]["duration_s"])
     st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
     assert run.final_status is Status.AMBIGUOUS
     assert st["p95_mm"] < 0.5 and st["coverage"] > 0.97  # it did follow; it just cannot prove it
+    # The verdict says why, by cause: the long zones, each zone counted once.
+    parts = ctrl.unverified_parts
+    assert parts["zone_long"] > cfg.max_unverified_fraction
+    assert sum(parts.values()) == pytest.approx(ctrl.unverified_fraction, abs=1e-9)
+    assert "max_zone_fraction" in ctrl.ambiguous_reason and f"{100 * ctrl.unverified_fraction:.1f}%" in ctrl.ambiguous_reason
     lenient = dataclasses.replace(cfg, max_zone_fraction=0.5)
     run = simulate(sc.rig, sc.model_rig, sc.contour, r0, config=lenient, duration_s=sc.settings["episode"]["duration_s"])
     assert run.final_status is Status.COMPLETED  # the zone length alone made the difference

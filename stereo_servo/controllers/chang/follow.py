@@ -27,6 +27,19 @@ from .law import Stall, model_left_inverse
 __all__ = ["FollowState", "Follower"]
 
 
+#: The causes the verdict's unverified fraction is made of, and what each means (the keys of
+#: ``metrics.json``'s ``unverified``).
+UNVERIFIED_CAUSES = {
+    "zone_unanchored": "tangency zones the pass began in (their entry never confirmed)",
+    "zone_extrapolated": "tangency zones with no well-conditioned pair in reach ahead",
+    "zone_evidence": "tangency zones whose exit jump or drift exceeded controller.max_exit_jump_mm",
+    "zone_long": "tangency zones longer than controller.max_zone_fraction of the image",
+    "bridged": "stretches hidden at t = 0 and bridged, never confirmed by a later look",
+    "skipped": "arcs the falsified chain closed over without the tip's image within ε",
+    "ill_conditioned": "image 1's arc below controller.min_conditioning (pairing = \"frontier\" has no evidence there)",
+}
+
+
 @dataclass
 class FollowState:
     """What the follower carries from step to step.
@@ -39,6 +52,9 @@ class FollowState:
         grown: chain growth [px] since the last progress.
         tracker, pairing: the correspondence tracker and its last pairing (``pairing = "epipolar"``).
         unverified_fraction: set when M(t) is exhausted (the verdict's figure).
+        unverified_parts: its parts by cause, each a fraction of that image's contour (set
+            with it): :data:`UNVERIFIED_CAUSES`.
+        ambiguous_reason: why the verdict said AMBIGUOUS, in words (None otherwise).
         contact_epipolar_angle_deg: the contour's angle to the epipolar plane at contact.
         windows, dirs: the last step's set-point search windows and directions.
         cross_track_px: per following step, the larger of the tip's two image distances to
@@ -55,6 +71,8 @@ class FollowState:
     tracker: CorrespondenceTracker | None = None
     pairing: Pairing | None = None
     unverified_fraction: float | None = None
+    unverified_parts: dict | None = None
+    ambiguous_reason: str | None = None
     contact_epipolar_angle_deg: float | None = None
     windows: list | None = None
     dirs: tuple[int, int] | None = None
@@ -289,6 +307,37 @@ class Follower:
                 total += z.length_px
         return total
 
+    def unverified_parts(self, y: np.ndarray) -> dict[str, float]:
+        """The verdict's unverified fraction by cause (:data:`UNVERIFIED_CAUSES`): each zone
+        counted once, under the first of its causes in that order; ``bridged`` and ``skipped``
+        as the verdict adds them (the larger image's)."""
+        c = self.config
+        L = self.contours[0].length
+        parts = dict.fromkeys(UNVERIFIED_CAUSES, 0.0)
+        if self.state.tracker is not None:
+            mm_per_px = self.depth_per_px(y) * 1e3
+            zones = list(self.state.tracker.zones)
+            oz = self.state.tracker.open_zone()
+            if oz is not None:
+                zones.append(oz)
+            for z in zones:
+                if z.unanchored:
+                    key = "zone_unanchored"
+                elif z.extrapolated:
+                    key = "zone_extrapolated"
+                elif not math.isfinite(z.evidence_px) or z.evidence_px * mm_per_px > c.max_exit_jump_mm:
+                    key = "zone_evidence"
+                elif z.length_px > c.max_zone_fraction * L:
+                    key = "zone_long"
+                else:
+                    continue
+                parts[key] += z.length_px / L
+        else:
+            parts["ill_conditioned"] = self.unverified_px(y) / L  # "frontier" pairing
+        parts["bridged"] = max(getattr(cc, "unobserved_px", 0.0) / cc.length for cc in self.contours)
+        parts["skipped"] = max(sk / cc.length for sk, cc in zip(self.falsifier.skipped, self.contours))
+        return parts
+
     def depth_per_px(self, y: np.ndarray) -> float:
         """How far [m] G_q's triangulation moves when image 2's point shifts 1 px along its
         epipolar line (image 1 fixed), at the tip's pixels y: the depth that a pairing error
@@ -320,19 +369,50 @@ class Follower:
         # across them): not traversed, whatever the pairing
         frac += max(sk / c.length for sk, c in zip(self.falsifier.skipped, self.contours))
         self.state.unverified_fraction = frac
+        parts = self.unverified_parts(y)
+        self.state.unverified_parts = parts
         ct = self.state.cross_track_px
         self.state.offset_px = float(np.median(ct)) if ct else 0.0
         chatter = self.state.reversals / self.state.commands if self.state.commands else 0.0
-        if chatter > self.config.max_chatter_fraction:
+        c = self.config
+        reasons = []
+        if chatter > c.max_chatter_fraction:
             # The command reversed from step to step while following: the law overshoots every
             # step (G_q's depth gain far too high: its rays nearly parallel at the contour), and
             # the tip oscillates about C at v_max instead of following it.
-            return Status.AMBIGUOUS
-        if self.state.offset_px > max(self.config.max_offset_eps * self.config.epsilon_px, OFFSET_FLOOR_PX):
+            reasons.append(f"the law chattered: {100 * chatter:.0f}% of the following commands reversed the "
+                           f"previous one (controller.max_chatter_fraction = {c.max_chatter_fraction:g})")
+        limit = max(c.max_offset_eps * c.epsilon_px, OFFSET_FLOOR_PX)
+        if self.state.offset_px > limit:
             # The tip's images stayed off the contour's images while following: the law could
             # not place it on C (G_q's depth is too wrong there), however the pairs were chosen.
+            reasons.append(f"the tip's images stayed {self.state.offset_px:.2f} px (median) off the contour's "
+                           f"images while following (limit {limit:.2f} px: controller.max_offset_eps)")
+        if frac > c.max_unverified_fraction:
+            causes = ", ".join(f"{UNVERIFIED_CAUSES[k]} {100 * v:.1f}%"
+                               for k, v in sorted(parts.items(), key=lambda kv: -kv[1]) if v > 0)
+            reasons.append(f"{100 * frac:.1f}% of the contour was followed without the images confirming it "
+                           f"(controller.max_unverified_fraction = {100 * c.max_unverified_fraction:g}%): {causes}")
+        self.state.ambiguous_reason = "; ".join(reasons) if reasons else None
+        if not reasons:
+            return Status.COMPLETED
+        return Status.AMBIGUOUS
+        limit = max(c.max_offset_eps * c.epsilon_px, OFFSET_FLOOR_PX)
+        if self.state.offset_px > limit:
+            # The tip's images stayed off the contour's images while following: the law could
+            # not place it on C (G_q's depth is too wrong there), however the pairs were chosen.
+            self.state.ambiguous_reason = (
+                f"the tip's images stayed {self.state.offset_px:.2f} px (median) off the contour's images while "
+                f"following (limit {limit:.2f} px: controller.max_offset_eps)")
             return Status.AMBIGUOUS
-        return Status.COMPLETED if frac <= self.config.max_unverified_fraction else Status.AMBIGUOUS
+        if frac <= c.max_unverified_fraction:
+            return Status.COMPLETED
+        causes = ", ".join(f"{UNVERIFIED_CAUSES[k]} {100 * v:.1f}%"
+                           for k, v in sorted(parts.items(), key=lambda kv: -kv[1]) if v > 0)
+        self.state.ambiguous_reason = (
+            f"{100 * frac:.1f}% of the contour was followed without the images confirming it "
+            f"(controller.max_unverified_fraction = {100 * c.max_unverified_fraction:g}%): {causes}")
+        return Status.AMBIGUOUS
 
     def pair_setpoints(self, y: np.ndarray, yd: np.ndarray, windows: list[tuple[float, float]],
                         dirs: tuple[int, int]) -> None:
