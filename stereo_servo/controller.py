@@ -69,7 +69,8 @@ from .controllers.chang.falsifier import Falsifier
 from .controllers.chang.follow import Follower
 from .controllers.chang.geometry import CurveGeometry, whole_curve_orientation
 from .controllers.inputs import check_contours, check_measurement
-from .controllers.chang.law import (DepthGainGuard, Stall, along_contour_weight, encoded_error, model_left_inverse,
+from .controllers.chang.law import (INTEGRAL_LIMIT_EPS, CrossTrackIntegral, DepthGainGuard, Stall,
+                                    along_contour_weight, contour_normals, encoded_error, model_left_inverse,
                                     model_offset, saturated_law)
 from .errors import ControllerError, ModelError
 from .polyline import Polyline
@@ -180,6 +181,7 @@ class StereoServoController:
         self.falsifier = Falsifier(self.contours)
         self.stall = Stall()
         self.gain_guard = DepthGainGuard(self.config.gain_backoff)
+        self.integral = CrossTrackIntegral(self.config.integral_gain, INTEGRAL_LIMIT_EPS * self.config.epsilon_px)
         self.follower = self._make_follower(self.geometry, self.falsifier, self.stall)
         self._phase = Status.APPROACHING
         self._last_u = np.zeros(3)
@@ -325,7 +327,14 @@ class StereoServoController:
             return self._result(t, y, yd, np.zeros(3), outcome, r_model)
         e = encoded_error(y, yd)
         W = along_contour_weight(self.contours, st.sd, cfg.tangent_weight)
-        u = self._law(e, Jq, t, W)
+        if cfg.integral_gain > 0:
+            # learn the offset only where the set-points are a matched pair (inside a tangency
+            # zone the cross-track errors carry the pairing's error, not the model's bias)
+            learn = st.pairing is None or st.pairing.mode == "matched"
+            e_law = self.integral.correct(e, contour_normals(self.contours, st.sd), t, learn)
+        else:
+            e_law = e
+        u = self._law(e_law, Jq, t, W)
         self.stall.update(float(np.linalg.norm(e)), t, eps)  # closing in on a distant frontier is progress too
         stuck = self.stall.stalled(t, cfg.stuck_time_s) and float(np.max(np.abs(e))) > 0.5 * eps
         st.commands += 1

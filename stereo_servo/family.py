@@ -230,11 +230,12 @@ def run_case(case: Case, rigs: dict[str, tuple[StereoRig, StereoRig]], config: C
     out: dict[str, Any] = {"family": case.family, "index": case.index, "model": case.model,
                            "description": case.description, "status": run.final_status.value, **stats}
     out["false_completion"] = false_completion(out["status"], stats["p95_mm"], stats["coverage"])
+    parts = getattr(run.controller, "unverified_parts", None)
+    if parts is not None:  # the verdict's unverified fraction by cause (its nonzero parts)
+        out["unverified"] = {k: v for k, v in parts.items() if v > 0}
     reason = getattr(run.controller, "ambiguous_reason", None)
     if out["status"] == "ambiguous" and reason:
-        out["ambiguous_reason"] = reason  # the verdict's words, and its unverified parts
-        parts = getattr(run.controller, "unverified_parts", None) or {}
-        out["unverified"] = {k: v for k, v in parts.items() if v > 0}
+        out["ambiguous_reason"] = reason  # and its words
     return out
 
 

@@ -16,6 +16,7 @@ from stereo_servo.controller import (
     saturated_law,
 )
 from stereo_servo.errors import ControllerError
+from stereo_servo.metrics import following_stats
 from stereo_servo.plant import image_contours, simulate
 from stereo_servo.polyline import Polyline
 
@@ -367,3 +368,63 @@ def test_tangent_weight_one_is_the_papers_law():
     J = R.jacobian(CENTER)
     e = np.array([0.3, -0.2, 0.4, 0.1])
     np.testing.assert_allclose(saturated_law(e, J, 20.0, 0.05, W=np.eye(4)), saturated_law(e, J, 20.0, 0.05))
+
+
+def test_cross_track_integral_acts_across_the_contour_only_and_is_capped():
+    """The integral adds gain × ∫ n·e dt along each image's normal n: a steady cross-track
+    error builds a correction linearly in time, the along-contour components (the lead) are
+    untouched, the correction stops at the cap, and gain 0 is the paper's law (e itself)."""
+    from stereo_servo.controllers.chang.law import CrossTrackIntegral
+
+    n = np.array([[0.0, 1.0], [np.sqrt(0.5), np.sqrt(0.5)]])
+    t_along = np.array([[1.0, 0.0], [np.sqrt(0.5), -np.sqrt(0.5)]])
+    e = np.concatenate([0.2 * n[0] + 2.0 * t_along[0], -0.1 * n[1] + 1.5 * t_along[1]])
+    ig = CrossTrackIntegral(gain=3.0, limit_px=0.5)
+    dt = 1.0 / RATE
+    for k in range(11):
+        out = ig.correct(e, n, k * dt)
+    T = 10 * dt  # the first step only starts the clock
+    for i, (en, ea) in enumerate([(0.2, 2.0), (-0.1, 1.5)]):
+        d = out[2 * i : 2 * i + 2] - e[2 * i : 2 * i + 2]
+        assert d @ t_along[i] == pytest.approx(0.0, abs=1e-12)  # nothing along the contour
+        assert d @ n[i] == pytest.approx(3.0 * en * T)  # gain × the integral, across it
+    for k in range(11, 400):  # a long steady error: the correction stops at the cap
+        out = ig.correct(e, n, k * dt)
+    assert (out[:2] - e[:2]) @ n[0] == pytest.approx(0.5)
+    assert (out[2:] - e[2:]) @ n[1] == pytest.approx(-0.5)
+    off = CrossTrackIntegral(gain=0.0)
+    assert off.correct(e, n, 0.0) is e and off.correct(e, n, 1.0) is e
+    for bad in (-1.0, float("inf"), float("nan")):
+        with pytest.raises(ControllerError, match="integral_gain"):
+            ControllerConfig(integral_gain=bad)
+
+
+def test_the_cross_track_integral_removes_the_offset_a_rotated_model_leaves():
+    """On the plant with ideal measurements and the 20°-rotated model, the proportional law
+    holds the tip's images off the contour's images while following (the lead mapped through
+    the wrong Jacobian); the integral (gain 10 = k/2, the kinematic loop's ζ ≈ 0.7) drives that
+    offset out, and the tip follows closer to C at the same speed."""
+    import dataclasses
+
+    from stereo_servo.episode import controller_config
+    from stereo_servo.family import make_family, run_case
+    from stereo_servo.scene import load_scene
+
+    sc = load_scene("circle_rotated")
+    rigs = {"rotated": (sc.rig, sc.model_rig)}
+    cfg = controller_config(sc)
+    cases = [c for c in make_family("closed", 8, {"exact": rigs["rotated"], **rigs}, seed=0) if c.model == "rotated"]
+    p95 = {0.0: [], 10.0: []}
+    for case in cases[:4]:
+        offset = {}
+        for gain in p95:
+            ctrl = StereoServoController(sc.model_rig, config=dataclasses.replace(cfg, integral_gain=gain))
+            run = simulate(sc.rig, sc.model_rig, case.contour, case.r0, controller=ctrl, duration_s=60.0)
+            st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
+            assert run.final_status is Status.COMPLETED
+            p95[gain].append(st["p95_mm"])
+            offset[gain] = (float(np.median(ctrl.follower.state.cross_track_px)), st["speed_mm_s"])
+        assert offset[10.0][0] < 0.7 * offset[0.0][0], offset  # the images' offset from the curves
+        assert offset[10.0][1] == pytest.approx(offset[0.0][1], rel=0.1)  # at the same speed
+        assert p95[10.0][-1] < 1.05 * p95[0.0][-1], p95
+    assert np.median(p95[10.0]) < 0.85 * np.median(p95[0.0]), p95

@@ -589,3 +589,30 @@ def test_arcs_the_chain_closes_over_are_counted_as_skipped():
     assert f.chain == [[0.0, 9.0], [0.0, 28.5]]
     f.falsify((70.0, 73.0), (70.0, 73.0), extend_chain=True, gap=30.0)  # beyond the gap: not joined
     assert f.skipped == pytest.approx([1.0, 20.0]) and f.chain == [[0.0, 9.0], [0.0, 28.5]]
+
+
+def test_a_zone_whose_exit_showed_the_pair_off_counts_twice():
+    """The verdict's unverified arc: a zone verified by its exit counts nothing, an unconfirmed
+    one (too long) its length, one whose exit jump exceeds max_exit_jump_mm its length twice
+    (the zone and the tip's way back to C), and the parts by cause add up to the total."""
+    from stereo_servo.pairing import Zone
+
+    sc = load_scene("circle")
+    cfg = controller_config(sc)
+    ctrl = StereoServoController(sc.model_rig, config=cfg)
+    r0 = np.asarray(sc.contour.point(0.25 * sc.contour.length)) + [0.0, 0.0, 0.004]
+    run = simulate(sc.rig, sc.model_rig, sc.contour, r0, controller=ctrl, duration_s=60.0)
+    assert run.final_status is Status.COMPLETED
+    fol = ctrl.follower
+    L = fol.contours[0].length
+    y = run.y[-1]
+    fol.depth_per_px = lambda y: 1e-3  # 1 mm of depth per pixel: evidence in px reads as mm
+    long_px = cfg.max_zone_fraction * L + 5.0
+    fol.state.tracker.zones = [Zone(0.0, 20.0, 1.0, False),  # verified: 1 mm < 1.5 mm
+                               Zone(30.0, 30.0 + long_px, 0.2, False),  # unconfirmed: too long
+                               Zone(400.0, 410.0, -2.0, False)]  # contradicted: 2 mm
+    assert fol.unverified_px(y) == pytest.approx(long_px + 2 * 10.0)
+    parts = fol.unverified_parts(y)
+    assert parts["zone_long"] == pytest.approx(long_px / L)
+    assert parts["zone_evidence"] == pytest.approx(10.0 / L) and parts["zone_recovery"] == pytest.approx(10.0 / L)
+    assert sum(parts.values()) == pytest.approx(fol.unverified_px(y) / L)

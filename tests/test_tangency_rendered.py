@@ -67,3 +67,23 @@ def test_tangency_pairs_are_located_on_rendered_contours(name):
                 errors.append(abs(e[0] - s[i]))
     assert errors and max(errors) <= 0.3, np.round(errors, 3)
     assert missed <= len(errors) // 4, (missed, len(errors))
+
+
+def test_a_zone_that_exited_off_counts_with_the_way_back_and_is_no_false_completion():
+    """The rendered family's exact-model circle #11 (r = 65 mm, 49° off axis): the arm hides
+    part of it at t = 0 (both images bridged, both bridges confirmed later), and a 28-px
+    tangency zone (4.7% of image 1) exits with its pair 2.4 mm off. The tip stays off C well
+    past that exit (the depth error shows along the contour, which the law weights by 0.1), so
+    counting the zone once (4.7% < 5%) said ``completed`` at p95 1.16 mm over 93% of C. Counted
+    with its way back it is ``ambiguous``, and the reason says so."""
+    from stereo_servo.episode import run_episode
+
+    tr = _script()
+    rigs = {m: (load_scene(s).rig, load_scene(s).model_rig) for m, s in tr.SCENES.items()}
+    case = next(c for c in make_family("closed", 40, rigs) if c.index == 11 and c.model == "exact")
+    r = run_episode(tr.case_scene(case), video=False, figure=False)
+    m = r.metrics
+    assert all(b["status"] == "confirmed" for b in m["bridges"]) and m["unverified"]["bridged"] == 0.0
+    assert m["unverified"]["zone_recovery"] > 0.03 and m["unverified_fraction"] > 0.05
+    assert r.status == "ambiguous" and not m["false_completion"]
+    assert "way back to C" in m["ambiguous_reason"]

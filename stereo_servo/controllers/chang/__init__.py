@@ -7,6 +7,8 @@ conversion (mm → m, ε mm → px).
 
 from __future__ import annotations
 
+import math
+
 from typing import Any, Iterable, Mapping
 
 from .. import ControllerKind
@@ -28,6 +30,7 @@ SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
     "max_offset_eps": ("float", 0.25, "M(t) exhausted with the tip's images off the contour's images while following (the median of the larger image distance) by more than this many ε, and more than 0.25 px, ends `ambiguous`: the tip followed off C"),
     "max_chatter_fraction": ("float", 0.4, "M(t) exhausted after more than this fraction of the following commands reversed the previous one (the law chattering about C: G_q's depth gain far off) ends `ambiguous`"),
     "gain_backoff": ("float", 0.5, "k is multiplied by this each time the error along the depth (e along the image motion of J_q's weakest direction) swings sign by more than 0.3 px on two consecutive steps (the sampled loop overshooting: G_q's depth gain too high); it grows back by e per 0.7 s, up to k. 1: the paper's fixed k"),
+    "integral_gain": ("float", 0.0, "integral action on each image's cross-track error while following [1/s]: its integral (learnt where the set-points are a matched pair, capped at ε/4 per image) times this is added across the contour to e, driving out the steady offset a model error leaves (the lead, mapped through G_q's wrong Jacobian, pushing the tip off the curves). On the kinematic plant 10 (k/2) helps most; the dynamic arm's lag allows about 3. 0: the paper's law"),
     "target_camera": ("str", "", "a set-point chosen in one image: the camera (its name) whose pixel `target_px` picks the contour point the tip goes to (the contour point whose image there is nearest); that camera's error is taken to the fixed pixel, the other keeps the encoded error (`\"\"`: the paper's approach)"),
     "target_px": ("vec2", None, "the target pixel [u, v] in `target_camera` [px]"),
     "after_target": ("str", "follow", "at the target: `follow` the contour from there, or `hold` (the episode ends `reached`)"),
@@ -57,6 +60,8 @@ def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
         yield "min_epipolar_angle_deg", f"must be in [0, 90), got {c['min_epipolar_angle_deg']}"
     if not 0 < c["max_chatter_fraction"] <= 1:
         yield "max_chatter_fraction", f"must be in (0, 1], got {c['max_chatter_fraction']}"
+    if not (c["integral_gain"] >= 0 and math.isfinite(c["integral_gain"])):
+        yield "integral_gain", f"must be a finite number ≥ 0 [1/s] (0: the paper's law), got {c['integral_gain']}"
     if not 0 < c["gain_backoff"] <= 1:
         yield "gain_backoff", f"must be in (0, 1] (1: the paper's fixed k), got {c['gain_backoff']}"
     if not c["max_offset_eps"] > 0:
@@ -102,6 +107,7 @@ def config_from_settings(c: Mapping[str, Any], epsilon_px: float, camera_names: 
         max_offset_eps=c["max_offset_eps"],
         max_chatter_fraction=c["max_chatter_fraction"],
         gain_backoff=c["gain_backoff"],
+        integral_gain=c["integral_gain"],
     )
 
 

@@ -123,6 +123,9 @@ class ControllerConfig:
             along the depth G_q resolves worst: its depth gain too high), and
             grows back by e per 0.7 s, up to k (:class:`~stereo_servo.controllers.chang.law.DepthGainGuard`).
             1 is the paper's fixed k.
+        integral_gain: integral action on each image's cross-track error while following
+            [1/s] (:class:`~stereo_servo.controllers.chang.law.CrossTrackIntegral`); 0 is the
+            paper's law.
         target_tolerance_m: the target is reached when the tip is within the contact radius of
             the set-points in both images and G_q's first-order 3-D offset ‖Q J_q' e‖ is below
             this [m], > 0.
@@ -153,6 +156,7 @@ class ControllerConfig:
     max_offset_eps: float = 0.25
     max_chatter_fraction: float = 0.4
     gain_backoff: float = 0.5
+    integral_gain: float = 0.0  # [1/s]
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:
@@ -199,6 +203,8 @@ class ControllerConfig:
         need("max_chatter_fraction", 0 < self.max_chatter_fraction <= 1, "a number in (0, 1]")
         need("gain_backoff", isinstance(self.gain_backoff, (int, float)) and 0 < self.gain_backoff <= 1,
              "a number in (0, 1] (1: the paper's fixed k)")
+        need("integral_gain", isinstance(self.integral_gain, (int, float)) and math.isfinite(self.integral_gain)
+             and self.integral_gain >= 0, "a finite number ≥ 0 [1/s] (0: the paper's law)")
 
     @classmethod
     def for_camera(cls, pixel_size_m: float, epsilon_m: float = PAPER_EPSILON_M, **overrides) -> "ControllerConfig":

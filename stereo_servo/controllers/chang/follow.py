@@ -34,6 +34,7 @@ UNVERIFIED_CAUSES = {
     "zone_extrapolated": "tangency zones with no well-conditioned pair in reach ahead",
     "zone_evidence": "tangency zones whose exit jump or drift exceeded controller.max_exit_jump_mm",
     "zone_long": "tangency zones longer than controller.max_zone_fraction of the image",
+    "zone_recovery": "the way back to C past the exits of zones that showed the pairing off (as long again as the zone)",
     "bridged": "stretches hidden at t = 0 and bridged, never confirmed by a later look",
     "skipped": "arcs the falsified chain closed over without the tip's image within ε",
     "ill_conditioned": "image 1's arc below controller.min_conditioning (pairing = \"frontier\" has no evidence there)",
@@ -289,38 +290,56 @@ class Follower:
         whose evidence (:attr:`~stereo_servo.pairing.Zone.evidence_px`, converted by G_q's depth
         per pixel of image-2 shift at the tip y) exceeds ``max_exit_jump_mm``. ``"frontier"``
         pairing has no evidence at all where the contour is ill-conditioned: all of image 1
-        below ``min_conditioning`` counts."""
+        below ``min_conditioning`` counts.
+
+        A zone whose evidence exceeds ``max_exit_jump_mm`` is not merely unconfirmed: its exit
+        showed the pair off, so the tip was off C there, and it counts twice, the second time
+        for the tip's way back to C past the exit. Near a tangency a depth error moves the tip's
+        images along the contour's images, the components the law weights by
+        ``tangent_weight`` (0.1), so the recovery is slow: a rendered circle's 28-px zone
+        (4.7% of its image) that exited 2.4 mm off left the tip more than 0.3 mm off C over
+        7.3% of its length, and with the zone counted once the episode said ``completed`` at
+        p95 1.16 mm."""
         c = self.config
         if self.state.tracker is None:
             cond = self.epipolar.conditioning(0, np.linspace(0.0, self.contours[0].length, 2000))
             return float(np.mean(cond < c.min_conditioning) * self.contours[0].length)
         mm_per_px = self.depth_per_px(y) * 1e3
         total = 0.0
-        zones = list(self.state.tracker.zones)
-        oz = self.state.tracker.open_zone()
-        if oz is not None:
-            zones.append(oz)
-        for z in zones:
+        for z in self._zones():
             if (z.extrapolated or z.unanchored or not math.isfinite(z.evidence_px)
                     or z.evidence_px * mm_per_px > c.max_exit_jump_mm
                     or z.length_px > c.max_zone_fraction * self.contours[0].length):
                 total += z.length_px
+            if self._contradicted(z, mm_per_px):
+                total += z.length_px  # the way back to C past its exit
         return total
+
+    def _zones(self) -> list:
+        """The tracker's closed zones and its open one, if any."""
+        zones = list(self.state.tracker.zones)
+        oz = self.state.tracker.open_zone()
+        if oz is not None:
+            zones.append(oz)
+        return zones
+
+    def _contradicted(self, z, mm_per_px: float) -> bool:
+        """The zone's exit showed its pairing off by more than ``max_exit_jump_mm``."""
+        return math.isfinite(z.evidence_px) and z.evidence_px * mm_per_px > self.config.max_exit_jump_mm
 
     def unverified_parts(self, y: np.ndarray) -> dict[str, float]:
         """The verdict's unverified fraction by cause (:data:`UNVERIFIED_CAUSES`): each zone
-        counted once, under the first of its causes in that order; ``bridged`` and ``skipped``
-        as the verdict adds them (the larger image's)."""
+        counted once, under the first of its causes in that order, and a contradicted one once
+        more under ``zone_recovery``; ``bridged`` and ``skipped`` as the verdict adds them (the
+        larger image's)."""
         c = self.config
         L = self.contours[0].length
         parts = dict.fromkeys(UNVERIFIED_CAUSES, 0.0)
         if self.state.tracker is not None:
             mm_per_px = self.depth_per_px(y) * 1e3
-            zones = list(self.state.tracker.zones)
-            oz = self.state.tracker.open_zone()
-            if oz is not None:
-                zones.append(oz)
-            for z in zones:
+            for z in self._zones():
+                if self._contradicted(z, mm_per_px):
+                    parts["zone_recovery"] += z.length_px / L
                 if z.unanchored:
                     key = "zone_unanchored"
                 elif z.extrapolated:

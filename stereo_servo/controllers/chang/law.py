@@ -1,6 +1,6 @@
 """The law: eq. (3)/(7)'s encoded error, eq. (10)'s saturated law at G_q⁻¹(y), the weight
-of the along-contour error components, the depth-gain guard, and the stall detection both
-phases share."""
+of the along-contour error components, the cross-track integral, the depth-gain guard, and the
+stall detection both phases share."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from ...camera import StereoRig
 from ...errors import ControllerError, ModelError
 
 __all__ = ["encoded_error", "saturated_law", "model_left_inverse", "model_offset", "along_contour_weight",
-           "DepthGainGuard", "Stall"]
+           "CrossTrackIntegral", "contour_normals", "DepthGainGuard", "Stall"]
 
 
 # --- eq. (3), (4), (7) ----------------------------------------------------------------
@@ -119,6 +119,76 @@ def along_contour_weight(contours, sd: np.ndarray, gamma: float) -> np.ndarray |
         W[2 * i + 1, 2 * i] = tx * (-ty) + gamma * (ty * tx)
         W[2 * i + 1, 2 * i + 1] = tx * tx + gamma * (ty * ty)
     return W
+
+
+#: The cross-track integral's correction is capped at this many ε per image.
+INTEGRAL_LIMIT_EPS = 0.25
+
+
+@dataclass
+class CrossTrackIntegral:
+    """Integral action on the tip's cross-track error in each image while following.
+
+    Eq. (10) is a proportional law. While following, e carries the lead along the contour (the
+    set-point ahead of the tip), and the law maps it through G_q's Jacobian. With an exact model
+    that motion runs along C; with a wrong one (the 20°-rotated model, 1.3–1.66× too much depth
+    gain) part of it leaves C, and the proportional law settles where its pull back balances
+    that push: the tip's images held 0.1–0.2 px off both contour images, 0.3–0.5 mm of depth on
+    the plant with ideal measurements. No proportional gain removes a steady offset; an integral
+    does, whatever the model error. So per image the component of e across the contour's image
+    (along its normal n_i at the set-point) is integrated, and ``gain`` times the integral is
+    added to e along n_i before the law: e'_i = e_i + gain · (∫ n_i·e_i dt) n_i. The along-
+    contour components (the lead) are untouched, so the falsifier and the set-points are too.
+
+    With the law's rate k (1/s) the kinematic cross-track loop is s² + k s + k·gain: ``gain`` =
+    k/2 damps it at ζ ≈ 0.7. The integral learns only where the set-points are a matched pair
+    (inside a tangency zone the cross-track errors carry the pairing's error, not the model's
+    bias: it is held there), and its correction is capped at ``limit_px`` per image
+    (``INTEGRAL_LIMIT_EPS`` ε), so contradicting images cannot wind it up. It starts at zero at
+    contact and acts while following only. ``gain = 0`` is the paper's law, and the default.
+
+    Measured (``controller.integral_gain``): on the kinematic plant with the 20° model, the
+    family's first 20 ellipses, median p95 0.244 mm → 0.215 (gain 3) and 0.191 mm (gain 10);
+    exact model 0.021 → 0.024 mm; with 0.05 px of tip noise 0.63 → 0.59 mm (gain 3). On
+    rendered images with the dynamic arm the servo lag leaves less phase: gain 10 made the
+    shipped 20° scenes worse (circle 0.54 → 0.62 mm), gain 3 better (helix 0.44 → 0.38, line
+    0.21 → 0.17, tilted ellipse 0.54 → 0.45, circle 0.54 → 0.53 mm), but on the rendered
+    family's 20 contours × 2 models the medians did not move (20°: 0.568 → 0.568 mm). So it
+    stays off by default.
+    """
+
+    gain: float = 0.0  # [1/s]
+    limit_px: float = math.inf  # cap of gain × integral per image [px]
+    integral: np.ndarray | None = None  # per image, ∫ n_i·e_i dt [px s]
+    _t: float | None = None
+
+    def correct(self, e: np.ndarray, normals: np.ndarray, t: float, learn: bool = True) -> np.ndarray:
+        """e' from this step's encoded error e (4,) [px], the contour images' unit normals at the
+        set-points ``normals`` (2, 2) and the time t [s]; e itself when ``gain`` is 0. With
+        ``learn`` False the integral is held (applied, not updated)."""
+        if self.gain <= 0.0:
+            return e
+        if self.integral is None:
+            self.integral = np.zeros(2)
+        dt = 0.0 if self._t is None or not learn else max(t - self._t, 0.0)
+        self._t = t
+        cap = self.limit_px / self.gain
+        out = np.array(e, dtype=float)
+        for i in range(2):
+            n = normals[i]
+            err = float(n[0] * e[2 * i] + n[1] * e[2 * i + 1])
+            self.integral[i] = min(max(self.integral[i] + err * dt, -cap), cap)
+            out[2 * i : 2 * i + 2] += (self.gain * self.integral[i]) * n
+        return out
+
+
+def contour_normals(contours, sd: np.ndarray) -> np.ndarray:
+    """(2, 2): each contour image's unit normal (−t_y, t_x) at the arc length ``sd[i]`` [px]."""
+    out = np.empty((2, 2))
+    for i, c in enumerate(contours):
+        tx, ty = c.tangent_at(float(sd[i])).tolist()
+        out[i] = (-ty, tx)
+    return out
 
 
 #: After a back-off the guard's gain factor grows back by a factor e in this time [s].
