@@ -136,7 +136,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "noise_sigma": ("float", 0.0, "Gaussian pixel noise added to rendered images [grey levels]"),
         "capture": ("str", "start", "where the t = 0 contour capture (M(0)) is taken: `start` (the arm at its start pose, possibly hiding part of the contour) or `survey` (the arm moved clear of both views for the capture, then back)"),
         "max_bridge_px": ("float", 80.0, "a contour image split at t = 0 by an occluder (the arm) is joined into one curve across gaps up to this long, the bridged stretches counted as unverified (0: never join; the episode then needs one whole curve per image) [px]"),
-        "bridge_confirm_px": ("float", 0.5, "a bridged stretch is looked at again every 0.5 s once the tip is clear of it, and counts as observed when the centreline then seen runs along the whole bridge within this distance (0: never looked at again; it stays unverified) [px]"),
+        "bridge_confirm_px": ("float", 0.5, "a bridged stretch is looked at again 0.5 s in (the wait doubling after each look that does not confirm it) once the tip is clear of it, and counts as observed when the centreline then seen runs along the whole bridge within this distance (0: never looked at again; it stays unverified) [px]"),
         "min_tip_arc_deg": ("float", 300.0, "a tip centre fitted to less than this arc of its outline (a partly hidden disk) is a weak measurement [deg]"),
         "max_weak_tip_fraction": ("float", 0.2, "more of the following steps than this with a weak tip measurement in either image turns `completed` into `ambiguous` (a persistently half-hidden tip biases the fit; brief ones, where the tube crosses in front of the tip, average out: 8% on `knot`)"),
     },

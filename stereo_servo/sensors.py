@@ -22,9 +22,12 @@ from .polyline import Polyline
 # MuJoCo, the renderer and OpenCV are imported by the rendered sensor only, so that the ideal
 # sensor (the kinematic plant's) stays numpy-only.
 
-#: How often a bridged stretch still unconfirmed is looked at again [s], how far [px] the tip's
-#: disk must stay from it for the look (next to the sphere the tube is not measured), and the
-#: margin [px] of the window around it (the centreline fit reads ±12 px along the tube).
+#: A bridged stretch still unconfirmed is looked at again after this long [s], the wait doubling
+#: after each look that does not confirm it (a look extracts the centreline in a window, ~0.1 s
+#: of CPU: a stretch the arm keeps hiding, or a bridge that is wrong, is looked at 6 times in
+#: 45 s, not 90); how far [px] the tip's disk must stay from it for the look (next to the
+#: sphere the tube is not measured); and the margin [px] of the window around it (the
+#: centreline fit reads ±12 px along the tube).
 BRIDGE_LOOK_PERIOD_S = 0.5
 BRIDGE_TIP_CLEARANCE_PX = 8.0
 BRIDGE_WINDOW_MARGIN_PX = 24.0
@@ -107,7 +110,7 @@ class RenderedSensor:
         self._pending: list[tuple[int, object, tuple[float, float], dict]] = []  # (camera, polyline, interval, log)
         self._step = 0
         rate = scene.config.episode.control_rate_hz
-        self._look_every = max(int(round(BRIDGE_LOOK_PERIOD_S * rate)), 1)
+        self._look_every = max(int(round(BRIDGE_LOOK_PERIOD_S * rate)), 1)  # [steps]
         self._dt = 1.0 / rate
         self.trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
         self.renderer = StereoRenderer(world, samples=rset.samples)
@@ -149,7 +152,8 @@ class RenderedSensor:
                 self.bridged_px[c.name] = joined.polyline.unobserved_px
                 for iv in joined.polyline.bridged:
                     log = {"camera": c.name, "s0_px": iv[0], "s1_px": iv[1], "length_px": iv[1] - iv[0],
-                           "status": "unchecked", "looks": 0, "confirmed_t_s": None, "max_offset_px": None}
+                           "status": "unchecked", "looks": 0, "confirmed_t_s": None, "max_offset_px": None,
+                           "_next_step": self._look_every}
                     self.bridges.append(log)
                     if scene.config.vision.bridge_confirm_px > 0:
                         self._pending.append((i, joined.polyline, iv, log))
@@ -169,7 +173,7 @@ class RenderedSensor:
 
     def measure(self, frames) -> Measurement:
         obs, _ = self.readout.measure(frames)
-        if self._pending and self._step % self._look_every == 0 and self._step > 0:
+        if self._pending and any(self._step >= log["_next_step"] for *_, log in self._pending):
             self._look_again(obs)
         self._step += 1
         visible = np.array([o.visible for o in obs])
@@ -191,6 +195,9 @@ class RenderedSensor:
         tol = self.scene.config.vision.bridge_confirm_px
         still = []
         for i, poly, iv, log in self._pending:
+            if self._step < log["_next_step"]:
+                still.append((i, poly, iv, log))
+                continue
             pts = poly.point_at(np.linspace(iv[0], iv[1], max(int(iv[1] - iv[0]), 1) + 1))
             tip = tips[i]
             if tip.visible:
@@ -210,6 +217,7 @@ class RenderedSensor:
             chk = check_bridge(poly, iv, [p.vertices + (x0, y0) for p in seen.pieces], tol_px=tol)
             log["looks"] += 1
             log["status"] = chk.status
+            log["_next_step"] = self._step + self._look_every * 2 ** log["looks"]
             if np.isfinite(chk.max_offset_px):
                 best = log["max_offset_px"]
                 log["max_offset_px"] = chk.max_offset_px if best is None else min(best, chk.max_offset_px)
