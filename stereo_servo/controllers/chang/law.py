@@ -150,11 +150,12 @@ class CrossTrackIntegral:
     Measured (``controller.integral_gain``): on the kinematic plant with the 20° model, the
     family's first 20 ellipses, median p95 0.244 mm → 0.215 (gain 3) and 0.191 mm (gain 10);
     exact model 0.021 → 0.024 mm; with 0.05 px of tip noise 0.63 → 0.59 mm (gain 3). On
-    rendered images with the dynamic arm (measured with a first form that learnt on every step,
-    capped at ε/2) the servo lag leaves less phase: gain 10 made the
-    shipped 20° scenes worse (circle 0.54 → 0.62 mm), gain 3 better (helix 0.44 → 0.38, line
-    0.21 → 0.17, tilted ellipse 0.54 → 0.45, circle 0.54 → 0.53 mm), but on the rendered
-    family's 20 contours × 2 models the medians did not move (20°: 0.568 → 0.568 mm). So it
+    rendered images with the dynamic arm the servo lag leaves less phase: gain 10 made the
+    shipped 20° scenes worse (circle 0.54 → 0.62 mm, measured with a first form that learnt on
+    every step, capped at ε/2), gain 3 mostly better (helix 0.44 → 0.38, line 0.21 → 0.17,
+    tilted ellipse 0.54 → 0.50, circle 0.54 → 0.56 mm), but on the rendered family's 20
+    contours × 2 models (the first form, gain 3) the medians did not move (20°: 0.568 →
+    0.568 mm). So it
     stays off by default.
     """
 
