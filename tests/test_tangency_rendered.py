@@ -72,7 +72,7 @@ def test_tangency_pairs_are_located_on_rendered_contours(name):
 def test_a_zone_that_exited_off_counts_with_the_way_back_and_is_no_false_completion():
     """The rendered family's exact-model circle #11 (r = 65 mm, 49° off axis): the arm hides
     part of it at t = 0 (both images bridged, both bridges confirmed later), and a 28-px
-    tangency zone (4.7% of image 1) exits with its pair 2.4 mm off. The tip stays off C well
+    tangency zone (4.7% of image 1) exits with its pair 2.5 mm off. The tip stays off C well
     past that exit (the depth error shows along the contour, which the law weights by 0.1), so
     counting the zone once (4.7% < 5%) said ``completed`` at p95 1.16 mm over 93% of C. Counted
     with its way back it is ``ambiguous``, and the reason says so."""

@@ -297,8 +297,8 @@ class Follower:
         for the tip's way back to C past the exit. Near a tangency a depth error moves the tip's
         images along the contour's images, the components the law weights by
         ``tangent_weight`` (0.1), so the recovery is slow: a rendered circle's 28-px zone
-        (4.7% of its image) that exited 2.4 mm off left the tip more than 0.3 mm off C over
-        7.3% of its length, and with the zone counted once the episode said ``completed`` at
+        (4.7% of its image) that exited 2.5 mm off left the tip more than 1 mm off C over
+        6.5% of its length, and with the zone counted once the episode said ``completed`` at
         p95 1.16 mm."""
         c = self.config
         if self.state.tracker is None:
