@@ -337,7 +337,7 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         bridged_px=dict(sensor.bridged_px),
         # per bridged stretch: the later looks at it and whether one confirmed it
         # (vision.bridge_confirm_px); a confirmed one no longer counts as unverified
-        bridges=[{k: v for k, v in b.items() if not k.startswith("_")} for b in sensor.bridges],
+        bridges=[dict(b) for b in sensor.bridges],
         video=video_stats,
         # The share of the contour followed without the images confirming the pairing (set
         # when M(t) is exhausted; AMBIGUOUS above controller.max_unverified_fraction).

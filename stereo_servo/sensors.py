@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
@@ -31,6 +32,18 @@ from .polyline import Polyline
 BRIDGE_LOOK_PERIOD_S = 0.5
 BRIDGE_TIP_CLEARANCE_PX = 8.0
 BRIDGE_WINDOW_MARGIN_PX = 24.0
+
+@dataclass
+class _PendingBridge:
+    """A bridged stretch not confirmed yet: its camera (index), polyline and interval, its log
+    row in :attr:`RenderedSensor.bridges`, and the step of its next look."""
+
+    camera: int
+    polyline: object
+    interval: tuple[float, float]
+    log: dict
+    next_step: int
+
 
 __all__ = ["RenderedSensor", "IdealSensor", "add_pixel_noise", "arm_clear", "check_captured"]
 
@@ -107,7 +120,7 @@ class RenderedSensor:
         self._rset = rset
         self.bridged_px: dict[str, float] = {}  # per camera: the t = 0 contour bridged across occluders [px]
         self.bridges: list[dict] = []  # per bridged stretch: what the later looks at it found (metrics)
-        self._pending: list[tuple[int, object, tuple[float, float], dict]] = []  # (camera, polyline, interval, log)
+        self._pending: list[_PendingBridge] = []
         self._step = 0
         rate = scene.config.episode.control_rate_hz
         self._look_every = max(int(round(BRIDGE_LOOK_PERIOD_S * rate)), 1)  # [steps]
@@ -152,11 +165,10 @@ class RenderedSensor:
                 self.bridged_px[c.name] = joined.polyline.unobserved_px
                 for iv in joined.polyline.bridged:
                     log = {"camera": c.name, "s0_px": iv[0], "s1_px": iv[1], "length_px": iv[1] - iv[0],
-                           "status": "unchecked", "looks": 0, "confirmed_t_s": None, "max_offset_px": None,
-                           "_next_step": self._look_every}
+                           "status": "unchecked", "looks": 0, "confirmed_t_s": None, "max_offset_px": None}
                     self.bridges.append(log)
                     if scene.config.vision.bridge_confirm_px > 0:
-                        self._pending.append((i, joined.polyline, iv, log))
+                        self._pending.append(_PendingBridge(i, joined.polyline, iv, log, self._look_every))
         return polylines[0], polylines[1]
 
     def _join(self, obs, closed: bool):
@@ -173,7 +185,7 @@ class RenderedSensor:
 
     def measure(self, frames) -> Measurement:
         obs, _ = self.readout.measure(frames)
-        if self._pending and any(self._step >= log["_next_step"] for *_, log in self._pending):
+        if any(self._step >= b.next_step for b in self._pending):
             self._look_again(obs)
         self._step += 1
         visible = np.array([o.visible for o in obs])
@@ -194,39 +206,39 @@ class RenderedSensor:
         W, H = self.readout.resolution
         tol = self.scene.config.vision.bridge_confirm_px
         still = []
-        for i, poly, iv, log in self._pending:
-            if self._step < log["_next_step"]:
-                still.append((i, poly, iv, log))
+        for b in self._pending:
+            if self._step < b.next_step:
+                still.append(b)
                 continue
-            pts = poly.point_at(np.linspace(iv[0], iv[1], max(int(iv[1] - iv[0]), 1) + 1))
-            tip = tips[i]
+            iv, log = b.interval, b.log
+            pts = b.polyline.point_at(np.linspace(iv[0], iv[1], max(int(iv[1] - iv[0]), 1) + 1))
+            tip = tips[b.camera]
             if tip.visible:
                 r = tip.radius_px if tip.radius_px is not None else 0.0
                 if float(np.min(np.hypot(*(pts - tip.center_px).T))) < r + BRIDGE_TIP_CLEARANCE_PX:
-                    still.append((i, poly, iv, log))  # the tip sits on the stretch: look later
+                    still.append(b)  # the tip sits on the stretch: look later
                     continue
             # a square window over the stretch and its margin, its side a multiple of 32 px
             # (the renderer keeps one offscreen buffer per window size)
             lo, hi = pts.min(axis=0), pts.max(axis=0)
             side = 32 * int(np.ceil((float(np.max(hi - lo)) + 2 * BRIDGE_WINDOW_MARGIN_PX) / 32.0))
             win = window_around((lo + hi) / 2.0, side, (W, H))
-            x0, y0 = win[0], win[1]
-            name = self.renderer.cameras[i]
+            name = self.renderer.cameras[b.camera]
             img = add_pixel_noise((self.renderer.render_camera(name, win),), self._sigma, self._rng)[0]
             seen = extract_contour(img, DEFAULT_VISION_CONFIG, closed_hint=False, camera=name)
-            chk = check_bridge(poly, iv, [p.vertices + (x0, y0) for p in seen.pieces], tol_px=tol)
+            chk = check_bridge(b.polyline, iv, [p.vertices + win[:2] for p in seen.pieces], tol_px=tol)
             log["looks"] += 1
             log["status"] = chk.status
-            log["_next_step"] = self._step + self._look_every * 2 ** log["looks"]
+            if chk.status == "confirmed":
+                b.polyline.confirm(iv)
+                log["confirmed_t_s"] = self._step * self._dt
+                log["max_offset_px"] = chk.max_offset_px
+                continue
             if np.isfinite(chk.max_offset_px):
                 best = log["max_offset_px"]
                 log["max_offset_px"] = chk.max_offset_px if best is None else min(best, chk.max_offset_px)
-            if chk.status == "confirmed":
-                poly.confirm(iv)
-                log["confirmed_t_s"] = self._step * self._dt
-                log["max_offset_px"] = chk.max_offset_px
-            else:
-                still.append((i, poly, iv, log))
+            b.next_step = self._step + self._look_every * 2 ** log["looks"]
+            still.append(b)
         self._pending = still
 
     @property

@@ -307,12 +307,8 @@ class Follower:
         mm_per_px = self.depth_per_px(y) * 1e3
         total = 0.0
         for z in self._zones():
-            if (z.extrapolated or z.unanchored or not math.isfinite(z.evidence_px)
-                    or z.evidence_px * mm_per_px > c.max_exit_jump_mm
-                    or z.length_px > c.max_zone_fraction * self.contours[0].length):
+            for _ in self._zone_causes(z, mm_per_px):  # a contradicted zone twice: and its way back
                 total += z.length_px
-            if self._contradicted(z, mm_per_px):
-                total += z.length_px  # the way back to C past its exit
         return total
 
     def _zones(self) -> list:
@@ -323,38 +319,45 @@ class Follower:
             zones.append(oz)
         return zones
 
-    def _contradicted(self, z, mm_per_px: float) -> bool:
-        """The zone's exit showed its pairing off by more than ``max_exit_jump_mm``."""
-        return math.isfinite(z.evidence_px) and z.evidence_px * mm_per_px > self.config.max_exit_jump_mm
+    def _zone_causes(self, z, mm_per_px: float) -> list[str]:
+        """Why the zone counts as unverified (:data:`UNVERIFIED_CAUSES`): its first cause in
+        that order, and ``zone_recovery`` too when its exit showed the pairing off by more than
+        ``max_exit_jump_mm``; empty for a verified zone."""
+        c = self.config
+        contradicted = math.isfinite(z.evidence_px) and z.evidence_px * mm_per_px > c.max_exit_jump_mm
+        if z.unanchored:
+            key = "zone_unanchored"
+        elif z.extrapolated:
+            key = "zone_extrapolated"
+        elif not math.isfinite(z.evidence_px) or contradicted:
+            key = "zone_evidence"
+        elif z.length_px > c.max_zone_fraction * self.contours[0].length:
+            key = "zone_long"
+        else:
+            return []
+        return [key, "zone_recovery"] if contradicted else [key]
+
+    def _bridged_and_skipped(self) -> tuple[float, float]:
+        """The larger image's fractions of contour bridged across an occluder at t = 0 and
+        never confirmed, and skipped by the falsified chain."""
+        return (max(getattr(cc, "unobserved_px", 0.0) / cc.length for cc in self.contours),
+                max(sk / cc.length for sk, cc in zip(self.falsifier.skipped, self.contours)))
 
     def unverified_parts(self, y: np.ndarray) -> dict[str, float]:
         """The verdict's unverified fraction by cause (:data:`UNVERIFIED_CAUSES`): each zone
         counted once, under the first of its causes in that order, and a contradicted one once
         more under ``zone_recovery``; ``bridged`` and ``skipped`` as the verdict adds them (the
         larger image's)."""
-        c = self.config
         L = self.contours[0].length
         parts = dict.fromkeys(UNVERIFIED_CAUSES, 0.0)
         if self.state.tracker is not None:
             mm_per_px = self.depth_per_px(y) * 1e3
             for z in self._zones():
-                if self._contradicted(z, mm_per_px):
-                    parts["zone_recovery"] += z.length_px / L
-                if z.unanchored:
-                    key = "zone_unanchored"
-                elif z.extrapolated:
-                    key = "zone_extrapolated"
-                elif not math.isfinite(z.evidence_px) or z.evidence_px * mm_per_px > c.max_exit_jump_mm:
-                    key = "zone_evidence"
-                elif z.length_px > c.max_zone_fraction * L:
-                    key = "zone_long"
-                else:
-                    continue
-                parts[key] += z.length_px / L
+                for key in self._zone_causes(z, mm_per_px):
+                    parts[key] += z.length_px / L
         else:
             parts["ill_conditioned"] = self.unverified_px(y) / L  # "frontier" pairing
-        parts["bridged"] = max(getattr(cc, "unobserved_px", 0.0) / cc.length for cc in self.contours)
-        parts["skipped"] = max(sk / cc.length for sk, cc in zip(self.falsifier.skipped, self.contours))
+        parts["bridged"], parts["skipped"] = self._bridged_and_skipped()
         return parts
 
     def depth_per_px(self, y: np.ndarray) -> float:
@@ -381,15 +384,15 @@ class Follower:
         while following (the median of the larger image distance below ``max_offset_eps`` ε, or
         ``OFFSET_FLOOR_PX``);
         AMBIGUOUS otherwise."""
-        frac = self.unverified_px(y) / self.contours[0].length
-        # stretches of either contour image bridged across an occluder at t = 0 were never seen
-        frac += max(getattr(c, "unobserved_px", 0.0) / c.length for c in self.contours)
-        # arcs the chain closed over without the tip's image passing within ε (the tip cut
-        # across them): not traversed, whatever the pairing
-        frac += max(sk / c.length for sk, c in zip(self.falsifier.skipped, self.contours))
-        self.state.unverified_fraction = frac
         parts = self.unverified_parts(y)
         self.state.unverified_parts = parts
+        frac = self.unverified_px(y) / self.contours[0].length
+        # stretches of either contour image bridged across an occluder at t = 0 were never seen
+        frac += parts["bridged"]
+        # arcs the chain closed over without the tip's image passing within ε (the tip cut
+        # across them): not traversed, whatever the pairing
+        frac += parts["skipped"]
+        self.state.unverified_fraction = frac
         ct = self.state.cross_track_px
         self.state.offset_px = float(np.median(ct)) if ct else 0.0
         chatter = self.state.reversals / self.state.commands if self.state.commands else 0.0
@@ -415,22 +418,6 @@ class Follower:
         self.state.ambiguous_reason = "; ".join(reasons) if reasons else None
         if not reasons:
             return Status.COMPLETED
-        return Status.AMBIGUOUS
-        limit = max(c.max_offset_eps * c.epsilon_px, OFFSET_FLOOR_PX)
-        if self.state.offset_px > limit:
-            # The tip's images stayed off the contour's images while following: the law could
-            # not place it on C (G_q's depth is too wrong there), however the pairs were chosen.
-            self.state.ambiguous_reason = (
-                f"the tip's images stayed {self.state.offset_px:.2f} px (median) off the contour's images while "
-                f"following (limit {limit:.2f} px: controller.max_offset_eps)")
-            return Status.AMBIGUOUS
-        if frac <= c.max_unverified_fraction:
-            return Status.COMPLETED
-        causes = ", ".join(f"{UNVERIFIED_CAUSES[k]} {100 * v:.1f}%"
-                           for k, v in sorted(parts.items(), key=lambda kv: -kv[1]) if v > 0)
-        self.state.ambiguous_reason = (
-            f"{100 * frac:.1f}% of the contour was followed without the images confirming it "
-            f"(controller.max_unverified_fraction = {100 * c.max_unverified_fraction:g}%): {causes}")
         return Status.AMBIGUOUS
 
     def pair_setpoints(self, y: np.ndarray, yd: np.ndarray, windows: list[tuple[float, float]],
