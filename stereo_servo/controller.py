@@ -69,7 +69,7 @@ from .controllers.chang.falsifier import Falsifier
 from .controllers.chang.follow import Follower
 from .controllers.chang.geometry import CurveGeometry, whole_curve_orientation
 from .controllers.inputs import check_contours, check_measurement
-from .controllers.chang.law import (INTEGRAL_LIMIT_EPS, CrossTrackIntegral, DepthGainGuard, Stall,
+from .controllers.chang.law import (INTEGRAL_LIMIT_EPS, CrossTrackIntegral, DepthGainGuard, LoopGain, Stall,
                                     along_contour_weight, contour_normals, encoded_error, model_left_inverse,
                                     model_offset, saturated_law)
 from .errors import ControllerError, ModelError
@@ -181,6 +181,7 @@ class StereoServoController:
         self.falsifier = Falsifier(self.contours)
         self.stall = Stall()
         self.gain_guard = DepthGainGuard(self.config.gain_backoff)
+        self.loop_gain = LoopGain(self.config.normalise_gain)
         self.integral = CrossTrackIntegral(self.config.integral_gain, INTEGRAL_LIMIT_EPS * self.config.epsilon_px)
         self.follower = self._make_follower(self.geometry, self.falsifier, self.stall)
         self._phase = Status.APPROACHING
@@ -234,6 +235,12 @@ class StereoServoController:
         return self.gain_guard.backoffs
 
     @property
+    def loop_gain_ratio(self) -> float | None:
+        """ρ, the measured loop gain: how much farther the tip's images moved than G_q predicted
+        for the commands (1 for an exact model; None with ``normalise_gain`` off)."""
+        return float(self.loop_gain.rho) if self.loop_gain.enabled else None
+
+    @property
     def chatter_fraction(self) -> float | None:
         """The share of the following commands that reversed the previous one (None before
         following)."""
@@ -265,6 +272,7 @@ class StereoServoController:
         self.stall.start(t)
         if self._phase.terminal:
             return self._result(t, y, self._terminal_yd, np.zeros(3), self._phase, r_model)
+        self.loop_gain.observe(y, t)
         if self._phase is Status.APPROACHING:
             done = self._approach_step(y, t, Jq, r_model)
             if done is not None:
@@ -312,7 +320,7 @@ class StereoServoController:
         self.stall.update(float(np.linalg.norm(e)), t, eps)
         u = self._law(e, Jq, t)
         status = Status.STUCK if self.stall.stalled(t, cfg.stuck_time_s) else Status.APPROACHING
-        return self._command(t, y, yd, u, status, r_model)
+        return self._command(t, y, yd, u, status, r_model, Jq)
 
     def _follow_step(self, y: np.ndarray, t: float, Jq: np.ndarray, r_model: np.ndarray) -> ControlStep:
         """Eq. (6) on what the tip reaches, eq. (7)'s set-points, eq. (10) with the along-contour weight."""
@@ -334,23 +342,29 @@ class StereoServoController:
             e_law = self.integral.correct(e, contour_normals(self.contours, st.sd), t, learn)
         else:
             e_law = e
-        u = self._law(e_law, Jq, t, W)
+        u = self._law(e_law, Jq, t, W, following=True)
         self.stall.update(float(np.linalg.norm(e)), t, eps)  # closing in on a distant frontier is progress too
         stuck = self.stall.stalled(t, cfg.stuck_time_s) and float(np.max(np.abs(e))) > 0.5 * eps
         st.commands += 1
         st.reversals += int(float(u @ self._last_u) < 0.0)
-        return self._command(t, y, yd, u, Status.STUCK if stuck else Status.FOLLOWING, r_model)
+        return self._command(t, y, yd, u, Status.STUCK if stuck else Status.FOLLOWING, r_model, Jq)
 
-    def _law(self, e: np.ndarray, Jq: np.ndarray, t: float, W: np.ndarray | None = None) -> np.ndarray:
-        """Eq. (10) with the gain k times the depth-gain guard's factor (:class:`DepthGainGuard`)."""
+    def _law(self, e: np.ndarray, Jq: np.ndarray, t: float, W: np.ndarray | None = None,
+             following: bool = False) -> np.ndarray:
+        """Eq. (10) with the gain k times the depth-gain guard's factor (:class:`DepthGainGuard`)
+        and, while following, the measured loop gain's (:class:`LoopGain`)."""
         cfg, guard = self.config, self.gain_guard
         guard.observe(e, Jq, t)
-        return saturated_law(e, Jq, cfg.k * guard.factor, cfg.v_max, cfg.max_condition, W)
+        k = cfg.k * guard.factor * (self.loop_gain.factor if following else 1.0)
+        return saturated_law(e, Jq, k, cfg.v_max, cfg.max_condition, W)
 
     def _command(self, t: float, y: np.ndarray, yd: np.ndarray, u: np.ndarray, status: Status,
-                 r_model: np.ndarray) -> ControlStep:
+                 r_model: np.ndarray, Jq: np.ndarray) -> ControlStep:
+        """Send u (computed with G_q's Jacobian Jq at y): the result, and what the loop-gain
+        estimate compares the next measurement with."""
         self._last_u = u
         self._last_t = t
+        self.loop_gain.commanded(y, Jq, u, t)
         return self._result(t, y, yd, u, status, r_model)
 
     def _model_jacobian(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

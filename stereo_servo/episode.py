@@ -352,6 +352,9 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         chatter_fraction=getattr(controller, "chatter_fraction", None),
         # How many times the depth-gain guard lowered k (controller.gain_backoff).
         gain_backoffs=getattr(controller, "gain_backoffs", None),
+        # ρ: how much farther the tip's images moved than G_q predicted for the commands (the
+        # last second's least squares); k was divided by it while following (controller.normalise_gain)
+        loop_gain=getattr(controller, "loop_gain_ratio", None),
         settings=scene.settings,
     )
     reason = getattr(controller, "ambiguous_reason", None)

@@ -428,3 +428,77 @@ def test_the_cross_track_integral_removes_the_offset_a_rotated_model_leaves():
         assert offset[10.0][1] == pytest.approx(offset[0.0][1], rel=0.1)  # at the same speed
         assert p95[10.0][-1] < 1.05 * p95[0.0][-1], p95
     assert np.median(p95[10.0]) < 0.85 * np.median(p95[0.0]), p95
+
+
+def test_the_loop_gain_estimate_measures_how_much_more_the_images_move_than_predicted():
+    """LoopGain on synthetic steps: the true Jacobian 1.5× G_q's gives ρ = 1.5 and k's factor
+    1/1.5; an exact one 1 (and so does a lagging arm, whose motion arrives late but whole); a
+    smaller motion than predicted never raises k; steps without a command are skipped."""
+    from stereo_servo.controllers.chang.law import LoopGain
+
+    rng = np.random.default_rng(0)
+    Jq = rng.normal(size=(4, 3)) * 2e3  # [px/m]
+    dt = 1.0 / RATE
+    for scale, rho in ((1.5, 1.5), (1.0, 1.0), (0.7, 0.7)):
+        lg = LoopGain()
+        y = np.array([300.0, 200.0, 340.0, 210.0])
+        for k in range(90):
+            u = 0.02 * rng.normal(size=3)
+            lg.commanded(y, Jq, u, k * dt)
+            y = y + scale * (Jq @ u) * dt + rng.normal(0.0, 0.05, 4)  # 0.05 px of noise
+            lg.observe(y, (k + 1) * dt)
+        assert lg.rho == pytest.approx(rho, rel=0.03)
+        assert lg.factor == pytest.approx(1.0 / max(rho, 1.0), rel=0.03)
+    lagging = LoopGain()
+    y, pending = np.zeros(4), np.zeros(4)
+    for k in range(120):  # each command's motion: 60% in its period, 40% in the next
+        u = 0.02 * np.array([np.cos(k / 9.0), np.sin(k / 7.0), 0.3])
+        lagging.commanded(y, Jq, u, k * dt)
+        step = (Jq @ u) * dt
+        y = y + 0.6 * step + pending
+        pending = 0.4 * step
+        lagging.observe(y, (k + 1) * dt)
+    assert lagging.rho == pytest.approx(1.0, abs=0.05)
+    held = LoopGain()
+    held.commanded(np.zeros(4), Jq, np.array([0.01, 0.0, 0.0]), 0.0)
+    held.observe(np.ones(4), dt)  # the first interval sets the step
+    held.commanded(np.ones(4), Jq, np.array([0.01, 0.0, 0.0]), dt)
+    den = held._den
+    held.observe(np.ones(4) * 50.0, 5 * dt)  # four steps later, nothing commanded in between
+    assert held._den == den
+    off = LoopGain(enabled=False)
+    off.commanded(np.zeros(4), Jq, np.ones(3), 0.0)
+    off.observe(np.ones(4) * 1e3, dt)
+    assert off.factor == 1.0
+
+
+def test_the_measured_loop_gain_brings_a_rotated_models_following_speed_back():
+    """On the plant, the 20°-rotated model's commands move the tip's images 1.3–1.66× farther
+    than G_q predicts and the circle is followed at ~24 mm/s; with the measured loop gain
+    divided out of k it is followed at the exact model's speed, as accurately. With the exact
+    model ρ is 1 and the episode is the paper's law's."""
+    import dataclasses
+
+    from stereo_servo.bench import _initial_tip
+    from stereo_servo.episode import controller_config
+    from stereo_servo.scene import load_scene
+
+    out = {}
+    for name in ("circle", "circle_rotated"):
+        sc = load_scene(name)
+        for on in (False, True):
+            ctrl = StereoServoController(sc.model_rig, config=dataclasses.replace(controller_config(sc),
+                                                                                  normalise_gain=on))
+            run = simulate(sc.rig, sc.model_rig, sc.contour, _initial_tip(sc), controller=ctrl, duration_s=60.0)
+            assert run.final_status is Status.COMPLETED
+            st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
+            out[name, on] = (st["speed_mm_s"], st["p95_mm"], ctrl.loop_gain.rho, run.u)
+    exact_off, exact_on = out["circle", False], out["circle", True]
+    assert exact_on[2] == pytest.approx(1.0, abs=1e-3)  # (the projection's curvature over a step: 1e-4)
+    assert exact_on[0] == pytest.approx(exact_off[0], rel=0.01)
+    assert exact_on[1] == pytest.approx(exact_off[1], rel=0.1, abs=0.005)
+    rot_off, rot_on = out["circle_rotated", False], out["circle_rotated", True]
+    assert 1.3 < rot_on[2] < 1.66
+    assert rot_off[0] > 1.3 * exact_off[0]  # the rotated model follows too fast
+    assert rot_on[0] == pytest.approx(exact_off[0], rel=0.1)  # measured gain: the exact model's speed
+    assert rot_on[1] < 1.1 * rot_off[1] + 0.01  # as accurately

@@ -21,7 +21,8 @@ from stereo_servo.plant import simulate, simulate_scene
 @pytest.mark.parametrize("name", ["line_rotated", "circle_rotated", "helix_rotated"])
 @pytest.mark.parametrize("deg", [10.0, 15.0])
 def test_chattering_about_the_contour_is_not_a_completion(name, deg):
-    sc = verged(name, deg, gain_backoff=1.0)
+    # the paper's fixed k: neither the depth-gain guard nor the measured loop gain lowers it
+    sc = verged(name, deg, gain_backoff=1.0, normalise_gain=False)
     run = simulate_scene(sc)
     st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
     assert st["p95_mm"] > 1.0 or st["coverage"] < 0.95  # it really went wrong (ground truth)

@@ -126,6 +126,12 @@ class ControllerConfig:
         integral_gain: integral action on each image's cross-track error while following
             [1/s] (:class:`~stereo_servo.controllers.chang.law.CrossTrackIntegral`); 0 is the
             paper's law.
+        normalise_gain: while following, divide k by the loop-gain ratio ρ ≥ 1 the images
+            measure (:class:`~stereo_servo.controllers.chang.law.LoopGain`: how much farther
+            the tip's images move than G_q predicts for the commands). An exact model measures
+            1 (the paper's law); a model whose depth per pixel is too large (20° rotated
+            cameras: 1.3–1.66×) gets its loop gain, and with it the following speed, back to
+            the design's. False: the paper's fixed k.
         target_tolerance_m: the target is reached when the tip is within the contact radius of
             the set-points in both images and G_q's first-order 3-D offset ‖Q J_q' e‖ is below
             this [m], > 0.
@@ -157,6 +163,7 @@ class ControllerConfig:
     max_chatter_fraction: float = 0.4
     gain_backoff: float = 0.5
     integral_gain: float = 0.0  # [1/s]
+    normalise_gain: bool = True
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:

@@ -193,6 +193,75 @@ def contour_normals(contours, sd: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Time constant [s] of the loop-gain estimate's exponential window.
+LOOP_GAIN_WINDOW_S = 1.0
+#: The estimate acts once its window holds this much predicted image motion, Σ‖Δŷ‖² [px²]
+#: (about 10 steps at following speed, against 0.05 px of measurement noise a sample).
+LOOP_GAIN_MIN_EVIDENCE_PX2 = 10.0
+#: The largest loop-gain ratio the estimate corrects (a larger one is G_q badly wrong: the
+#: depth-gain guard and the verdict's chatter and offset tests handle that).
+LOOP_GAIN_MAX = 3.0
+
+
+@dataclass
+class LoopGain:
+    """ρ, how much farther the tip's images move than G_q predicts for the commands, and the
+    factor 1 / max(ρ, 1) on eq. (10)'s gain k while following.
+
+    The law designs the loop in the images: each step should move the tip's images by
+    k Δt of the error (0.67 at k = 20 and 30 Hz). They actually move by J u Δt, J the true
+    Jacobian, against G_q's prediction J_q u Δt. With the 20°-rotated model G_q's depth per
+    pixel is 1.3–1.66× the true one, so its commands are that much too large: the tip follows
+    at 23–29 mm/s instead of the exact model's 16–18 (on the shipped scenes), and the dynamic
+    arm's servo lag, at that loop gain, rings (the rendered 20° circle: p95 0.54 mm; with k
+    lowered to 14 by hand, 0.45 mm). The ratio is measured from the images alone: the least-
+    squares scalar ρ = Σ Δy·Δŷ / Σ ‖Δŷ‖² over an exponential window of
+    ``LOOP_GAIN_WINDOW_S``, Δy the tip's measured image motion from one step to the next and
+    Δŷ = J_q u Δt what G_q predicted for the command in between. An exact model measures 1
+    (the servo lag delays the motion, it does not shrink it), so the law is the paper's; a
+    too-high loop gain is divided out, which also brings the following speed back to the
+    design's. Only ever lowered (ρ < 1 would raise k, and a sampled loop's stability margin
+    lies that way); ρ above ``LOOP_GAIN_MAX`` is not corrected further.
+    """
+
+    enabled: bool = True
+    rho: float = 1.0
+    _num: float = 0.0
+    _den: float = 0.0
+    _y: np.ndarray | None = None  # the tip's pixels at the last command
+    _pred: np.ndarray | None = None  # J_q u there [px/s]
+    _t: float | None = None
+    _dt: float | None = None  # the last sample's interval [s]
+
+    def observe(self, y: np.ndarray, t: float) -> None:
+        """Take this step's measured pixels y (4,) at t [s] against the last command's prediction."""
+        if not self.enabled or self._y is None or self._t is None or not t > self._t:
+            return
+        dt = t - self._t
+        if self._dt is not None and dt > 1.5 * self._dt:
+            return  # steps without a command in between (the tip unseen): the arm was held
+        self._dt = dt
+        pred = self._pred * dt
+        lam = math.exp(-dt / LOOP_GAIN_WINDOW_S)
+        self._num = lam * self._num + float((y - self._y) @ pred)
+        self._den = lam * self._den + float(pred @ pred)
+        if self._den >= LOOP_GAIN_MIN_EVIDENCE_PX2:
+            self.rho = self._num / self._den
+
+    def commanded(self, y: np.ndarray, Jq: np.ndarray, u: np.ndarray, t: float) -> None:
+        """Remember the command u [m/s] sent at pixels y with G_q's Jacobian J_q there."""
+        if not self.enabled:
+            return
+        self._y, self._pred, self._t = np.array(y, float), Jq @ u, t
+
+    @property
+    def factor(self) -> float:
+        """The factor on k in (0, 1]: 1 / ρ clipped to [1, LOOP_GAIN_MAX] (1 when disabled)."""
+        if not self.enabled or not math.isfinite(self.rho):
+            return 1.0
+        return 1.0 / min(max(self.rho, 1.0), LOOP_GAIN_MAX)
+
+
 #: After a back-off the guard's gain factor grows back by a factor e in this time [s].
 GAIN_RECOVERY_S = 0.7
 #: The least gain factor the guard backs off to.
