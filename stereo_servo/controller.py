@@ -73,6 +73,7 @@ from .controllers.chang.law import (INTEGRAL_LIMIT_EPS, CrossTrackIntegral, Dept
                                     along_contour_weight, contour_normals, encoded_error, model_left_inverse,
                                     model_offset, saturated_law)
 from .errors import ControllerError, ModelError
+from .fundamental import EpipolarLearner
 from .polyline import Polyline
 from .status import Status
 
@@ -184,7 +185,10 @@ class StereoServoController:
         self.loop_gain = LoopGain(self.config.normalise_gain)
         self.integral = CrossTrackIntegral(self.config.integral_gain, INTEGRAL_LIMIT_EPS * self.config.epsilon_px)
         self.follower = self._make_follower(self.geometry, self.falsifier, self.stall)
+        self.follower.learner = (EpipolarLearner(self.rig, self.contours)
+                                 if self.config.learn_epipolar and self.config.pairing == "epipolar" else None)
         self._phase = Status.APPROACHING
+        self._learnt_from: float | None = None  # when the learnt epipolar geometry was first trusted [s]
         self._last_u = np.zeros(3)
         self._last_t = -math.inf
         self._terminal_yd: np.ndarray | None = None
@@ -241,6 +245,17 @@ class StereoServoController:
         return float(self.loop_gain.rho) if self.loop_gain.enabled else None
 
     @property
+    def epipolar_learning(self) -> dict | None:
+        """The learnt epipolar geometry's record (``learn_epipolar``; None when off): how many
+        refits, how many it was trusted after, from when [s], and its last check (its
+        held-out, fit and G_q residuals [px] and null ratio)."""
+        lr = self.follower.learner
+        if lr is None:
+            return None
+        return {"refits": lr.refits, "trusted_refits": lr.adopted, "trusted_from_s": self._learnt_from,
+                "trusted_now": lr.coordinate is not None, "last_check": lr.check}
+
+    @property
     def chatter_fraction(self) -> float | None:
         """The share of the following commands that reversed the previous one (None before
         following)."""
@@ -273,6 +288,11 @@ class StereoServoController:
         if self._phase.terminal:
             return self._result(t, y, self._terminal_yd, np.zeros(3), self._phase, r_model)
         self.loop_gain.observe(y, t)
+        learner = self.follower.learner
+        if learner is not None:
+            learner.add(y)  # the tip's two pixels: a correspondence
+            if learner.coordinate is not None and self._learnt_from is None:
+                self._learnt_from = t
         if self._phase is Status.APPROACHING:
             done = self._approach_step(y, t, Jq, r_model)
             if done is not None:

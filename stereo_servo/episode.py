@@ -355,6 +355,9 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         # ρ: how much farther the tip's images moved than G_q predicted for the commands (the
         # last second's least squares); k was divided by it while following (controller.normalise_gain)
         loop_gain=getattr(controller, "loop_gain_ratio", None),
+        # The epipolar geometry learnt from the tip's pixel pairs (controller.learn_epipolar):
+        # refits, how many it was trusted after, from when [s], its last check [px]
+        epipolar_learning=getattr(controller, "epipolar_learning", None),
         settings=scene.settings,
     )
     reason = getattr(controller, "ambiguous_reason", None)

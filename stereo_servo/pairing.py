@@ -11,7 +11,7 @@ see it, and that part carries the leads. Leads that do not correspond (equal pix
 frontier rule) then put the tip off the contour by ~2.5 mm per pixel of pairing error while
 both images show it on the contour's image, and the tip may slide onto a "ghost branch".
 
-The rule here, in five facts:
+The rule here, in six facts:
 
 1. **An epipolar coordinate.** Every pixel p of camera i lies on one epipolar plane of the model
    rig G_q, the plane through the baseline and p's ray; its angle θ_i(p) about the baseline is
@@ -53,6 +53,17 @@ The rule here, in five facts:
    that both images show the same curve as a whole: one candidate per well-conditioned sample
    of image 1, chosen so that the partners go once round image 2 at the steadiest rate. The
    approach takes its partner there (the tracker then follows the map locally from contact).
+
+6. **The true epipolar geometry, learnt** (``controller.learn_epipolar``). The tip's pixel
+   pairs all correspond, so together they fix a fundamental matrix F̂
+   (:mod:`stereo_servo.fundamental`). Where F̂ predicts the stretch of contour it had not seen
+   (held out of a refit) and G_q does not, the pair past a zone is F̂'s epipolar match there and
+   the tangency pair is where F̂'s epipolar lines touch the two images: the far predictions no
+   longer rest on δ's tangent line, which errs by 1–2 px at an exit 30 px ahead under the 20°
+   model (F̂'s: 0.01–0.1 px on the rendered family's ellipse #4). The matching near the tip
+   keeps G_q with δ (measured there, it needs no extrapolation), and so does everything before
+   F̂ is trusted: before the first tangency the tip's samples lie near a critical
+   configuration (a planar curve and the approach that reached it) and F̂ is refused.
 
 Each answer carries how it was obtained (``matched``, ``interpolated``, ``end``, ``extrapolated``) and its
 conditioning, and each zone the evidence of how well it was paired (:class:`Zone`), so the
@@ -455,6 +466,9 @@ class CorrespondenceTracker:
         knot_max_half_px: the longest half-window [px].
         knot_max_error_px: an extremum located less precisely than this (the fitted slope's
             noise over the curvature) is not used [px].
+        learner: an :class:`~stereo_servo.fundamental.EpipolarLearner` (fed by the controller)
+            whose coordinate, while it has one, gives the tangency pair and the pair past a
+            zone (fact 6 of the module docstring); None: G_q's coordinate and δ only.
     """
 
     def __init__(self, coord: EpipolarCoordinate, *, min_conditioning: float = 0.2, max_zone_px: float = 200.0,
@@ -462,8 +476,9 @@ class CorrespondenceTracker:
                  exit_factor: float = 2.0, delta_levels: int = 3, smooth_px: float = 20.0,
                  sample_conditioning: float = 0.08, degree_test: float = 9.0, use_tangency: bool = True,
                  knot_half_px: float = 10.0, knot_radius_frac: float = 0.25, knot_max_half_px: float = 40.0,
-                 knot_max_error_px: float = 0.5) -> None:
+                 knot_max_error_px: float = 0.5, learner=None) -> None:
         self.coord = coord
+        self.learner = learner
         self.use_tangency = bool(use_tangency)
         self.knot_half_px = float(knot_half_px)
         self.knot_max_error_px = float(knot_max_error_px)
@@ -658,16 +673,19 @@ class CorrespondenceTracker:
         m = (float(c.slope(0, s1)) + self.delta_model()[2]) / float(c.slope(1, s2)) * self.dirs[0] * self.dirs[1]
         return m if m > 0 else None
 
-    def _match(self, s1: float, guess: float, reach: float, min_cond: float | None = None) -> float | None:
+    def _match(self, s1: float, guess: float, reach: float, min_cond: float | None = None,
+               coord=None) -> float | None:
         """The conditioned root (image 2's conditioning ≥ ``min_cond``, default
         ``min_conditioning``) of θ_2 = θ_1(s1) + δ nearest ``guess`` within ``reach`` whose
-        slope agrees in sign with image 1's (in progress units)."""
+        slope agrees in sign with image 1's (in progress units). With ``coord`` (a learnt
+        geometry's coordinate) the root of θ̂_2 = θ̂_1(s1), no δ; conditioning stays G_q's."""
         min_cond = self.min_conditioning if min_cond is None else min_cond
         c = self.coord
-        target = float(c.theta(0, s1)) + self.delta_at(s1)
-        sgn = math.copysign(1.0, float(c.slope(0, s1)) * self.dirs[0])
+        m = c if coord is None else coord
+        target = float(m.theta(0, s1)) + (self.delta_at(s1) if coord is None else 0.0)
+        sgn = math.copysign(1.0, float(m.slope(0, s1)) * self.dirs[0])
         best = None
-        for s2, sl in c.roots(1, target, guess - reach, guess + reach):
+        for s2, sl in m.roots(1, target, guess - reach, guess + reach):
             if sl * self.dirs[1] * sgn <= 0 or float(c.conditioning(1, s2)) < min_cond:
                 continue
             if best is None or abs(s2 - guess) < abs(best - guess):
@@ -767,22 +785,35 @@ class CorrespondenceTracker:
         # Past the zone: after its first ill-conditioned sample ahead (or at s1 itself), a few
         # consecutive conditioned samples (not a noisy spike).
         first_bad = 0 if float(c.conditioning(0, s1)) < self.min_conditioning or not len(bad) else int(bad[0])
+        L = self.learned()
         for j in np.flatnonzero(good[first_bad:]) + first_bad:
             if j + 2 < len(cond) and np.all(good[j : j + 3]):
                 z1 = float(steps[j + 2])
-                target = float(c.theta(0, z1)) + self.delta_at(z1)
-                sgn = math.copysign(1.0, float(c.slope(0, z1)) * d1)
+                # The match far ahead: on the learnt geometry's coordinate where there is one
+                # (no δ to extrapolate), else on G_q's with δ's tangent line.
+                m_coord = c if L is None else L
+                target = float(m_coord.theta(0, z1)) + (self.delta_at(z1) if L is None else 0.0)
+                sgn = math.copysign(1.0, float(m_coord.slope(0, z1)) * d1)
                 span = abs(z1 - a1) * max(m, 0.2) * 3.0 + 20.0
                 lo, hi = (a2, a2 + span) if d2 > 0 else (a2 - span, a2)
-                roots = [r for r, sl in c.roots(1, target, lo, hi)
+                roots = [r for r, sl in m_coord.roots(1, target, lo, hi)
                          if sl * d2 * sgn > 0 and float(c.conditioning(1, r)) >= exit_cond
                          and d2 * (r - a2) > 0]
                 if not roots:
                     continue  # image 2 is still inside its zone there: look further ahead
                 s2 = min(roots, key=lambda r: d2 * (r - a2))
-                mz = self._slope_ratio(z1, s2)
+                if L is None:
+                    mz = self._slope_ratio(z1, s2)
+                else:
+                    mz = float(L.slope(0, z1)) / float(L.slope(1, s2)) * d1 * d2
+                    mz = mz if mz > 0 else None
                 return (z1, s2, mz if mz is not None else m)
         return None
+
+    def learned(self):
+        """The learnt epipolar geometry's coordinate (:mod:`stereo_servo.fundamental`) while
+        the learner trusts it, else None."""
+        return None if self.learner is None else self.learner.coordinate
 
     def partner(self, s1: float) -> Pairing:
         """The partner on image 2 of the set-point at arc length s1 on image 1 (and the zone
@@ -817,11 +848,15 @@ class CorrespondenceTracker:
             # anchor against the match at the same place with what is known now (δ measured
             # through the zone), times the weight that anchor had in that step's set-point
             # (Hermite's h01).
+            # What is known now: the learnt geometry where the learner trusts it (δ's tangent
+            # line, fitted behind the tip, errs by tenths of a pixel at an exit 30 px ahead
+            # under the 20° model, where the learnt geometry's match is within 0.04 px).
             drift = 0.0
+            L = self.learned()
             for z1, zc, mc, w in self._zone.get("exits", []):
                 if w * 10.0 < drift:
                     continue
-                now = self._match(z1, zc, reach=5.0)
+                now = self._match(z1, zc, reach=5.0, coord=L)
                 if now is not None:
                     drift = max(drift, w * abs(zc - now))
             self.zones.append(Zone(self._zone["s1_start"], float(s1), float(pr.s2 - pred), self._zone["extrapolated"],
@@ -921,17 +956,24 @@ class CorrespondenceTracker:
         ill-conditioning that defeats matching there. Near it g ≈ g* + g''u²/2 and
         θ_2 ≈ θ_2* + θ_2''v²/2, so the map's slope there is √(g''/θ_2'')."""
         d1, d2 = self.dirs
-        s_now, _, dd, curv = self.delta_model()
-        e1 = self._extremum(0, a1, z1, d1, dd)  # δ's tangent line: its curvature term extrapolates worse (measured)
-        if e1 is None:
-            return None
-        # The tangent line's slope is off by about 2·curv·(distance ahead) there, which moves
-        # image 1's extremum by that over its curvature: a flat tangency far ahead of the tip
-        # under a varying model error is not located (the elongated tilted ellipse's was 0.7 mm
-        # worse than the plain interpolation on the plant).
-        if 2.0 * abs(curv) * abs(e1[0] - s_now) / abs(e1[1]) > self.knot_max_error_px:
-            return None
-        e2 = self._extremum(1, a2, zc, d2, 0.0)
+        L = self.learned()
+        if L is not None:
+            # The learnt geometry's epipolar lines touch the two images at the tangency pair:
+            # both extrema on its coordinate, no δ.
+            e1 = self._extremum(0, a1, z1, d1, 0.0, L)
+            e2 = None if e1 is None else self._extremum(1, a2, zc, d2, 0.0, L)
+        else:
+            s_now, _, dd, curv = self.delta_model()
+            e1 = self._extremum(0, a1, z1, d1, dd)  # δ's tangent line: its curvature term extrapolates worse (measured)
+            if e1 is None:
+                return None
+            # The tangent line's slope is off by about 2·curv·(distance ahead) there, which moves
+            # image 1's extremum by that over its curvature: a flat tangency far ahead of the tip
+            # under a varying model error is not located (the elongated tilted ellipse's was 0.7 mm
+            # worse than the plain interpolation on the plant).
+            if 2.0 * abs(curv) * abs(e1[0] - s_now) / abs(e1[1]) > self.knot_max_error_px:
+                return None
+            e2 = self._extremum(1, a2, zc, d2, 0.0)
         if e2 is None:
             return None
         (k1, c1), (k2, c2) = e1, e2
@@ -942,11 +984,12 @@ class CorrespondenceTracker:
             return None
         return k1, k2, math.sqrt(c1 / c2)
 
-    def _extremum(self, i: int, lo: float, hi: float, direction: int, dslope: float):
+    def _extremum(self, i: int, lo: float, hi: float, direction: int, dslope: float, coord=None):
         """(s, curvature [rad/px²]) of the one extremum of θ_i(s) + dslope·s strictly inside the
         span from ``lo`` to ``hi`` (walked in ``direction``), from a cubic fit around it; None
-        where there is none, more than one, or it is not well located."""
-        c = self.coord
+        where there is none, more than one, or it is not well located. θ is ``coord``'s
+        (default G_q's)."""
+        c = self.coord if coord is None else coord
         h = c.grid(i)
         n = int(abs(hi - lo) / h)
         if n < 6:
@@ -964,12 +1007,12 @@ class CorrespondenceTracker:
         # fraction of the contour image's radius of curvature there (relative to the epipolar
         # lines): long enough to average the contour's sub-pixel noise, short enough for a
         # cubic to hold.
-        fit = self._cubic_extremum(i, s0, self.knot_half_px, dslope)
+        fit = self._cubic_extremum(i, s0, self.knot_half_px, dslope, c)
         if fit is None:
             return None
         radius = float(c.grad(i, s0)) / abs(fit[1])
         w = min(max(self.knot_radius_frac * radius, self.knot_half_px), self.knot_max_half_px)
-        fit = self._cubic_extremum(i, s0, w, dslope)
+        fit = self._cubic_extremum(i, s0, w, dslope, c)
         if fit is None:
             return None
         ustar, curv, err = fit
@@ -977,10 +1020,11 @@ class CorrespondenceTracker:
             return None
         return s0 + ustar, curv
 
-    def _cubic_extremum(self, i: int, s0: float, w: float, dslope: float):
+    def _cubic_extremum(self, i: int, s0: float, w: float, dslope: float, coord=None):
         """(offset from s0, curvature, location error [px]) of the extremum of a cubic fit to
-        θ_i + dslope·s over s0 ± w, or None where it has none within w / 2."""
-        c = self.coord
+        θ_i + dslope·s over s0 ± w (θ: ``coord``'s, default G_q's), or None where it has none
+        within w / 2."""
+        c = self.coord if coord is None else coord
         h = c.grid(i)
         if not c.contours[i].closed:  # θ is not defined past an open contour's ends
             w = min(w, s0, c.contours[i].length - s0)

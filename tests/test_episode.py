@@ -15,11 +15,12 @@ import pytest
 from stereo_servo.episode import EPISODE_STATUSES, controller_config, run_episode
 from stereo_servo.robot import load_pinocchio_arm
 
-SCENES = ["line", "line_rotated", "circle", "helix", "helix_rotated", "circle_panda"]
-#: Scenes where the images may not confirm the pairing through the epipolar tangencies on
-#: rendered 640×480 frames (the 20° model's epipolar error changes sign across each tangency and
-#: the tip's 0.04 px noise makes its extrapolation unreliable; README, "Following through
-#: epipolar tangencies"). Required of them: never a false success, and a bounded error.
+#: (circle_rotated completes since the pairing takes its far pairs from the epipolar geometry
+#: learnt from the tip's pixel pairs: without it, it ended ``ambiguous``.)
+SCENES = ["line", "line_rotated", "circle", "circle_rotated", "helix", "helix_rotated", "circle_panda"]
+#: Scenes where the images may not confirm the pairing through the epipolar tangencies (README,
+#: "Following through epipolar tangencies"). Required of them: never a false success, and a
+#: bounded error.
 HONEST = ["circle_rotated", "circle_tilted"]
 
 

@@ -32,6 +32,7 @@ SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
     "gain_backoff": ("float", 0.5, "k is multiplied by this each time the error along the depth (e along the image motion of J_q's weakest direction) swings sign by more than 0.3 px on two consecutive steps (the sampled loop overshooting: G_q's depth gain too high); it grows back by e per 0.7 s, up to k. 1: the paper's fixed k"),
     "integral_gain": ("float", 0.0, "integral action on each image's cross-track error while following [1/s]: its integral (learnt where the set-points are a matched pair, capped at ε/4 per image) times this is added across the contour to e, driving out the steady offset a model error leaves (the lead, mapped through G_q's wrong Jacobian, pushing the tip off the curves). On the kinematic plant 10 (k/2) helps most; the dynamic arm's lag allows about 3. 0: the paper's law"),
     "normalise_gain": ("bool", True, "while following, divide k by the loop-gain ratio ρ ≥ 1 the images measure: how much farther the tip's images move than G_q predicts for the commands (least squares over the last second). An exact model measures 1 (the paper's law); a model whose depth per pixel is too large (20° rotated cameras: 1.3–1.66×) gets its loop gain, and with it the following speed, back to the design's. false: the paper's fixed k"),
+    "learn_epipolar": ("bool", True, "fit the true epipolar geometry (a fundamental matrix) to the tip's own pixel pairs, which always correspond, and, while it predicts the contour ahead (checked on the newest 60 px of travel, held out of a refit) and G_q measurably does not, take the tangency pair and the pair past a tangency zone from it instead of from G_q's epipolar coordinate with δ extrapolated (`pairing = \"epipolar\"`). An exact model is never replaced (its episodes are the same to the bit). false: G_q only"),
     "target_camera": ("str", "", "a set-point chosen in one image: the camera (its name) whose pixel `target_px` picks the contour point the tip goes to (the contour point whose image there is nearest); that camera's error is taken to the fixed pixel, the other keeps the encoded error (`\"\"`: the paper's approach)"),
     "target_px": ("vec2", None, "the target pixel [u, v] in `target_camera` [px]"),
     "after_target": ("str", "follow", "at the target: `follow` the contour from there, or `hold` (the episode ends `reached`)"),
@@ -110,6 +111,7 @@ def config_from_settings(c: Mapping[str, Any], epsilon_px: float, camera_names: 
         gain_backoff=c["gain_backoff"],
         integral_gain=c["integral_gain"],
         normalise_gain=c["normalise_gain"],
+        learn_epipolar=c["learn_epipolar"],
     )
 
 

@@ -132,6 +132,11 @@ class ControllerConfig:
             1 (the paper's law); a model whose depth per pixel is too large (20° rotated
             cameras: 1.3–1.66×) gets its loop gain, and with it the following speed, back to
             the design's. False: the paper's fixed k.
+        learn_epipolar: fit the true epipolar geometry to the tip's own pixel pairs and take
+            the tangency pair and the pair past a tangency zone from it while it predicts the
+            contour ahead and G_q measurably does not
+            (:class:`~stereo_servo.fundamental.EpipolarLearner`); False: G_q's epipolar
+            coordinate with δ extrapolated only.
         target_tolerance_m: the target is reached when the tip is within the contact radius of
             the set-points in both images and G_q's first-order 3-D offset ‖Q J_q' e‖ is below
             this [m], > 0.
@@ -164,6 +169,7 @@ class ControllerConfig:
     gain_backoff: float = 0.5
     integral_gain: float = 0.0  # [1/s]
     normalise_gain: bool = True
+    learn_epipolar: bool = True
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:

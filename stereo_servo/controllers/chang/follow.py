@@ -98,6 +98,7 @@ class Follower:
         self.closed = geom.closed
         self.orientation = geom.orientation
         self.epipolar = geom.epipolar
+        self.learner = None  # the controller's EpipolarLearner (controller.learn_epipolar), or None
 
     def contact(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint, t: float, last_u: np.ndarray) -> Status:
         """First time within ε in both images: check the pair, start the chain, pick a heading
@@ -145,7 +146,8 @@ class Follower:
                 # Toward the nearer end first, then back to the other frontier.
                 self.state.heading = 1 if 0.5 * (f1 + f2) >= 0.5 else -1
         if self.config.pairing == "epipolar":
-            self.state.tracker = CorrespondenceTracker(self.epipolar, min_conditioning=self.config.min_conditioning)
+            self.state.tracker = CorrespondenceTracker(self.epipolar, min_conditioning=self.config.min_conditioning,
+                                                       learner=self.learner)
             self.state.tracker.start(n1.s, n2.s, self.dirs())
             self.state.tracker.observe_tip(y, n1.s)
         return Status.FOLLOWING
