@@ -71,6 +71,19 @@ def test_tangency_scenes_never_claim_a_false_success(episodes, name):
             assert sum(m["unverified"].values()) == pytest.approx(m["unverified_fraction"], abs=1e-9)
 
 
+def test_the_learnt_epipolar_geometry_is_trusted_only_where_g_q_is_wrong(episodes):
+    """On rendered images: the 20° circle's tip pairs fix the true epipolar geometry after its
+    first tangency (not before: the approach and a quarter turn are near a critical
+    configuration) and it stays trusted; the exact circle's G_q predicts as well and the learnt
+    one is never used. metrics.json records both."""
+    rot = episodes("circle_rotated").metrics["epipolar_learning"]
+    exact = episodes("circle").metrics["epipolar_learning"]
+    assert rot["trusted_refits"] > 0.3 * rot["refits"] and rot["trusted_now"]
+    assert 3.0 < rot["trusted_from_s"] < 20.0
+    assert rot["last_check"]["forward_px"] < 0.1 and rot["last_check"]["gq_px"] > 1.0
+    assert exact["refits"] > 20 and exact["trusted_refits"] == 0 and exact["trusted_from_s"] is None
+
+
 @pytest.mark.parametrize("name", ["circle", "circle_panda"])
 def test_the_circle_is_covered(episodes, name):
     assert episodes(name).metrics["coverage"] >= 0.95
