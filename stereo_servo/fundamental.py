@@ -194,8 +194,7 @@ class FundamentalCoordinate(EpipolarCoordinate):
                  grid_px: float = 1.0, slope_span_px: float = 3.0) -> None:
         self.F = np.asarray(F, float)
         self.contours = contours
-        u, _, vt = np.linalg.svd(self.F)
-        e1 = vt[-1]  # F e1 = 0: camera 2's centre seen by camera 1
+        e1 = np.linalg.svd(self.F)[2][-1]  # F e1 = 0: camera 2's centre seen by camera 1
         c = np.asarray(centre_px, float)
         d = e1[:2] / e1[2] - c if abs(e1[2]) > 1e-12 * np.linalg.norm(e1[:2]) else e1[:2] * np.sign(e1[2] or 1.0)
         d = d / max(np.linalg.norm(d), 1e-300)

@@ -664,13 +664,15 @@ class CorrespondenceTracker:
         return d0 + d1 * (s1 - s_now)
 
     # --- the map ------------------------------------------------------------------------
-    def _slope_ratio(self, s1: float, s2: float) -> float | None:
-        """ds_2/ds_1 in progress units (> 0 for a consistent pair) where both are conditioned."""
+    def _slope_ratio(self, s1: float, s2: float, coord=None) -> float | None:
+        """ds_2/ds_1 in progress units (> 0 for a consistent pair) where both are conditioned
+        (under G_q). With ``coord`` (a learnt geometry's coordinate) its slopes, no δ'."""
         c = self.coord
         if min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2))) < self.min_conditioning:
             return None
         # θ_2(φ(s_1)) = θ_1(s_1) + δ(s_1)  ⇒  φ' = (θ_1' + δ') / θ_2'.
-        m = (float(c.slope(0, s1)) + self.delta_model()[2]) / float(c.slope(1, s2)) * self.dirs[0] * self.dirs[1]
+        m_coord, dd = (c, self.delta_model()[2]) if coord is None else (coord, 0.0)
+        m = (float(m_coord.slope(0, s1)) + dd) / float(m_coord.slope(1, s2)) * self.dirs[0] * self.dirs[1]
         return m if m > 0 else None
 
     def _match(self, s1: float, guess: float, reach: float, min_cond: float | None = None,
@@ -802,11 +804,7 @@ class CorrespondenceTracker:
                 if not roots:
                     continue  # image 2 is still inside its zone there: look further ahead
                 s2 = min(roots, key=lambda r: d2 * (r - a2))
-                if L is None:
-                    mz = self._slope_ratio(z1, s2)
-                else:
-                    mz = float(L.slope(0, z1)) / float(L.slope(1, s2)) * d1 * d2
-                    mz = mz if mz > 0 else None
+                mz = self._slope_ratio(z1, s2, L)
                 return (z1, s2, mz if mz is not None else m)
         return None
 
