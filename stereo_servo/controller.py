@@ -142,6 +142,13 @@ class StereoServoController:
         contour_images: the contour's image in camera 1 and camera 2, as independent
             polylines [px] (or (N, 2) arrays); both open or both closed.
         config: parameters (defaults: the paper's).
+
+    Attributes:
+        measurement_noise_px: the sensor's stated 1σ measurement noise [px], or None (not
+            stated). :func:`stereo_servo.loop.run_loop` sets it from the sensor's
+            ``measurement_noise_px`` before :meth:`start`; it sets how far into an
+            ill-conditioned stretch the epipolar match is trusted
+            (:func:`stereo_servo.pairing.matching_conditioning`).
     """
 
     def __init__(
@@ -153,6 +160,7 @@ class StereoServoController:
         if not isinstance(model_rig, StereoRig):
             raise ControllerError(f"model_rig must be a StereoRig, got {type(model_rig).__name__}")
         self.rig = model_rig
+        self._noise_px: float | None = None
         self.config = config if config is not None else ControllerConfig()
         if not isinstance(self.config, ControllerConfig):
             raise ControllerError(f"config must be a ControllerConfig, got {type(self.config).__name__}")
@@ -177,6 +185,18 @@ class StereoServoController:
         self.epipolar = self.geometry.epipolar
         self.approach = Approach(self.geometry, self.config)
 
+    @property
+    def measurement_noise_px(self) -> float | None:
+        return self._noise_px
+
+    @measurement_noise_px.setter
+    def measurement_noise_px(self, value: float | None) -> None:
+        if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ControllerError(f"measurement_noise_px must be None or a finite number ≥ 0 [px], got {value!r}")
+        self._noise_px = None if value is None else float(value)
+        if getattr(self, "follower", None) is not None:
+            self.follower.measurement_noise_px = self._noise_px
+
     def reset(self) -> None:
         """Forget the episode: M(0) = G_1(C) × G_2(C), approaching."""
         self.falsifier = Falsifier(self.contours)
@@ -185,6 +205,7 @@ class StereoServoController:
         self.loop_gain = LoopGain(self.config.normalise_gain)
         self.integral = CrossTrackIntegral(self.config.integral_gain, INTEGRAL_LIMIT_EPS * self.config.epsilon_px)
         self.follower = self._make_follower(self.geometry, self.falsifier, self.stall)
+        self.follower.measurement_noise_px = self._noise_px
         self.follower.learner = (EpipolarLearner(self.rig, self.contours)
                                  if self.config.learn_epipolar and self.config.pairing == "epipolar" else None)
         self._phase = Status.APPROACHING

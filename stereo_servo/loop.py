@@ -76,7 +76,12 @@ class Measurement:
 
 @runtime_checkable
 class Sensor(Protocol):
-    """Rendered images + vision, or the ideal projection of the true tip."""
+    """Rendered images + vision, or the ideal projection of the true tip.
+
+    A sensor may state its measurement noise as an attribute ``measurement_noise_px``: the
+    1σ error [px] of its tip pixels and of its contour images across the curve, or None (not
+    stated: the rendered vision, whose contour error varies along the curve). :func:`run_loop`
+    hands it to a controller that has the same attribute, before its ``start``."""
 
     def acquire(self) -> Any:
         """This step's raw data (the two frames, say)."""
@@ -229,6 +234,8 @@ def run_loop(
             lap(0)
             if k == 0:  # t = 0: the contour images (M(0)) before the tip moves
                 contours = sensor.capture(frames)
+                if hasattr(controller, "measurement_noise_px"):
+                    controller.measurement_noise_px = getattr(sensor, "measurement_noise_px", None)
                 controller.start(contours)
             m = sensor.measure(frames)
             lap(1)

@@ -23,7 +23,10 @@ The rule here, in six facts:
    over the recent travel (a span the data choose, see :meth:`CorrespondenceTracker._delta_model`)
    and used for set-points a few pixels away.
 3. **Matching where it is conditioned, interpolating where it is not.** Where both image
-   tangents cross the epipolar lines at a sine of at least ``min_conditioning``, the partner of
+   tangents cross the epipolar lines at a sine of at least the matching threshold (a match
+   errs by the measurements' error over that sine: ``min_conditioning``, 0.2, for the rendered
+   vision; down to ``min_conditioning_floor``, 0.1, for a sensor that states exact
+   measurements, :func:`matching_conditioning`), the partner of
    s_1 is the root of θ_2(s_2) = θ_1(s_1) + δ near the predicted s_2 whose slope has the same
    sign in both images (a true pair moves across the epipolar planes the same way in both
    images; the other root is the ghost branch), smoothed by a weighted local cubic fit of the
@@ -80,7 +83,43 @@ import numpy as np
 from .camera import StereoRig
 from .polyline import Polyline
 
-__all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker", "WholeCurveMap", "whole_curve_map"]
+__all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker", "WholeCurveMap", "whole_curve_map",
+           "MATCH_TOLERANCE_PX", "matching_conditioning"]
+
+#: The pairing error a trusted match may carry [px]: a match errs by about the measurements'
+#: error across the epipolar lines over its conditioning, so a sensor with noise σ has its
+#: matches trusted down to the sine σ / MATCH_TOLERANCE_PX (0.2 for the rendered vision's
+#: 0.05 px: ``controller.min_conditioning``'s default).
+MATCH_TOLERANCE_PX = 0.25
+
+
+def matching_conditioning(min_conditioning: float, floor: float, noise_px: float | None) -> float:
+    """The sine at and above which the tracker trusts an epipolar match (fact 3's threshold).
+
+    ``noise_px``: the sensor's stated measurement noise σ [px] (None: not stated, as the
+    rendered vision's is not). Unstated, the threshold is ``min_conditioning``. Stated, it is
+    σ / :data:`MATCH_TOLERANCE_PX`, kept between ``floor`` and ``min_conditioning``: exact
+    measurements (σ = 0) are matched down to ``floor``, 0.05 px of noise at 0.2 as before.
+
+    Why a floor at all with exact measurements: the true root and the ghost root of
+    θ_2 = θ_1 + δ merge at the tangency itself, so very near it the slope-sign test that tells
+    them apart fails; an interpolation over the last few pixels either side of it does not.
+    Why lower the threshold where the measurements allow it: a contour that runs within
+    5–15° of an epipolar plane crosses the epipolar lines at a sine of 0.1–0.3 all along. Below
+    the threshold such a line is one tangency zone from contact to its end, interpolated
+    between its contact pair and its end pair, which cannot follow the map's projective
+    curvature: with the 20°-rotated model (true cameras verged, G_q parallel) the map's slope
+    changes by 10% along a 72-mm line, and the straight interpolation put the set-point pair
+    1.8 px off (1.9 mm) mid-line. Matched with δ, with exact measurements, it is exact.
+    Measured on the plant family (ideal measurements, 20° model): lines within 0.5 mm 24 → 29
+    of 30, the whole family 242 → 255 of 260; exact model within 0.3 mm 249 → 255 of 260.
+    On rendered images a threshold of 0.1 put the elongated tilted ellipse at p95 0.54 mm
+    against 0.36 mm (and the 20° circle 0.41 → 0.35 mm, but ``ambiguous``): there the
+    contours' sub-pixel error over a small sine is what a match is off by, so the rendered
+    sensor states nothing and keeps 0.2."""
+    if noise_px is None:
+        return float(min_conditioning)
+    return float(min(min_conditioning, max(floor, float(noise_px) / MATCH_TOLERANCE_PX)))
 
 
 def _h01(tt: float) -> float:
@@ -450,8 +489,15 @@ class CorrespondenceTracker:
         delta_span_px: the shortest span of travel in s_1 over which the tip's δ is fitted [px].
         max_history: the most δ samples kept.
         delta_levels: how many doublings of ``delta_span_px`` δ's fit may use.
-        exit_factor: the pair beyond a zone that anchors the interpolation must be conditioned
-            at least ``exit_factor × min_conditioning`` in both images.
+        exit_factor: the pair beyond a zone that anchors the interpolation (and the contact
+            pair, to anchor the map) must be conditioned at least ``exit_factor ×
+            anchor_conditioning`` in both images.
+        anchor_conditioning: the base of that requirement (default ``min_conditioning``). The
+            controller keeps it at ``controller.min_conditioning`` when the matching threshold is
+            lowered for exact measurements (:func:`matching_conditioning`): an exit pair is
+            matched far ahead of the tip, where a low-conditioned root may lie on another
+            strand of a knot's image (family knot #6, 20° model: an exit at 0.2 sent the
+            pair 113 px astray and the episode ended ``stuck``).
         noise_px: the assumed error of the image contours across the epipolar lines [px]
             (a match's error is noise / conditioning: it weighs the smoothing and the in-zone
             consistency check).
@@ -476,7 +522,7 @@ class CorrespondenceTracker:
                  exit_factor: float = 2.0, delta_levels: int = 3, smooth_px: float = 20.0,
                  sample_conditioning: float = 0.08, degree_test: float = 9.0, use_tangency: bool = True,
                  knot_half_px: float = 10.0, knot_radius_frac: float = 0.25, knot_max_half_px: float = 40.0,
-                 knot_max_error_px: float = 0.5, learner=None) -> None:
+                 knot_max_error_px: float = 0.5, learner=None, anchor_conditioning: float | None = None) -> None:
         self.coord = coord
         self.learner = learner
         self.use_tangency = bool(use_tangency)
@@ -485,6 +531,7 @@ class CorrespondenceTracker:
         self.knot_radius_frac = float(knot_radius_frac)
         self.knot_max_half_px = float(knot_max_half_px)
         self.min_conditioning = float(min_conditioning)
+        self.anchor_conditioning = float(min_conditioning if anchor_conditioning is None else anchor_conditioning)
         self.max_zone_px = float(max_zone_px)
         self.delta_span_px = float(delta_span_px)
         self.max_history = int(max_history)
@@ -515,7 +562,7 @@ class CorrespondenceTracker:
         m = self._slope_ratio(s1, s2)
         cond = min(float(self.coord.conditioning(0, s1)), float(self.coord.conditioning(1, s2)))
         self.anchor = (float(s1), float(s2), m if m is not None else self._length_ratio())
-        if m is None or cond < self.exit_factor * self.min_conditioning:
+        if m is None or cond < self.exit_factor * self.anchor_conditioning:
             # The contact pair is only as good as the images' depth resolution there: trust it
             # as an anchor only where the contour crosses the epipolar lines well.
             # Contact inside a tangency zone: the tip's feet need not correspond there (the
@@ -675,6 +722,24 @@ class CorrespondenceTracker:
         m = (float(m_coord.slope(0, s1)) + dd) / float(m_coord.slope(1, s2)) * self.dirs[0] * self.dirs[1]
         return m if m > 0 else None
 
+    def _anchor_slope(self, m: float | None, cond: float, last: float) -> float:
+        """The slope a new matched pair anchors the map with: its own ``m`` (None: ``last``).
+
+        Below the anchors' conditioning (a threshold lowered for exact measurements) the slope
+        (θ_1' + δ')/θ_2' is a ratio of two small numbers, more ill-conditioned than the match
+        itself: family knot #6 (20° model) entered a zone with a match at 0.13 whose slope was
+        6.1 against 0.97 one step (0.7 px) before; the zone was interpolated 4 px off at once,
+        its exit, searched along that slope, landed on another strand, and the episode ended
+        ``stuck``. The map is smooth, so there a slope is kept only within a factor 2 of the
+        last one; keeping the last well-conditioned slope instead regardless was worse on the
+        ordinary tangencies (the map's slope changes fastest there: the exact family's median
+        p95 0.026 → 0.029 mm)."""
+        if m is None:
+            return last
+        if cond >= self.anchor_conditioning or 0.5 * last <= m <= 2.0 * last:
+            return m
+        return last
+
     def _match(self, s1: float, guess: float, reach: float, min_cond: float | None = None,
                coord=None) -> float | None:
         """The conditioned root (image 2's conditioning ≥ ``min_cond``, default
@@ -781,7 +846,7 @@ class CorrespondenceTracker:
         if not c.contours[0].closed:
             steps = steps[(steps >= 0) & (steps <= c.contours[0].length)]
         cond = c.conditioning(0, steps)
-        exit_cond = self.exit_factor * self.min_conditioning  # well past the zone: a stable anchor
+        exit_cond = self.exit_factor * self.anchor_conditioning  # well past the zone: a stable anchor
         good = cond >= exit_cond
         bad = np.flatnonzero(~good)
         # Past the zone: after its first ill-conditioned sample ahead (or at s1 itself), a few
@@ -884,7 +949,7 @@ class CorrespondenceTracker:
                 s2 = sm
                 cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2)))
                 m = self._slope_ratio(s1, s2)
-                self.anchor = (s1, s2, m if m is not None else base[2])
+                self.anchor = (s1, s2, self._anchor_slope(m, cond, base[2]))
                 self.last = (s1, s2)
                 return Pairing(s2, "matched", cond)
         s2 = None
@@ -893,9 +958,9 @@ class CorrespondenceTracker:
         if s2 is not None:
             m = self._slope_ratio(s1, s2)
             if m is not None:
-                self.anchor = (s1, s2, m)
-                self.last = (s1, s2)
                 cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2)))
+                self.anchor = (s1, s2, self._anchor_slope(m, cond, base[2]))
+                self.last = (s1, s2)
                 return Pairing(s2, "matched", cond)
         # Ill-conditioned here: interpolate between the anchor behind and the exit ahead.
         a1, a2, ma = base

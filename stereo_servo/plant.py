@@ -139,6 +139,7 @@ def simulate(
     closed = bool(contour.closed)
     dense = np.asarray(contour.dense(2e-4))
     c3 = Polyline(dense, closed=closed)
+    exact = contours is None  # made here, the true rig's projections: the sensor states its noise
     if contours is None:
         contours = image_contours(
             true_rig, contour.dense(5e-4), closed, spacing_px=spacing_px, start_shift=start_shift, reverse=reverse
@@ -155,7 +156,8 @@ def simulate(
     dt = 1.0 / rate_hz
     n = int(round(duration_s * rate_hz)) + 1
     plant = KinematicPlant(r0)
-    sensor = IdealSensor(true_rig, lambda: plant.r, contours, noise_px, np.random.default_rng(seed))
+    sensor = IdealSensor(true_rig, lambda: plant.r, contours, noise_px, np.random.default_rng(seed),
+                         contours_exact=exact)
     rec = {k: [] for k in ("t", "r", "y", "yd", "e", "u", "d", "s", "status", "confidence")}
 
     def on_step(step: StepRecord) -> None:

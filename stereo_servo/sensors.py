@@ -255,16 +255,22 @@ class RenderedSensor:
 
 class IdealSensor:
     """The true rig's projection y = G(r) of the plant's true tip (eq. 1), with white Gaussian
-    noise of ``noise_px`` [px] per coordinate (``rng``), and given contour images."""
+    noise of ``noise_px`` [px] per coordinate (``rng``), and given contour images.
+
+    ``contours_exact``: the contour images are the true rig's projections of the contour (as
+    :func:`stereo_servo.plant.simulate` makes them). Then the sensor states its measurement
+    noise, ``measurement_noise_px = noise_px``; otherwise (contours of unknown accuracy) None."""
 
     def __init__(self, rig: StereoRig, tip: Callable[[], np.ndarray], contours: Sequence[Polyline],
-                 noise_px: float = 0.0, rng: np.random.Generator | None = None) -> None:
+                 noise_px: float = 0.0, rng: np.random.Generator | None = None, *,
+                 contours_exact: bool = False) -> None:
         if not (noise_px >= 0 and np.isfinite(noise_px)):
             raise ValueError(f"noise_px must be a finite number ≥ 0, got {noise_px}")
         self.rig = rig
         self._tip = tip
         self._contours = (contours[0], contours[1])
         self.noise_px = float(noise_px)
+        self.measurement_noise_px: float | None = self.noise_px if contours_exact else None
         self._rng = rng if rng is not None else np.random.default_rng(0)
 
     def acquire(self) -> np.ndarray:

@@ -212,6 +212,7 @@ def test_statuses_that_end_an_episode():
 
 
 @pytest.mark.parametrize("key,value", [("controller.pairing", "nearest"), ("controller.min_conditioning", 1.5),
+                                       ("controller.min_conditioning_floor", 0.0),
                                        ("controller.max_unverified_fraction", 1.0)])
 def test_bad_pairing_keys_name_the_key(key, value):
     with pytest.raises(SceneError, match=key.split(".")[1]):
@@ -234,12 +235,20 @@ def test_new_scenes_complete_on_the_plant(name):
 def test_long_tangency_zones_are_not_claimed_as_verified():
     """The elongated ellipse hugs the epipolar planes over ~20% of its image at each of its two
     tangencies (more than ``max_zone_fraction``): the interpolated pairing there is a guess the
-    images cannot check, so the controller says so, although the guess is good here."""
+    images cannot check, so the controller says so, although the guess is good here.
+
+    The zones are those of the fixed 0.2 threshold (the rendered vision's, which states no
+    noise). The plant's exact measurements are matched down to 0.1, where the zones are short
+    enough to be verified: that episode is ``completed``, and truly on C."""
     from stereo_servo.robot import load_pinocchio_arm
 
     sc = load_scene("ellipse_tilted")
     r0 = load_pinocchio_arm().tip_position(sc.initial_q)
-    cfg = controller_config(sc)
+    exact = simulate(sc.rig, sc.model_rig, sc.contour, r0, config=controller_config(sc),
+                     duration_s=sc.settings["episode"]["duration_s"])
+    st = following_stats(sc.contour, exact.t, exact.r, exact.distance, exact.s_contour)
+    assert exact.final_status is Status.COMPLETED and st["p95_mm"] < 0.5 and st["coverage"] > 0.99
+    cfg = dataclasses.replace(controller_config(sc), min_conditioning_floor=0.2)
     ctrl = StereoServoController(sc.model_rig, config=cfg)
     run = simulate(sc.rig, sc.model_rig, sc.contour, r0, controller=ctrl, duration_s=sc.settings["episode"]["duration_s"])
     st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
@@ -433,9 +442,18 @@ def test_an_open_contour_ending_in_a_tangency_zone_is_paired_to_its_end_points(r
     tip 0.21 mm off at p95. The two images' end points correspond (the whole-curve
     assumption the end approach rests on), so the tracker now interpolates to that end pair
     (mode ``"end"``): p95 0.03 mm. Nothing past the end confirms that pairing, so the zone
-    stays unconfirmed and the traversal is not claimed ``completed``."""
+    stays unconfirmed and the traversal is not claimed ``completed``.
+
+    That is the fixed 0.2 threshold's zone (a sensor that states no noise). The plant's exact
+    measurements are matched down to 0.1, so most of that stretch is matched instead, and the
+    episode may end ``completed``; on C either way."""
     case = [c for c in make_family("spline", 17, rigs) if c.index == 16 and c.model == "exact"][0]
     true_rig, model_rig = rigs["exact"]
+    run = simulate(true_rig, model_rig, case.contour, case.r0, config=config, duration_s=60.0, seed=case.index)
+    st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
+    assert st["p95_mm"] < 0.1 and st["coverage"] >= 0.99
+    assert not false_completion(run.final_status.value, st["p95_mm"], st["coverage"])
+    config = dataclasses.replace(config, min_conditioning_floor=0.2)
     ctrl = StereoServoController(model_rig, config=config)
     run = simulate(true_rig, model_rig, case.contour, case.r0, controller=ctrl, duration_s=60.0, seed=case.index)
     st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
@@ -616,3 +634,92 @@ def test_a_zone_whose_exit_showed_the_pair_off_counts_twice():
     assert parts["zone_long"] == pytest.approx(long_px / L)
     assert parts["zone_evidence"] == pytest.approx(10.0 / L) and parts["zone_recovery"] == pytest.approx(10.0 / L)
     assert sum(parts.values()) == pytest.approx(fol.unverified_px(y) / L)
+
+
+# --- the matching threshold follows the sensor's stated noise (pairing.matching_conditioning) ---
+def test_matching_threshold_follows_the_stated_noise():
+    from stereo_servo.pairing import MATCH_TOLERANCE_PX, matching_conditioning
+
+    assert matching_conditioning(0.2, 0.1, None) == 0.2  # not stated (rendered vision): fixed
+    assert matching_conditioning(0.2, 0.1, 0.0) == 0.1  # exact: down to the floor
+    assert matching_conditioning(0.2, 0.1, 0.05) == 0.2  # 0.05 px: as before
+    assert matching_conditioning(0.2, 0.1, 0.03) == pytest.approx(0.03 / MATCH_TOLERANCE_PX)
+    assert matching_conditioning(0.2, 0.1, 1.0) == 0.2  # never above min_conditioning
+    assert matching_conditioning(0.2, 0.3, 0.0) == 0.2  # a floor above it: fixed
+
+
+def _near_epipolar_line(rigs):
+    """Family line #6 (20° model): 72 mm, 8° from an epipolar plane, so both images cross the
+    epipolar lines at a sine of 0.13 all along."""
+    return [c for c in make_family("line", 7, rigs) if c.index == 6 and c.model == "rotated"][0]
+
+
+def test_a_line_near_an_epipolar_plane_is_matched_when_the_sensor_is_exact(rigs, config):
+    """Below the 0.2 threshold the whole line is one tangency zone, interpolated from the contact
+    pair to the end pair; the map's slope changes by 10% along it (the true cameras verge, G_q
+    is parallel), so the straight interpolation put the pair 1.8 px off mid-line and the tip
+    1.9 mm off C (the episode ended ``ambiguous``, 29% coverage). The plant's ideal sensor
+    states 0 px of noise, so the tracker matches down to the floor (0.1): on C (within the 20°
+    model's steady depth bias), ``completed``."""
+    case = _near_epipolar_line(rigs)
+    true_rig, model_rig = rigs["rotated"]
+    out = {}
+    for floor in (0.1, 0.2):
+        ctrl = StereoServoController(model_rig, config=dataclasses.replace(config, min_conditioning_floor=floor))
+        run = simulate(true_rig, model_rig, case.contour, case.r0, controller=ctrl, duration_s=60.0, seed=case.index)
+        assert ctrl.measurement_noise_px == 0.0  # the ideal sensor stated it through the loop
+        out[floor] = (run, following_stats(case.contour, run.t, run.r, run.distance, run.s_contour), ctrl)
+    run, st, ctrl = out[0.1]
+    tr = ctrl.tracker
+    assert tr.min_conditioning == 0.1 and tr.open_zone() is None
+    assert sum(z.length_px for z in tr.zones) < 3.0  # only the contact's own step or two
+    assert run.final_status is Status.COMPLETED
+    assert st["p95_mm"] < 0.6 and st["coverage"] >= 0.99  # the 20° model's steady bias (0.46 mm) is left
+    run, st, ctrl = out[0.2]  # a fixed threshold: the zone from contact to the end, honestly unconfirmed
+    assert ctrl.tracker.min_conditioning == 0.2 and ctrl.tracker.open_zone() is not None
+    assert st["p95_mm"] > 1.0 and run.final_status is not Status.COMPLETED
+
+
+def test_noisy_or_unstated_measurements_keep_the_fixed_threshold(rigs, config):
+    """0.05 px of noise (the rendered vision's) matches at 0.2 as before, and contours the sensor
+    was handed (accuracy unknown) state nothing: both runs are the same to the bit as a fixed
+    threshold's."""
+    case = _near_epipolar_line(rigs)
+    true_rig, model_rig = rigs["rotated"]
+    given = image_contours(true_rig, case.contour.dense(5e-4), False, start_shift=(0.0, 0.37))
+
+    def go(floor, **kw):
+        ctrl = StereoServoController(model_rig, config=dataclasses.replace(config, min_conditioning_floor=floor))
+        run = simulate(true_rig, model_rig, case.contour, case.r0, controller=ctrl, duration_s=8.0, seed=1, **kw)
+        return ctrl, run
+
+    for kw, stated in (({"noise_px": 0.05}, 0.05), ({"contours": given}, None)):
+        ctrl, run = go(0.1, **kw)
+        assert ctrl.measurement_noise_px == stated and ctrl.tracker.min_conditioning == 0.2
+        _, ref = go(0.2, **kw)
+        np.testing.assert_array_equal(run.u, ref.u)
+
+
+def test_a_sensor_that_states_nothing_leaves_the_threshold_fixed(rigs, config):
+    """The loop hands the controller the sensor's ``measurement_noise_px``, None where the sensor
+    has none (as the rendered sensor has none), whatever the controller held before."""
+    from stereo_servo.loop import run_loop
+    from stereo_servo.plants import KinematicPlant
+    from stereo_servo.sensors import IdealSensor, RenderedSensor
+
+    assert not hasattr(RenderedSensor, "measurement_noise_px")
+    case = _near_epipolar_line(rigs)
+    true_rig, model_rig = rigs["rotated"]
+    contours = image_contours(true_rig, case.contour.dense(5e-4), False)
+    plant = KinematicPlant(case.r0)
+    ideal = IdealSensor(true_rig, lambda: plant.r, contours, contours_exact=True)
+
+    class Unstated:  # the ideal sensor's data, no stated noise
+        acquire, capture, measure = ideal.acquire, ideal.capture, ideal.measure
+
+    ctrl = StereoServoController(model_rig, config=config)
+    ctrl.measurement_noise_px = 0.0
+    run_loop(Unstated(), ctrl, plant, steps=3, dt=1 / 30)
+    assert ctrl.measurement_noise_px is None
+    with pytest.raises(Exception, match="measurement_noise_px"):
+        ctrl.measurement_noise_px = float("nan")

@@ -24,6 +24,7 @@ SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
     "avoid_ghosts": ("bool", True, "approach: prefer the nearest pair whose orientations agree (whole-curve correspondence)"),
     "pairing": ("str", "epipolar", "how image 2's set-point is paired with image 1's: `epipolar` (G_q's epipolar coordinate, corrected by the tip's own epipolar error, interpolated across tangencies) or `frontier` (equal pixel leads, for comparison)"),
     "min_conditioning": ("float", 0.2, "sine of the smallest contour-to-epipolar-line angle at which the epipolar match is trusted, in (0, 1)"),
+    "min_conditioning_floor": ("float", 0.1, "where the sensor states its measurement noise σ (the kinematic plant's ideal or noisy measurements do; the rendered vision does not), the epipolar match is trusted down to the sine σ / 0.25 px (a match errs by about σ over the sine), but not below this nor above `min_conditioning`, in (0, 1); at or above `min_conditioning`: a fixed threshold"),
     "max_exit_jump_mm": ("float", 1.5, "a tangency zone is verified when its observed pairing uncertainty (the exit jump, or the drift of the pair past it while crossing), in G_q's depth per pixel, stays below this [mm]"),
     "max_unverified_fraction": ("float", 0.05, "more of the contour than this followed through unverified zones ends `ambiguous`, not `completed`"),
     "max_zone_fraction": ("float", 0.15, "a tangency zone longer than this fraction of the contour's image is unverified (its interpolated pairing cannot be checked)"),
@@ -52,6 +53,8 @@ def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
         yield "pairing", f"must be 'epipolar' or 'frontier', got {c['pairing']!r}"
     if not 0 < c["min_conditioning"] < 1:
         yield "min_conditioning", f"must be in (0, 1), got {c['min_conditioning']}"
+    if not 0 < c["min_conditioning_floor"] < 1:
+        yield "min_conditioning_floor", f"must be in (0, 1), got {c['min_conditioning_floor']}"
     if not c["max_exit_jump_mm"] > 0:
         yield "max_exit_jump_mm", f"must be > 0, got {c['max_exit_jump_mm']}"
     if not 0 < c["max_zone_fraction"] <= 1:
@@ -100,6 +103,7 @@ def config_from_settings(c: Mapping[str, Any], epsilon_px: float, camera_names: 
         avoid_ghosts=c["avoid_ghosts"],
         pairing=c["pairing"],
         min_conditioning=c["min_conditioning"],
+        min_conditioning_floor=c["min_conditioning_floor"],
         max_exit_jump_mm=c["max_exit_jump_mm"],
         max_unverified_fraction=c["max_unverified_fraction"],
         max_zone_fraction=c["max_zone_fraction"],

@@ -75,7 +75,14 @@ class ControllerConfig:
             its frontier (equal pixel leads; exact only for contours symmetric about the
             plane bisecting the baseline; kept for comparison).
         min_conditioning: sine of the smallest angle between an image contour and the epipolar
-            lines at which the epipolar match is trusted, in (0, 1).
+            lines at which the epipolar match is trusted, in (0, 1), where the sensor does not
+            state its measurement noise (the rendered vision does not).
+        min_conditioning_floor: where the sensor states its measurement noise σ [px]
+            (:attr:`stereo_servo.loop.Sensor.measurement_noise_px`), the match is trusted down
+            to the sine σ / MATCH_TOLERANCE_PX, but not below this nor above
+            ``min_conditioning``, in (0, 1)
+            (:func:`~stereo_servo.pairing.matching_conditioning`). At or above
+            ``min_conditioning``: the threshold is fixed.
         max_exit_jump_mm: a tangency zone counts as verified when its observed pairing
             uncertainty stays below this [mm], > 0: the largest of the exit jump (the matched
             pairing on leaving it against where the interpolation was heading), the drift (how
@@ -157,6 +164,7 @@ class ControllerConfig:
     max_condition: float = 1e10
     pairing: Literal["epipolar", "frontier"] = "epipolar"
     min_conditioning: float = 0.2
+    min_conditioning_floor: float = 0.1
     max_exit_jump_mm: float = 1.5  # [mm]
     max_unverified_fraction: float = 0.05
     max_zone_fraction: float = 0.15
@@ -205,6 +213,8 @@ class ControllerConfig:
              "a number in (0, 1]")
         need("min_conditioning", isinstance(self.min_conditioning, (int, float)) and 0 < self.min_conditioning < 1,
              "a number in (0, 1)")
+        need("min_conditioning_floor", isinstance(self.min_conditioning_floor, (int, float))
+             and 0 < self.min_conditioning_floor < 1, "a number in (0, 1)")
         need("target_camera", self.target_camera in (None, 0, 1), "None, 0 or 1 (the camera's index)")
         if self.target_camera is not None:
             px = self.target_px

@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ...errors import ModelError
-from ...pairing import CorrespondenceTracker, Pairing
+from ...pairing import CorrespondenceTracker, Pairing, matching_conditioning
 from ...polyline import NearestPoint
 from ...status import Status
 from .config import OFFSET_FLOOR_PX, ControllerConfig
@@ -99,6 +99,7 @@ class Follower:
         self.orientation = geom.orientation
         self.epipolar = geom.epipolar
         self.learner = None  # the controller's EpipolarLearner (controller.learn_epipolar), or None
+        self.measurement_noise_px: float | None = None  # the sensor's stated noise (the controller's)
 
     def contact(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint, t: float, last_u: np.ndarray) -> Status:
         """First time within ε in both images: check the pair, start the chain, pick a heading
@@ -146,8 +147,10 @@ class Follower:
                 # Toward the nearer end first, then back to the other frontier.
                 self.state.heading = 1 if 0.5 * (f1 + f2) >= 0.5 else -1
         if self.config.pairing == "epipolar":
-            self.state.tracker = CorrespondenceTracker(self.epipolar, min_conditioning=self.config.min_conditioning,
-                                                       learner=self.learner)
+            mc = matching_conditioning(self.config.min_conditioning, self.config.min_conditioning_floor,
+                                       self.measurement_noise_px)
+            self.state.tracker = CorrespondenceTracker(self.epipolar, min_conditioning=mc, learner=self.learner,
+                                                       anchor_conditioning=self.config.min_conditioning)
             self.state.tracker.start(n1.s, n2.s, self.dirs())
             self.state.tracker.observe_tip(y, n1.s)
         return Status.FOLLOWING
