@@ -58,6 +58,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -148,7 +149,8 @@ class StereoServoController:
             stated). :func:`stereo_servo.loop.run_loop` sets it from the sensor's
             ``measurement_noise_px`` before :meth:`start`; it sets how far into an
             ill-conditioned stretch the epipolar match is trusted
-            (:func:`stereo_servo.pairing.matching_conditioning`).
+            (:func:`stereo_servo.pairing.matching_conditioning`) from the next contact on (a
+            tracker already following keeps its threshold).
     """
 
     def __init__(
@@ -191,7 +193,8 @@ class StereoServoController:
 
     @measurement_noise_px.setter
     def measurement_noise_px(self, value: float | None) -> None:
-        if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+        if value is not None and (isinstance(value, bool) or not isinstance(value, numbers.Real)
+                                  or not (math.isfinite(value) and value >= 0)):
             raise ControllerError(f"measurement_noise_px must be None or a finite number ≥ 0 [px], got {value!r}")
         self._noise_px = None if value is None else float(value)
         if getattr(self, "follower", None) is not None:

@@ -733,7 +733,9 @@ class CorrespondenceTracker:
         ``stuck``. The map is smooth, so there a slope is kept only within a factor 2 of the
         last one; keeping the last well-conditioned slope instead regardless was worse on the
         ordinary tangencies (the map's slope changes fastest there: the exact family's median
-        p95 0.026 → 0.029 mm)."""
+        p95 0.026 → 0.029 mm). The bound is against the last slope kept, so a run of
+        low-conditioned matches could walk it by up to 2× a step; the families never did
+        (each such run is a few steps into a zone)."""
         if m is None:
             return last
         if cond >= self.anchor_conditioning or 0.5 * last <= m <= 2.0 * last:

@@ -671,7 +671,7 @@ def test_a_line_near_an_epipolar_plane_is_matched_when_the_sensor_is_exact(rigs,
         out[floor] = (run, following_stats(case.contour, run.t, run.r, run.distance, run.s_contour), ctrl)
     run, st, ctrl = out[0.1]
     tr = ctrl.tracker
-    assert tr.min_conditioning == 0.1 and tr.open_zone() is None
+    assert tr.min_conditioning == 0.1 and tr.anchor_conditioning == 0.2 and tr.open_zone() is None
     assert sum(z.length_px for z in tr.zones) < 3.0  # only the contact's own step or two
     assert run.final_status is Status.COMPLETED
     assert st["p95_mm"] < 0.6 and st["coverage"] >= 0.99  # the 20° model's steady bias (0.46 mm) is left
@@ -682,8 +682,8 @@ def test_a_line_near_an_epipolar_plane_is_matched_when_the_sensor_is_exact(rigs,
 
 def test_noisy_or_unstated_measurements_keep_the_fixed_threshold(rigs, config):
     """0.05 px of noise (the rendered vision's) matches at 0.2 as before, and contours the sensor
-    was handed (accuracy unknown) state nothing: both runs are the same to the bit as a fixed
-    threshold's."""
+    was handed (accuracy unknown) state nothing: the floor then has no effect at all, the runs
+    are the same to the bit as with the floor at the threshold."""
     case = _near_epipolar_line(rigs)
     true_rig, model_rig = rigs["rotated"]
     given = image_contours(true_rig, case.contour.dense(5e-4), False, start_shift=(0.0, 0.37))
@@ -703,11 +703,15 @@ def test_noisy_or_unstated_measurements_keep_the_fixed_threshold(rigs, config):
 def test_a_sensor_that_states_nothing_leaves_the_threshold_fixed(rigs, config):
     """The loop hands the controller the sensor's ``measurement_noise_px``, None where the sensor
     has none (as the rendered sensor has none), whatever the controller held before."""
+    from stereo_servo.errors import ControllerError
     from stereo_servo.loop import run_loop
     from stereo_servo.plants import KinematicPlant
     from stereo_servo.sensors import IdealSensor, RenderedSensor
+    from stereo_servo.world import build_world
 
-    assert not hasattr(RenderedSensor, "measurement_noise_px")
+    sc = load_scene("line")
+    rendered = RenderedSensor(sc, build_world(sc), np.random.default_rng(0))
+    assert getattr(rendered, "measurement_noise_px", None) is None
     case = _near_epipolar_line(rigs)
     true_rig, model_rig = rigs["rotated"]
     contours = image_contours(true_rig, case.contour.dense(5e-4), False)
@@ -721,5 +725,21 @@ def test_a_sensor_that_states_nothing_leaves_the_threshold_fixed(rigs, config):
     ctrl.measurement_noise_px = 0.0
     run_loop(Unstated(), ctrl, plant, steps=3, dt=1 / 30)
     assert ctrl.measurement_noise_px is None
-    with pytest.raises(Exception, match="measurement_noise_px"):
-        ctrl.measurement_noise_px = float("nan")
+    for bad in (float("nan"), -0.1, True, "0.05"):
+        with pytest.raises(ControllerError, match="measurement_noise_px"):
+            ctrl.measurement_noise_px = bad
+    ctrl.measurement_noise_px = np.float32(0.05)  # any real number
+    assert ctrl.measurement_noise_px == pytest.approx(0.05)
+
+
+def test_a_low_conditioned_match_anchors_the_map_only_with_a_plausible_slope(rigs):
+    """Below the anchors' conditioning a match's slope is a ratio of two small numbers: it is
+    kept only within a factor 2 of the last slope; at or above it, any slope is kept."""
+    true_rig, model_rig = rigs["exact"]
+    contours = image_contours(true_rig, TILTED.dense(5e-4), True)
+    tr = CorrespondenceTracker(EpipolarCoordinate(model_rig, contours), min_conditioning=0.1, anchor_conditioning=0.2)
+    assert tr._anchor_slope(1.5, 0.15, 1.0) == 1.5
+    assert tr._anchor_slope(6.1, 0.13, 0.97) == 0.97
+    assert tr._anchor_slope(0.4, 0.13, 1.0) == 1.0
+    assert tr._anchor_slope(None, 0.5, 1.0) == 1.0
+    assert tr._anchor_slope(6.1, 0.25, 0.97) == 6.1

@@ -76,7 +76,9 @@ class ControllerConfig:
             plane bisecting the baseline; kept for comparison).
         min_conditioning: sine of the smallest angle between an image contour and the epipolar
             lines at which the epipolar match is trusted, in (0, 1), where the sensor does not
-            state its measurement noise (the rendered vision does not).
+            state its measurement noise (the rendered vision does not). Whatever the sensor
+            states, it stays the approach's threshold and the base of the 2× that a zone's exit
+            pair and the contact anchor need.
         min_conditioning_floor: where the sensor states its measurement noise σ [px]
             (:attr:`stereo_servo.loop.Sensor.measurement_noise_px`), the match is trusted down
             to the sine σ / MATCH_TOLERANCE_PX, but not below this nor above
