@@ -271,12 +271,13 @@ class StereoServoController:
     @property
     def epipolar_learning(self) -> dict | None:
         """The learnt epipolar geometry's record (``learn_epipolar``; None when off): how many
-        refits, how many it was trusted after, from when [s], and its last check (its
-        held-out, fit and G_q residuals [px] and null ratio)."""
+        refits, how many skipped the fits (G_q already predicted the held-out stretch: its
+        last check then has only G_q's residual), how many it was trusted after, from when [s],
+        and its last check (its held-out, fit and G_q residuals [px] and null ratio)."""
         lr = self.follower.learner
         if lr is None:
             return None
-        return {"refits": lr.refits, "trusted_refits": lr.adopted, "trusted_from_s": self._learnt_from,
+        return {"refits": lr.refits, "unfitted_refits": lr.unfitted, "trusted_refits": lr.adopted, "trusted_from_s": self._learnt_from,
                 "trusted_now": lr.coordinate is not None, "last_check": lr.check}
 
     @property

@@ -279,6 +279,7 @@ class EpipolarLearner:
         self.check: dict[str, float] | None = None  # the last check's figures [px]
         self.refits = 0
         self.adopted = 0  # refits whose F̂ passed the check
+        self.unfitted = 0  # refits that skipped the fits: G_q already predicted the held-out stretch
         self._starts: dict[str, np.ndarray] = {}  # the last fits, where the next ones start
         import scipy.optimize  # noqa: F401  (the fits' minimiser, loaded before the first step: 0.8 s)
 
@@ -314,6 +315,15 @@ class EpipolarLearner:
         held = travel > travel[-1] - self.validate_px
         if np.count_nonzero(~held) < self.min_samples or travel[-1] < self.validate_px:
             return None
+        gq = robust_scale(epipolar_distances(self.Fq, Y[held, :2], Y[held, 2:]))
+        if not gq > self.min_gq_px:
+            # G_q already predicts the newest stretch: no F̂ can pass (it must beat G_q there by
+            # gq_ratio and min_gq_px), so its two fits would be wasted. With an exact model that
+            # is nearly every refit: 25 ms of LM over all the samples every 15 steps on a 28-s
+            # rendered circle, a mean of 1.7 ms a step.
+            self.check = {"forward_px": None, "fit_px": None, "gq_px": gq, "null_ratio": None}
+            self.unfitted += 1
+            return None
         old = fit_fundamental(Y[~held, :2], Y[~held, 2:], start=self._starts.get("old"))
         full = fit_fundamental(Y[:, :2], Y[:, 2:], start=self._starts.get("full"))
         if old is None or full is None:
@@ -321,7 +331,6 @@ class EpipolarLearner:
         self._starts = {"old": old.F, "full": full.F}
         fwd = robust_scale(epipolar_distances(old.F, Y[held, :2], Y[held, 2:]))
         fit = robust_scale(epipolar_distances(full.F, Y[:, :2], Y[:, 2:]))
-        gq = robust_scale(epipolar_distances(self.Fq, Y[held, :2], Y[held, 2:]))
         self.check = {"forward_px": fwd, "fit_px": fit, "gq_px": gq, "null_ratio": full.null_ratio}
         good = (fit <= self.max_fit_px and fwd <= self.fit_ratio * fit + self.noise_floor_px
                 and gq > max(self.gq_ratio * fwd, self.min_gq_px)

@@ -128,6 +128,10 @@ def test_the_learner_adopts_the_geometry_only_when_it_predicts_and_g_q_does_not(
     for y in path:
         exact.add(y)
     assert exact.refits > 10 and exact.adopted == 0 and exact.coordinate is None
+    # ... and where G_q already predicts the held-out stretch the two fits are skipped (they
+    # could not pass); the 20° model's held-out stretches never were
+    assert exact.unfitted > 0.5 * exact.refits and exact.check["fit_px"] is None
+    assert lr.unfitted == 0
     # a straight path (all samples on one plane with the approach: a family of geometries
     # holds them): refused
     flat = EpipolarLearner(rotated.model_rig, images)
@@ -171,4 +175,5 @@ def test_the_learnt_geometry_keeps_the_rotated_circles_tangency_pairs(rotated):
         runs = [simulate_scene(load_scene("circle", [f"controller.learn_epipolar={v}"]), noise_px=noise, seed=0)
                 for v in ("false", "true")]
         assert np.array_equal(runs[0].r, runs[1].r)
-        assert runs[1].controller.follower.learner.adopted == 0
+        lr = runs[1].controller.follower.learner
+        assert lr.adopted == 0 and lr.unfitted > 0.5 * lr.refits
