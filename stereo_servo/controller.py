@@ -277,8 +277,8 @@ class StereoServoController:
         lr = self.follower.learner
         if lr is None:
             return None
-        return {"refits": lr.refits, "unfitted_refits": lr.unfitted, "trusted_refits": lr.adopted, "trusted_from_s": self._learnt_from,
-                "trusted_now": lr.coordinate is not None, "last_check": lr.check}
+        return {"refits": lr.refits, "unfitted_refits": lr.unfitted, "trusted_refits": lr.adopted,
+                "trusted_from_s": self._learnt_from, "trusted_now": lr.coordinate is not None, "last_check": lr.check}
 
     @property
     def chatter_fraction(self) -> float | None:

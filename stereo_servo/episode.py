@@ -356,8 +356,8 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         # last second's least squares); k was divided by it while following (controller.normalise_gain)
         loop_gain=getattr(controller, "loop_gain_ratio", None),
         # The epipolar geometry learnt from the tip's pixel pairs (controller.learn_epipolar):
-        # refits, how many it was trusted after, from when [s], its last check (residuals [px],
-        # null ratio)
+        # refits, how many skipped the fits (G_q already predicted), how many it was trusted
+        # after, from when [s], its last check (residuals [px], null ratio)
         epipolar_learning=getattr(controller, "epipolar_learning", None),
         settings=scene.settings,
     )
