@@ -107,6 +107,8 @@ class RoiReadout:
         return obs, tuple(frames)
 
     def stats(self) -> dict[str, int | None]:
-        """Counts for the metrics: window, planned full-frame and fall-back camera-steps."""
+        """Counts for the metrics: window, planned full-frame and fall-back camera-steps, and
+        whether the two cameras' windows rendered at once (``render.parallel``)."""
         return {"roi_px": self.size, "window_steps": self.window_steps, "full_steps": self.full_steps,
-                "fallbacks": self.fallbacks}
+                "fallbacks": self.fallbacks,
+                "parallel": self.size is not None and self.renderer.parallel}

@@ -25,7 +25,7 @@ import numpy as np
 
 from .camera import CameraSpec, StereoRig, look_at_rotation, rotation_about
 from .contour import CONTOUR_KINDS, REQUIRED, Contour
-from .errors import ModelError, SceneError
+from .errors import ModelError, SceneError, StereoServoError
 from .robots import DEFAULT_ROBOT, ROBOTS
 from .controllers import COMMON_KEYS, CONTROLLERS, DEFAULT_CONTROLLER
 from .data import scene_files, scenes_dir
@@ -157,6 +157,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "roi": ("bool", True, "after t = 0 each camera renders only a window around the predicted tip (a region-of-interest readout, same intrinsics), and a full frame when the tip nears the window's side or is lost; false: full frames every step"),
         "roi_px": ("int", 0, "side of the window [px], at least the tip search's window plus the tip's motion per step (0: a tenth of the image width, 128 px at 1280×960)"),
         "video_scale": ("float", 0.5, "the video's frames, rendered apart from the control path, at this fraction of the camera resolution, in (0, 1]"),
+        "parallel": ("str", "auto", "render the two cameras' windows at once, each in a thread with its own GL context (the same images, sooner): `auto` (on with MUJOCO_GL=egl or osmesa and a model without flexes or plugins), `on` or `off`"),
     },
 }
 _CONTOUR_LENGTH_M = (5e-3, 20.0)  # [m] shortest and longest contour accepted
@@ -525,6 +526,15 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     if rr["roi_px"] != 0 and not 16 <= rr["roi_px"] <= min(settings["rig"]["resolution"]):
         raise _err(path, "render.roi_px", f"must be 0 (automatic) or in [16, {min(settings['rig']['resolution'])}] "
                    f"(the image's shorter side), got {rr['roi_px']}")
+    if rr["parallel"] not in ("auto", "on", "off"):
+        raise _err(path, "render.parallel", f"must be 'auto', 'on' or 'off', got {rr['parallel']!r}")
+    if rr["parallel"] == "on":
+        from .render import resolve_parallel  # MuJoCo's GL backend, chosen at its import
+
+        try:
+            resolve_parallel("on")
+        except StereoServoError as exc:
+            raise _err(path, "render.parallel", str(exc)) from None
     if not 0 < rr["video_scale"] <= 1:
         raise _err(path, "render.video_scale", f"must be in (0, 1], got {rr['video_scale']}")
     if settings["episode"]["unseen_tip"] not in ("hold", "coast"):

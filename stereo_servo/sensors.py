@@ -108,7 +108,7 @@ class RenderedSensor:
     """
 
     def __init__(self, scene, world, rng: np.random.Generator) -> None:
-        from .render import StereoRenderer
+        from .render import StereoRenderer, resolve_parallel
         from .roi import RoiReadout, roi_size
         from .vision import DEFAULT_VISION_CONFIG, TipTracker
 
@@ -126,7 +126,7 @@ class RenderedSensor:
         self._look_every = max(int(round(BRIDGE_LOOK_PERIOD_S * rate)), 1)  # [steps]
         self._dt = 1.0 / rate
         self.trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
-        self.renderer = StereoRenderer(world, samples=rset.samples)
+        self.renderer = StereoRenderer(world, samples=rset.samples, parallel=resolve_parallel(rset.parallel, world.model))
         self.readout = RoiReadout(self.renderer, self.trackers,
                                   roi_size(scene.settings, scene.resolution) if rset.roi else None,
                                   noise=lambda images: add_pixel_noise(images, self._sigma, self._rng))

@@ -5,6 +5,8 @@
 - the tip measured in a window agrees with the full frame's within 0.02 px on every shipped
   scene, and a window that cuts the tip's disk is refused (the episode then reads a full frame);
 - an episode reads windows after t = 0 and starts exactly like the full-frame one;
+- the two cameras' windows rendered at once in their own threads (render.parallel) are the
+  serial ones to the bit, an episode is the same either way, and a failing thread says so;
 - the video worker writes every frame it is given, waits instead of dropping, and reports a
   failure.
 """
@@ -19,7 +21,8 @@ import pytest
 from conftest import SCENE_FILES, tip_poses_across_view
 from stereo_servo.camera import StereoRig
 from stereo_servo.errors import SceneError, StereoServoError
-from stereo_servo.render import StereoRenderer, window_around, window_intrinsics
+from stereo_servo import render as render_mod
+from stereo_servo.render import StereoRenderer, resolve_parallel, window_around, window_intrinsics
 from stereo_servo.roi import roi_size
 from stereo_servo.scene import load_scene
 from stereo_servo.vision import TipObservation, TipTracker
@@ -124,7 +127,9 @@ def test_an_episode_reads_windows_and_starts_like_the_full_frame_one():
     assert s["roi_px"] == roi_size(roi.scene.settings, roi.scene.resolution) == roi.scene.resolution[0] // 10
     assert s["full_steps"] == 2 and s["window_steps"] + s["fallbacks"] == 2 * (roi.metrics["steps"] - 1)
     assert s["fallbacks"] <= 2
-    assert full.metrics["roi"] == {"roi_px": None, "window_steps": 0, "full_steps": 2 * full.metrics["steps"], "fallbacks": 0}
+    assert full.metrics["roi"] == {"roi_px": None, "window_steps": 0, "full_steps": 2 * full.metrics["steps"], "fallbacks": 0,
+                                   "parallel": False}
+    assert s["parallel"] is True  # render.parallel = auto under MUJOCO_GL=egl
     n = min(len(roi.log["y"]), len(full.log["y"]))
     assert n >= 25
     # the same measurements while the two runs' states coincide (the loop amplifies MSAA's few
@@ -211,7 +216,94 @@ def test_a_failing_video_worker_stops_the_episode_and_says_so(tmp_path):
 
 @pytest.mark.parametrize("key, value, msg", [("render.roi_px", 8, "render.roi_px"), ("render.roi_px", 1000, "render.roi_px"),
                                              ("render.video_scale", 0, "render.video_scale"),
-                                             ("render.video_scale", 1.5, "render.video_scale")])
+                                             ("render.video_scale", 1.5, "render.video_scale"),
+                                             ("render.parallel", "yes", "render.parallel")])
 def test_bad_roi_settings_are_scene_errors(key, value, msg):
     with pytest.raises(SceneError, match=msg):
         load_scene("line", [f"{key}={value}"])
+
+
+def test_parallel_windows_are_the_serial_ones_to_the_bit(offset_world):
+    """Windows on the tip, one camera's full frame beside the other's window, a window of
+    another size, and a single window through render_camera: the same pixels either way."""
+    W, H = offset_world.scene.resolution
+    names = [c.name for c in offset_world.scene.rig.cameras]
+    wins = [window_around(c.project(offset_world.tip_position), 64, (W, H)) for c in offset_world.scene.rig.cameras]
+    batches = [wins, [None, wins[1]], [(0, 0, 96, 48), wins[1]], [wins[0], None]]
+    with StereoRenderer(offset_world) as serial, StereoRenderer(offset_world, parallel=True) as par:
+        for batch in batches:
+            a, b = serial.render_windows(batch), par.render_windows(batch)
+            for win, x, y in zip(batch, a, b):
+                assert x.shape == y.shape == ((H, W, 3) if win is None else (win[3], win[2], 3))
+                np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(serial.render_camera(names[1], wins[1]), par.render_camera(names[1], wins[1]))
+        threads = list(par._threads.values())
+        assert {t.name for t in threads} == set(names) and all(t._thread.is_alive() for t in threads)
+    assert not any(t._thread.is_alive() for t in threads)  # closed with the renderer
+
+
+def test_an_episode_is_the_same_with_the_cameras_rendered_at_once():
+    from stereo_servo.episode import run_episode
+
+    kw = dict(video=False, figure=False)
+    par = run_episode("circle_tilted", overrides=["episode.duration_s=1.0"], **kw)
+    ser = run_episode("circle_tilted", overrides=["episode.duration_s=1.0", "render.parallel=off"], **kw)
+    assert par.metrics["roi"]["parallel"] is True and ser.metrics["roi"]["parallel"] is False
+    assert par.metrics["roi"]["window_steps"] == ser.metrics["roi"]["window_steps"] > 50
+    for key in ("y", "u", "q"):
+        np.testing.assert_array_equal(par.log[key], ser.log[key])
+
+
+def test_a_failing_render_thread_names_its_camera_and_the_key(offset_world, monkeypatch):
+    def broken(self, name, window):
+        raise RuntimeError("GL context lost")
+
+    cams = [c.name for c in offset_world.scene.rig.cameras]
+    with StereoRenderer(offset_world, parallel=True) as r:
+        monkeypatch.setattr(render_mod._Windows, "render", broken)
+        with pytest.raises(StereoServoError, match=rf"camera '{cams[0]}'.*GL context lost.*render.parallel"):
+            r.render_windows([(0, 0, 32, 32), (0, 0, 32, 32)])
+        assert not r._inflight and all(t._done.empty() for t in r._threads.values())  # every answer read
+        monkeypatch.undo()
+        assert r.render_windows([(0, 0, 32, 32), (8, 8, 32, 32)])[1].shape == (32, 32, 3)  # and it renders on
+    with StereoRenderer(offset_world, parallel=True) as r, pytest.raises(StereoServoError, match="no camera 'nope'"):
+        r.render_camera("nope", (0, 0, 32, 32))
+
+
+def test_render_parallel_follows_the_gl_backend(monkeypatch):
+    from types import SimpleNamespace
+
+    assert render_mod._gl_backend() == "egl"  # the test session's MUJOCO_GL
+    assert resolve_parallel("auto") is True and resolve_parallel("on") is True and resolve_parallel("off") is False
+    flex = SimpleNamespace(nflex=1, nplugin=0)  # a scene update that writes to the data: one thread
+    assert resolve_parallel("auto", flex) is False
+    with pytest.raises(StereoServoError, match="render.parallel = 'on' cannot be honoured: the model has flexes"):
+        resolve_parallel("on", flex)
+    monkeypatch.setattr(render_mod, "_gl_backend", lambda: "glfw")  # one GL context, on the main thread
+    assert resolve_parallel("auto") is False and resolve_parallel("off") is False
+    with pytest.raises(StereoServoError, match="GL backend is 'glfw'.*render.parallel = 'auto' or 'off'"):
+        resolve_parallel("on")
+    with pytest.raises(SceneError, match=r"line.toml: render.parallel: .*'glfw'"):
+        load_scene("line", ['render.parallel="on"'])
+
+
+def test_a_stale_answer_is_never_returned_and_a_dropped_renderer_stops_its_threads(offset_world):
+    """An interrupted wait leaves its answer unread: the next call still gets its own window.
+    A renderer dropped without close() still ends its threads (which hold the world)."""
+    import gc
+
+    name = offset_world.scene.rig.cameras[0].name
+    r = StereoRenderer(offset_world, parallel=True)
+    th = r._thread(name)
+    th.submit((0, 0, 32, 32))  # its wait "interrupted": never collected
+    assert th.result(th.submit((0, 0, 48, 40))).shape == (40, 48, 3)
+    assert r.render_camera(name, (4, 4, 24, 16)).shape == (16, 24, 3)
+    thread = th._thread
+    del r, th
+    gc.collect()
+    thread.join(timeout=10.0)
+    assert not thread.is_alive()
+    with StereoRenderer(offset_world, parallel=True) as r:
+        pass
+    with pytest.raises(StereoServoError, match="renderer is closed"):
+        r.render_windows([(0, 0, 32, 32), None])
