@@ -100,6 +100,20 @@ def _bench_main_rows(b: dict) -> list[str]:
              f"{b['realtime_factor']:.2f} | {b['realtime_factor_video']:.2f} | ≥ 3 off: {_verdict(t, 'realtime_factor')} |",
              f"| both tips / controller step | | {split_off['vision']:.2f} / {split_off['control']:.2f} ms | | "
              f"≤ 1 / ≤ 0.3 ms: {_verdict(t, 'vision_ms')}, {_verdict(t, 'control_ms')} |"]
+    if "step_serial_ms" in b:  # the two cameras' windows one after the other (render.parallel = off)
+        rows += [f"| cameras one after the other (`render.parallel = off`): renders / step | | "
+                 f"{b['roi_render2_serial_ms']:.2f} / {b['step_serial_ms']:.2f} ms | | |",
+                 f"| speedup of rendering both cameras at once | | {b['parallel_speedup']:.2f}× | | |"]
+    ep = b.get("episode")
+    if ep:
+        mean, med = ep["split_mean_ms"], ep["split_median_ms"]
+        parts = ", ".join(f"{k} {mean[k]:.2f}" for k in mean)
+        rows += ["", f"One whole episode as a user runs it (video off, `{ep['status']}` after {ep['simulated_s']:.1f} s "
+                 f"simulated, {ep['timed_steps']} timed steps, {ep['refits']} refits of the learnt epipolar geometry, "
+                 f"{ep['unfitted_refits']} of them without fitting): mean step {ep['step_mean_ms']:.2f} ms (median "
+                 f"{ep['step_median_ms']:.2f}, 99th percentile {ep['step_p99_ms']:.2f}), of which {parts} ms; "
+                 f"real-time factor on the mean {ep['realtime_factor']:.2f}; both tips / controller step, means "
+                 f"{mean['vision']:.2f} / {mean['control']:.2f} ms (medians {med['vision']:.2f} / {med['control']:.2f})."]
     return rows
 
 

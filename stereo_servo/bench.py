@@ -9,6 +9,13 @@ One run, one scene, one resolution (issue 6):
   tip, issue 11), the floor of a step that reads windows.
 - ``step_full_ms``: the step of the full-frame path (``render.roi = false``, video off),
   measured in the same rounds, and ``speedup = step_full_ms / step_ms``.
+- ``roi_render2_serial_ms`` / ``step_serial_ms``: the same windows and steps with the two
+  cameras rendered one after the other (``render.parallel = off``), in the same rounds, and
+  ``parallel_speedup = step_serial_ms / step_ms``.
+- ``episode``: one whole episode as a user runs it (video off, to its end): the **mean** step
+  and phases next to their medians, and its real-time factor on the mean. The timed steps
+  above are medians over short episodes, which never meet the costly steps that come later
+  (the learnt epipolar geometry's refits over a growing sample).
 - ``roi_scaling`` / ``resolution_scaling``: the step's cost against ``render.roi_px`` and
   against the image resolution (shorter runs).
 - ``step_ms`` / ``step_video_ms``: the full closed-loop step of :func:`run_episode` (physics
@@ -57,6 +64,7 @@ __all__ = [
     "machine_info",
     "measure_render2",
     "measure_steps",
+    "measure_episode",
     "controller_scaling",
     "peak_memory",
     "fit_exponent",
@@ -195,11 +203,13 @@ def _render_summary(times: Sequence[float] | np.ndarray, key: str = "render2") -
     }
 
 
-def measure_roi_render2(scene, frames: int = 200, warmup: int = 5, size: int | None = None) -> dict[str, Any]:
+def measure_roi_render2(scene, frames: int = 200, warmup: int = 5, size: int | None = None,
+                        parallel: bool | None = None) -> dict[str, Any]:
     """Two window renders of ``scene`` (a :class:`Scene`): each camera's ``size`` square
     (default: the scene's ``render.roi_px``) around the tip at the start pose, as the episode
-    reads them after t = 0; per frame [s] and median."""
-    from .render import StereoRenderer, window_around
+    reads them after t = 0, both cameras at once or one after the other (``parallel``;
+    default: the scene's ``render.parallel``); per frame [s] and median."""
+    from .render import StereoRenderer, resolve_parallel, window_around
     from .roi import roi_size
     from .world import build_world
 
@@ -208,7 +218,9 @@ def measure_roi_render2(scene, frames: int = 200, warmup: int = 5, size: int | N
     tip = world.tip_position
     wins = [window_around(c.project(tip), size, scene.resolution) for c in scene.rig.cameras]
     times = []
-    with StereoRenderer(world, samples=scene.settings["render"]["samples"]) as r:
+    if parallel is None:
+        parallel = resolve_parallel(scene.settings["render"]["parallel"], world.model)
+    with StereoRenderer(world, samples=scene.settings["render"]["samples"], parallel=parallel) as r:
         for _ in range(warmup):
             r.render_windows(wins)
         for _ in range(frames):
@@ -254,6 +266,12 @@ def _hold_overrides(overrides: Sequence[str], seconds: float) -> list[str]:
     return [*overrides, "episode.stop_at_completion=false", f"episode.duration_s={seconds:g}"]
 
 
+def _raise_if_failed(res) -> None:
+    """A benchmark episode that ended ``error`` stops the benchmark, with its message and traceback."""
+    if res.status == "error":
+        raise RuntimeError(f"benchmark episode failed: {res.metrics.get('error')}\n{res.metrics.get('traceback')}")
+
+
 def measure_steps(
     scene: str | Path,
     *,
@@ -286,8 +304,7 @@ def measure_steps(
                               max_steps=frames - timed + warmup)
             mp4 = Path(tmp) / "video.mp4"
             video_bytes += mp4.stat().st_size if video and mp4.exists() else 0
-        if res.status == "error":
-            raise RuntimeError(f"benchmark episode failed: {res.metrics.get('error')}\n{res.metrics.get('traceback')}")
+        _raise_if_failed(res)
         steps = _per_step(res.log["step_time_s"], warmup)
         n = len(steps["step"])
         episodes.append({"status": res.status, "steps": res.metrics["steps"], "timed_steps": n,
@@ -305,6 +322,43 @@ def measure_steps(
         "physics_substeps": max(1, int(round(1.0 / rate / sc.settings["episode"]["physics_dt_s"]))),
         "video_bytes": video_bytes,
         "samples_s": cat,
+    }
+
+
+def measure_episode(scene: str | Path, *, overrides: Sequence[str] = (), warmup: int = 3,
+                    duration_s: float | None = None) -> dict[str, Any]:
+    """One whole episode of ``scene`` as a user runs it (video off, to its own end, or to
+    ``duration_s`` when given): the **mean** step and phases [ms] over its steps after
+    ``warmup``, next to their medians. A mean counts the rare costly steps a median hides (the
+    learnt epipolar geometry's refits, fall-back full frames), which grow with the episode."""
+    from .episode import run_episode
+    from .scene import load_scene
+
+    ov = list(overrides) + ([] if duration_s is None else [f"episode.duration_s={duration_s:g}"])
+    sc = load_scene(scene, ov)
+    res = run_episode(sc, out_dir=None, video=False, figure=False)
+    _raise_if_failed(res)
+    steps = _per_step(res.log["step_time_s"], warmup)
+    if len(steps["step"]) == 0:
+        raise RuntimeError(f"benchmark episode ended after {res.metrics['steps']} steps ({res.status}): nothing timed")
+    rate = sc.settings["episode"]["control_rate_hz"]
+    mean = {k: float(1e3 * np.mean(steps[k])) for k in PHASES}
+    step_mean_s = float(np.mean(steps["step"]))
+    learn = res.metrics.get("epipolar_learning") or {}
+    return {
+        "status": res.status,
+        "steps": res.metrics["steps"],
+        "timed_steps": int(len(steps["step"])),
+        "simulated_s": res.metrics["steps"] / rate,
+        "step_mean_ms": 1e3 * step_mean_s,
+        "step_median_ms": _ms(steps["step"]),
+        "step_p99_ms": float(1e3 * np.percentile(steps["step"], 99)),
+        "split_mean_ms": mean,
+        "split_median_ms": {k: _ms(steps[k]) for k in PHASES},
+        "realtime_factor": (1.0 / rate) / step_mean_s,
+        "refits": learn.get("refits"),
+        "unfitted_refits": learn.get("unfitted_refits"),
+        "roi": res.metrics.get("roi"),
     }
 
 
@@ -466,16 +520,79 @@ def controller_scaling(
 
 
 # --- memory -------------------------------------------------------------------------------------
+class _ChildPeaks:
+    """The peak resident memory of this process's child processes after their ``exec`` (the
+    video encoder), sampled from ``/proc`` every ``period_s`` until :meth:`stop`.
+
+    Not ``getrusage(RUSAGE_CHILDREN).ru_maxrss``: imageio-ffmpeg starts ffmpeg with a
+    ``preexec_fn`` (its own process group), so Python forks rather than vforks, and the kernel
+    keeps the forked child's high-water mark from before its ``exec``, when it still mapped
+    every page of the Python process (copy-on-write, shared, not a byte more in use). That
+    counted the Python process twice: 397 MiB for an encoder whose own peak is 50 MiB."""
+
+    def __init__(self, period_s: float = 0.05) -> None:
+        import threading
+
+        self.available = os.path.isdir(f"/proc/{os.getpid()}")
+        self._peaks: dict[int, int] = {}  # pid → VmHWM [kB], after exec
+        self._period = period_s
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True) if self.available else None
+        if self._thread is not None:
+            self._thread.start()
+
+    def _children(self) -> list[int]:
+        me, out = str(os.getpid()), []
+        for pid in os.listdir("/proc"):
+            if pid.isdigit():
+                try:
+                    stat = Path(f"/proc/{pid}/stat").read_text()
+                except OSError:
+                    continue
+                if stat[stat.rindex(")") + 2:].split()[1] == me:  # field 4, ppid (the name may hold spaces)
+                    out.append(int(pid))
+        return out
+
+    def _sample(self) -> None:
+        for pid in self._children():
+            try:
+                exe = os.path.realpath(f"/proc/{pid}/exe")
+                status = Path(f"/proc/{pid}/status").read_text()
+            except OSError:
+                continue
+            if os.path.realpath(sys.executable) == exe:
+                continue  # forked, not yet exec'd: its pages are Python's
+            for line in status.splitlines():
+                if line.startswith("VmHWM:"):
+                    self._peaks[pid] = max(self._peaks.get(pid, 0), int(line.split()[1]))
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            self._sample()
+            self._stop.wait(self._period)
+
+    def stop(self) -> float | None:
+        """The largest child's peak [MiB] (None: not measurable here, or no child seen)."""
+        if self._thread is None:
+            return None
+        self._stop.set()
+        self._thread.join()
+        return max(self._peaks.values()) / 1024 if self._peaks else None
+
+
 _CHILD = r"""
 import json, os, resource, sys, tempfile
 os.environ.pop("STEREO_SERVO_NO_VIDEO", None)
 from stereo_servo.episode import run_episode
+from stereo_servo.bench import _ChildPeaks
 scene, overrides, full = sys.argv[1], json.loads(sys.argv[2]), sys.argv[3] == "1"
 # full: no controller outcome ends the episode: it runs (and streams video) for duration_s
 stop_on = (lambda outcome: False) if full else None
+kids = _ChildPeaks()
 with tempfile.TemporaryDirectory(prefix="stereo_servo_mem_") as tmp:
     res = run_episode(scene, overrides=overrides, out_dir=tmp, video=True, figure=False, stop_on=stop_on)
     size = os.path.getsize(os.path.join(tmp, "video.mp4")) if os.path.exists(os.path.join(tmp, "video.mp4")) else 0
+encoder = kids.stop()
 from stereo_servo.controller import Status
 idx = int(res.log["status"][-1]) if len(res.log["status"]) else None
 last = None if idx is None else (list(Status)[idx].value if idx >= 0 else "tip not seen")
@@ -488,7 +605,8 @@ for line in open("/proc/self/status"):
 print("BENCH_JSON " + json.dumps({
     "peak_rss_mib": (hwm if hwm is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 1024,
     "final_rss_mib": rss / 1024 if rss is not None else None,
-    "encoder_peak_rss_mib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
+    "encoder_peak_rss_mib": encoder,
+    "children_maxrss_mib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
     "steps": res.metrics["steps"], "simulated_s": (res.metrics["steps"] - 1) / res.metrics["control_rate_hz"],
     "status": res.status, "last_controller_status": last,
     "wall_s": res.metrics["wall_s"], "control_rate_hz": res.metrics["control_rate_hz"],
@@ -521,7 +639,14 @@ def peak_memory(
             out = json.loads(line[len("BENCH_JSON "):])
             out["duration_s"] = duration_s
             out["full_length"] = bool(out["simulated_s"] >= duration_s - 1.0 / out["control_rate_hz"] - 1e-9) if out["steps"] else False
-            # Upper bound of the episode's footprint: Python process and encoder peaks added.
+            # Upper bound of the episode's footprint: Python process and encoder peaks added. Where
+            # the encoder's own peak could not be sampled (no /proc), the children's ru_maxrss
+            # stands in: an overestimate, it counts the pages a child shared with Python at fork.
+            if out["encoder_peak_rss_mib"] is None:
+                out["encoder_peak_rss_mib"] = out["children_maxrss_mib"]
+                out["encoder_peak_source"] = "ru_maxrss of the children (an upper bound)"
+            else:
+                out["encoder_peak_source"] = "VmHWM of the ffmpeg process, sampled"
             out["total_peak_mib"] = out["peak_rss_mib"] + out["encoder_peak_rss_mib"]
             return out
     raise RuntimeError(f"memory episode ({duration_s} s) failed (exit {p.returncode}):\n{p.stderr[-3000:]}")
@@ -542,6 +667,7 @@ def run_bench(
     roi_sizes: Sequence[int] = DEFAULT_ROI_SIZES,
     resolutions: Sequence[tuple[int, int]] = DEFAULT_RESOLUTIONS,
     scaling_frames: int | None = None,
+    episode_s: float | None = None,
     quiet: bool = False,
     log: Callable[[str], Any] | None = None,
 ) -> dict[str, Any]:
@@ -561,6 +687,8 @@ def run_bench(
         resolutions: (W, H) of the resolution scaling, the sensor unchanged and the window
             scaled with the width (empty: skipped).
         scaling_frames: timed frames per point of both scalings (default ``frames // 4``).
+        episode_s: the whole episode's simulated length [s] (default: the scene's own, to its
+            end), whose mean step is ``episode``.
         quiet: don't print the table.
     """
     from .roi import roi_size
@@ -577,28 +705,37 @@ def run_bench(
     chunk = [frames // rounds + (1 if i < frames % rounds else 0) for i in range(rounds)]
     r_s: list[np.ndarray] = []
     roi_s: list[np.ndarray] = []
+    roi_serial_s: list[np.ndarray] = []
     off_runs: list[dict[str, Any]] = []
     full_runs: list[dict[str, Any]] = []
     on_runs: list[dict[str, Any]] = []
+    serial_runs: list[dict[str, Any]] = []
     full_overrides = [*overrides, "render.roi=false"]
+    serial_overrides = [*overrides, "render.parallel=off"]
     for i, n in enumerate(chunk):
         say(f"bench {sc.name} at {sc.resolution[0]}×{sc.resolution[1]}, round {i + 1}/{rounds}: "
-            f"{n} full and window renders, {n} steps without video (windows, full frames) and {n} with video …")
+            f"{n} full and window renders, {n} steps without video (windows, one camera after the other, "
+            f"full frames) and {n} with video …")
         rend = measure_render2(sc, frames=n)
         info["gl_renderer"] = rend["gl_renderer"]
         r_s.append(rend["samples_s"])
         roi_s.append(measure_roi_render2(sc, frames=n)["samples_s"])
+        roi_serial_s.append(measure_roi_render2(sc, frames=n, parallel=False)["samples_s"])
         off_runs.append(measure_steps(scene, frames=n, video=False, overrides=overrides))
+        serial_runs.append(measure_steps(scene, frames=n, video=False, overrides=serial_overrides))
         full_runs.append(measure_steps(scene, frames=n, video=False, overrides=full_overrides))
         on_runs.append(measure_steps(scene, frames=n, video=True, overrides=overrides))
-    rend = {**_render_summary(np.concatenate(r_s)), **_render_summary(np.concatenate(roi_s), "roi_render2")}
+    rend = {**_render_summary(np.concatenate(r_s)), **_render_summary(np.concatenate(roi_s), "roi_render2"),
+            **_render_summary(np.concatenate(roi_serial_s), "roi_render2_serial")}
 
     def pooled(runs: list[dict[str, Any]]) -> dict[str, Any]:
         cat = {k: np.concatenate([r["samples_s"][k] for r in runs]) for k in runs[0]["samples_s"]}
         return {**runs[0], **_step_summary(cat), "episodes": [e for r in runs for e in r["episodes"]],
                 "video_bytes": sum(r["video_bytes"] for r in runs)}
 
-    off, on, full = pooled(off_runs), pooled(on_runs), pooled(full_runs)
+    off, on, full, serial = pooled(off_runs), pooled(on_runs), pooled(full_runs), pooled(serial_runs)
+    say(f"one whole episode of {sc.name} (video off) …")
+    whole = measure_episode(scene, overrides=overrides, duration_s=episode_s)
     nf = max(5, frames // 4) if scaling_frames is None else int(scaling_frames)
     roi_scal = roi_scaling(scene, roi_sizes, frames=nf, overrides=overrides, log=say) if roi_sizes else None
     res_scal = resolution_scaling(scene, resolutions, frames=nf, overrides=overrides, log=say) if resolutions else None
@@ -626,8 +763,14 @@ def run_bench(
         "step_full_ms": full["step_ms"],
         "step_full_p90_ms": full["step_p90_ms"],
         "speedup": full["step_ms"] / off["step_ms"],
+        "step_serial_ms": serial["step_ms"],
+        "step_serial_p90_ms": serial["step_p90_ms"],
+        "split_serial_ms": serial["split_ms"],
+        "parallel_speedup": serial["step_ms"] / off["step_ms"],
         "roi": {"enabled": bool(sc.settings["render"]["roi"]), "roi_px": roi_size(sc.settings, sc.resolution),
-                "video_scale": sc.settings["render"]["video_scale"]},
+                "video_scale": sc.settings["render"]["video_scale"],
+                "parallel": whole["roi"]["parallel"]},  # as the whole episode ran
+        "episode": whole,
         "timed_steps": off["timed_steps"],
         "timed_steps_video": on["timed_steps"],
         "split_ms": off["split_ms"],
@@ -643,7 +786,7 @@ def run_bench(
         "realtime_factor": dt_c / (1e-3 * off["step_ms"]),
         "realtime_factor_video": dt_c / (1e-3 * on["step_ms"]),
         "episodes": {"video_off": off["episodes"], "video_on": on["episodes"], "full_frames": full["episodes"],
-                     "video_bytes": on["video_bytes"]},
+                     "serial": serial["episodes"], "video_bytes": on["video_bytes"]},
         "roi_scaling": roi_scal,
         "resolution_scaling": res_scal,
         "controller_scaling": scal,
@@ -704,7 +847,9 @@ def format_table(r: dict[str, Any]) -> str:
         f"{'':24}{'video off':>12}{'video on':>12}",
         f"{'render2_ms (floor)':24}{r['render2_ms']:12.2f}",
         f"{'roi_render2_ms':24}{r['roi_render2_ms']:12.2f}   (windows of {r['roi']['roi_px']} px)",
+        f"{'roi_render2_serial_ms':24}{r['roi_render2_serial_ms']:12.2f}   (one camera after the other)",
         f"{'step_full_ms':24}{r['step_full_ms']:12.2f}   (full frames, render.roi = false)",
+        f"{'step_serial_ms':24}{r['step_serial_ms']:12.2f}   (windows, render.parallel = off)",
         f"{'step_ms (median)':24}{r['step_ms']:12.2f}{r['step_video_ms']:12.2f}",
     ]
     for k in PHASES:
@@ -715,6 +860,20 @@ def format_table(r: dict[str, Any]) -> str:
         f"{'realtime_factor':24}{r['realtime_factor']:12.2f}{r['realtime_factor_video']:12.2f}",
         f"{'video adds':24}{'':12}{r['video_overhead']:12.1%}",
         f"{'speedup (full / roi)':24}{r['speedup']:12.2f}",
+        f"{'parallel_speedup':24}{r['parallel_speedup']:12.2f}",
+    ]
+    ep = r.get("episode")
+    if ep:
+        lines += [
+            "",
+            f"one whole episode ({ep['status']}, {ep['timed_steps']} timed steps, {ep['simulated_s']:.1f} s simulated, "
+            f"{ep['refits']} refits of which {ep['unfitted_refits']} skipped):",
+            f"{'':24}{'mean':>12}{'median':>12}",
+            f"{'step_ms':24}{ep['step_mean_ms']:12.2f}{ep['step_median_ms']:12.2f}",
+        ]
+        lines += [f"{'  ' + k:24}{ep['split_mean_ms'][k]:12.2f}{ep['split_median_ms'][k]:12.2f}" for k in PHASES]
+        lines.append(f"{'realtime_factor (mean)':24}{ep['realtime_factor']:12.2f}")
+    lines += [
         "",
         f"{'vertices/image':>16}{'follow ms':>11}{'p90 ms':>9}{'approach ms':>13}{'nearest µs':>12}",
     ]

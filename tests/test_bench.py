@@ -20,7 +20,7 @@ def tiny(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench") / "bench.json"
     r = run_bench("circle", output=out, frames=8, sizes=(300, 600), controller_steps=20, approach_steps=10,
                   memory_durations=(0.3, 0.6), roi_sizes=(32, 64), resolutions=((320, 240),), scaling_frames=4,
-                  quiet=True)
+                  episode_s=0.5, quiet=True)
     return r, out
 
 
@@ -31,7 +31,8 @@ def test_json_written_with_all_keys(tiny):
                 "step_video_ms", "split_ms", "split_video_ms", "overhead_ratio", "video_overhead",
                 "realtime_factor", "realtime_factor_video", "controller_scaling", "memory", "machine", "targets",
                 "step_full_ms", "roi_render2_ms", "speedup", "video_ratio", "split_full_ms", "roi_scaling",
-                "resolution_scaling"):
+                "resolution_scaling", "roi_render2_serial_ms", "step_serial_ms", "split_serial_ms",
+                "parallel_speedup", "episode"):
         assert key in data, key
     assert set(data["split_ms"]) == set(PHASES) == set(data["split_video_ms"])
     for key in ("cpu", "cores", "mujoco", "numpy", "MUJOCO_GL"):
@@ -57,6 +58,16 @@ def test_figures_positive_and_consistent(tiny):
         assert sum(parts.values()) == pytest.approx(r[step], rel=0.25)
     assert r["overhead_ratio"] == pytest.approx(r["step_ms"] / r["render2_ms"])
     assert r["speedup"] == pytest.approx(r["step_full_ms"] / r["step_ms"])
+    assert r["parallel_speedup"] == pytest.approx(r["step_serial_ms"] / r["step_ms"])
+    assert r["roi_render2_serial_ms"] > 0 and set(r["split_serial_ms"]) == set(PHASES)
+    assert r["roi"]["parallel"] is True  # render.parallel = auto under MUJOCO_GL=egl
+    assert {e["timed_steps"] for e in r["episodes"]["serial"]} and sum(e["timed_steps"] for e in r["episodes"]["serial"]) == 8
+    ep = r["episode"]  # the whole (here 0.5-s) episode: 15 steps after the 3 warm-up ones
+    assert ep["steps"] == 16 and ep["timed_steps"] == 12 and ep["simulated_s"] == pytest.approx(16 / r["control_rate_hz"])
+    assert set(ep["split_mean_ms"]) == set(PHASES) == set(ep["split_median_ms"])
+    assert sum(ep["split_mean_ms"].values()) == pytest.approx(ep["step_mean_ms"], rel=1e-9)  # means add up exactly
+    assert ep["realtime_factor"] == pytest.approx(1.0 / (r["control_rate_hz"] * 1e-3 * ep["step_mean_ms"]))
+    assert ep["step_p99_ms"] >= ep["step_median_ms"] > 0 and ep["roi"]["parallel"] is True
     assert 0 < r["roi_render2_ms"] and r["step_full_ms"] > 0 and r["roi"]["roi_px"] == r["resolution"][0] // 10
     assert [row["roi_px"] for row in r["roi_scaling"]] == [32, 64]
     assert [row["resolution"] for row in r["resolution_scaling"]] == [[320, 240]]
@@ -72,6 +83,10 @@ def test_figures_positive_and_consistent(tiny):
     for key in ("short", "long"):
         assert mem[key]["peak_rss_mib"] > 0 and mem[key]["steps"] > 1
         assert mem[key]["status"] != "error", mem[key].get("error")
+        # the encoder's own peak, sampled while it ran: far below the Python process's
+        assert mem[key]["encoder_peak_source"].startswith("VmHWM")
+        assert 0 < mem[key]["encoder_peak_rss_mib"] < 0.5 * mem[key]["peak_rss_mib"]
+        assert mem[key]["total_peak_mib"] == pytest.approx(mem[key]["peak_rss_mib"] + mem[key]["encoder_peak_rss_mib"])
     assert mem["long"]["steps"] > mem["short"]["steps"]
 
 
@@ -113,3 +128,41 @@ def test_targets_table_mentions_every_target(tiny):
     table = bench.format_table(r)
     for key in r["targets"]:
         assert key in table
+
+
+def test_the_encoders_peak_is_its_own_not_the_forked_pythons():
+    """imageio-ffmpeg starts ffmpeg with a preexec_fn, so Python forks; the kernel keeps the
+    forked child's pre-exec high-water mark (all of Python's pages, shared) in ru_maxrss. The
+    sampled peak is the child's own after exec."""
+    import os
+    import resource
+    import subprocess
+
+    ballast = np.ones(200 * 2**20 // 8)  # 200 MiB resident in this process
+    kids = bench._ChildPeaks(period_s=0.02)
+    subprocess.run(["sleep", "0.5"], preexec_fn=os.setpgrp, check=True)  # forked, as imageio-ffmpeg does
+    peak = kids.stop()
+    assert peak is not None and 0 < peak < 20  # sleep's own few MiB
+    assert resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024 > 200  # what ru_maxrss says
+    assert ballast.sum() == ballast.size
+
+
+def test_the_replay_bench_reproduces_the_episodes_commands(tmp_path):
+    """scripts/bench_replay.py on a short episode: it records windows and controller steps, and
+    the replayed controller gives the episode's commands to the bit (else it exits 1)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "bench_replay.py"
+    spec = importlib.util.spec_from_file_location("bench_replay", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = tmp_path / "replay.json"
+    assert mod.main(["line", "--steps", "20", "--repeats", "1", "-o", str(out)]) == 0
+    d = json.loads(out.read_text())
+    assert d["controller"]["same_commands"] is True and d["controller"]["steps"] == 21
+    assert d["tip"]["windows"] == 2 * 20 and d["tip"]["ms_per_window"] > 0  # t = 0 reads full frames
+    assert d["episode"]["steps"] == 21 and d["in_loop_vs_alone"]["control"] > 0
+    from stereo_servo.tip import TipTracker
+
+    assert TipTracker.update_window is mod.update_window_unpatched  # the recording undid its patches
