@@ -527,8 +527,14 @@ def local_client(workers: int | None = None, *, dashboard: bool = False, env: di
     the CPU count) with one thread each, ``MUJOCO_GL`` set in their environment, and a task
     that kills a worker retried once (``allowed-failures = 1``: a second death is an error).
     Each worker holds one task at a time (``worker-saturation = 1``), so a dying worker takes
-    down only the episode it was running, never a queued bystander."""
+    down only the episode it was running, never a queued bystander. Dask's statistical
+    profiler is off: it samples each worker's task thread every 10 ms under the GIL, for the
+    dashboard's Profile page only (the other pages work without it), and it cost the episodes
+    (small Python and numpy calls) about a tenth of their time (7–22% in four comparisons on
+    a busy host). A client of your own, passed to :func:`sweep`, keeps whatever profiling you
+    configure."""
     import dask
+    import distributed  # noqa: F401  (loads its config defaults before they are overridden)
     from distributed import Client, LocalCluster
 
     n = int(workers or os.cpu_count() or 1)
@@ -538,7 +544,8 @@ def local_client(workers: int | None = None, *, dashboard: bool = False, env: di
             wenv[k] = os.environ[k]
     wenv.update(env or {})
     with dask.config.set({"distributed.scheduler.allowed-failures": 1,
-                          "distributed.scheduler.worker-saturation": 1.0}):
+                          "distributed.scheduler.worker-saturation": 1.0,
+                          "distributed.worker.profile.enabled": False}):
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
                                dashboard_address=":0" if dashboard else None, env=wenv,
                                silence_logs=logging.ERROR)

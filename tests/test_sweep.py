@@ -51,6 +51,15 @@ def _jsonable(metrics: dict) -> dict:
     return json.loads(json.dumps(to_jsonable(metrics)))
 
 
+def test_workers_run_without_dasks_profiler(client):
+    """The statistical profiler (every 10 ms, under the GIL) is off on the workers: it feeds
+    only the dashboard's Profile page and slowed the episodes by about a tenth."""
+    import dask
+
+    on = client.run(lambda: dask.config.get("distributed.worker.profile.enabled"))
+    assert len(on) == 2 and not any(on.values())
+
+
 def test_plant_sweep_writes_six_rows_with_the_columns(client, tmp_path):
     df = sw.sweep(SPEC6, tmp_path, client)
     assert len(df) == 6 and list(df.columns) == COLUMNS
