@@ -20,6 +20,10 @@ from stereo_servo.metrics import following_stats
 from stereo_servo.plant import image_contours, simulate
 from stereo_servo.polyline import Polyline
 
+# Under pytest-xdist (scripts/test.sh --dist loadgroup) one worker runs all of this module's
+# tests, so its module-scoped fixtures (episodes, runs) are computed once, not once per worker.
+pytestmark = pytest.mark.xdist_group("test_controller")
+
 RATE = 30.0  # [Hz]
 #: The shipped scenes' ε = 0.01 mm (0.73 px): at their 0.95 m working distance the same 3-D
 #: falsifier radius (~0.8 mm) as the paper's 0.02 mm at its ~0.5 m. PAPER is ε = 0.02 mm.

@@ -15,6 +15,10 @@ import pytest
 from stereo_servo.episode import EPISODE_STATUSES, controller_config, run_episode
 from stereo_servo.robot import load_pinocchio_arm
 
+# Under pytest-xdist (scripts/test.sh --dist loadgroup) one worker runs all of this module's
+# tests, so its module-scoped fixtures (episodes, runs) are computed once, not once per worker.
+pytestmark = pytest.mark.xdist_group("test_episode")
+
 #: (circle_rotated completes since the pairing takes its far pairs from the epipolar geometry
 #: learnt from the tip's pixel pairs: without it, it ended ``ambiguous``.)
 SCENES = ["line", "line_rotated", "circle", "circle_rotated", "helix", "helix_rotated", "circle_panda"]
