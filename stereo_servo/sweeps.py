@@ -532,7 +532,8 @@ def local_client(workers: int | None = None, *, dashboard: bool = False, env: di
     dashboard's Profile page only (the other pages work without it), and it cost the episodes
     (small Python and numpy calls) about a tenth of their time (7–22% in four comparisons on
     a busy host). A client of your own, passed to :func:`sweep`, keeps whatever profiling you
-    configure."""
+    configure. ``dashboard``: serve Dask's dashboard on a free port (``client.dashboard_link``);
+    off, the scheduler's plain HTTP routes take a free local port, never Dask's 8787."""
     import dask
     import distributed  # noqa: F401  (loads its config defaults before they are overridden)
     from distributed import Client, LocalCluster
@@ -546,8 +547,12 @@ def local_client(workers: int | None = None, *, dashboard: bool = False, env: di
     with dask.config.set({"distributed.scheduler.allowed-failures": 1,
                           "distributed.scheduler.worker-saturation": 1.0,
                           "distributed.worker.profile.enabled": False}):
+        # Without the dashboard the scheduler still serves its plain HTTP routes (health,
+        # metrics), by default on port 8787: a free local port instead, so a sweep never takes
+        # 8787 from a Dask cluster of the user's, nor clashes with a second sweep.
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=":0" if dashboard else None, env=wenv,
+                               dashboard_address=":0" if dashboard else "127.0.0.1:0",
+                               scheduler_kwargs={"dashboard": bool(dashboard)}, env=wenv,
                                silence_logs=logging.ERROR)
         return Client(cluster)
 

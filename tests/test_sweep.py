@@ -60,6 +60,22 @@ def test_workers_run_without_dasks_profiler(client):
     assert len(on) == 2 and not any(on.values())
 
 
+def test_a_sweep_without_the_dashboard_leaves_port_8787_free(client):
+    """With the dashboard off the scheduler's plain HTTP routes (health) are on a free local
+    port, not Dask's 8787 (where a cluster of the user's, or a second sweep, would clash), and
+    no dashboard page is served."""
+    import urllib.error
+    import urllib.request
+
+    port = client.scheduler_info()["services"]["dashboard"]  # Dask's name for the HTTP server
+    host = "127.0.0.1"
+    assert port != 8787
+    assert urllib.request.urlopen(f"http://{host}:{port}/health", timeout=10).status == 200
+    with pytest.raises(urllib.error.HTTPError) as err:
+        urllib.request.urlopen(f"http://{host}:{port}/status", timeout=10)
+    assert err.value.code == 404
+
+
 def test_plant_sweep_writes_six_rows_with_the_columns(client, tmp_path):
     df = sw.sweep(SPEC6, tmp_path, client)
     assert len(df) == 6 and list(df.columns) == COLUMNS
