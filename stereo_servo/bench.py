@@ -47,6 +47,7 @@ import platform
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from collections.abc import Callable, Sequence
 from contextlib import contextmanager
@@ -342,19 +343,20 @@ def measure_episode(scene: str | Path, *, overrides: Sequence[str] = (), warmup:
     if len(steps["step"]) == 0:
         raise RuntimeError(f"benchmark episode ended after {res.metrics['steps']} steps ({res.status}): nothing timed")
     rate = sc.settings["episode"]["control_rate_hz"]
+    med = _step_summary(steps)  # the medians, as the short episodes report them
     mean = {k: float(1e3 * np.mean(steps[k])) for k in PHASES}
     step_mean_s = float(np.mean(steps["step"]))
     learn = res.metrics.get("epipolar_learning") or {}
     return {
         "status": res.status,
         "steps": res.metrics["steps"],
-        "timed_steps": int(len(steps["step"])),
+        "timed_steps": med["timed_steps"],
         "simulated_s": res.metrics["steps"] / rate,
         "step_mean_ms": 1e3 * step_mean_s,
-        "step_median_ms": _ms(steps["step"]),
+        "step_median_ms": med["step_ms"],
         "step_p99_ms": float(1e3 * np.percentile(steps["step"], 99)),
         "split_mean_ms": mean,
-        "split_median_ms": {k: _ms(steps[k]) for k in PHASES},
+        "split_median_ms": med["split_ms"],
         "realtime_factor": (1.0 / rate) / step_mean_s,
         "refits": learn.get("refits"),
         "unfitted_refits": learn.get("unfitted_refits"),
@@ -531,8 +533,6 @@ class _ChildPeaks:
     counted the Python process twice: 397 MiB for an encoder whose own peak is 50 MiB."""
 
     def __init__(self, period_s: float = 0.05) -> None:
-        import threading
-
         self.available = os.path.isdir(f"/proc/{os.getpid()}")
         self._peaks: dict[int, int] = {}  # pid → VmHWM [kB], after exec
         self._period = period_s
