@@ -64,7 +64,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .camera import StereoRig
-from .controllers.chang.approach import Approach
+from .controllers.chang.approach import Approach, TargetEvidence, target_band_px
 from .controllers.chang.config import PAPER_EPSILON_M, ControllerConfig, epsilon_px_from_sensor
 from .controllers.chang.falsifier import Falsifier
 from .controllers.chang.follow import Follower
@@ -216,6 +216,8 @@ class StereoServoController:
         self._last_u = np.zeros(3)
         self._last_t = -math.inf
         self._terminal_yd: np.ndarray | None = None
+        #: At a target held (``after_target = "hold"``): how far the images pin the tip there.
+        self.target_evidence: TargetEvidence | None = None
         # An open contour's end-to-end orientation is settled at the first measurement, with
         # G_q's residual at the tip taken off (:func:`whole_curve_orientation`).
         self._orient_pending = not self.closed
@@ -331,6 +333,19 @@ class StereoServoController:
         eps = cfg.epsilon_px
         r_c = cfg.contact_px if cfg.contact_px is not None else min(eps, max(0.25 * eps, 0.35))
         target = self.approach.target is not None  # a set-point chosen in one image
+        if target and self.approach.target_strand_px is not None:
+            # The pixel is about as near two strands of its contour's image: no one point is meant.
+            m = cfg.target_camera
+            st.ambiguous_reason = (f"controller.target_px is {self.approach.target.distance:.1f} px and "
+                                   f"{self.approach.target_strand_px:.1f} px from two strands of the contour's "
+                                   f"image in camera {m + 1} (where it crosses itself): which point is meant "
+                                   "cannot be told; pick a pixel nearer one strand")
+            self._phase = Status.AMBIGUOUS
+            yd = np.concatenate([self.approach.target.point, self.contours[1 - m].nearest(y[2 * (1 - m):][:2]).point])
+            if m == 1:
+                yd = np.concatenate([yd[2:], yd[:2]])
+            self._terminal_yd = yd
+            return self._result(t, y, yd, np.zeros(3), self._phase, r_model)
         if target:
             n1, n2 = f1, f2 = self.approach.target_pair(y)
         else:
@@ -352,7 +367,13 @@ class StereoServoController:
         if f1.distance < r_c and f2.distance < r_c and (
                 not target or model_offset(encoded_error(y, yd), Jq) < cfg.target_tolerance_m):
             if self.approach.target is not None and cfg.after_target == "hold":
-                self._phase = Status.REACHED
+                # Reached only where both images place the tip: at an epipolar tangency the
+                # other image's contour runs along the target's epipolar line and the tip can
+                # sit mm along the target's ray with both images on their curves.
+                ev = self.approach.target_evidence(y, (n1, n2), target_band_px(self._noise_px))
+                self.target_evidence = ev
+                self._phase = Status.REACHED if ev.reason is None else Status.AMBIGUOUS
+                st.ambiguous_reason = ev.reason
             else:
                 self._phase = self.follower.contact(y, f1, f2, t, self._last_u)
             if not self._phase.terminal:

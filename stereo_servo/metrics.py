@@ -18,14 +18,17 @@ if TYPE_CHECKING:
     from .scene import Scene
 
 __all__ = ["episode_metrics", "coverage", "arc_progress", "following_stats", "false_completion", "true_target_point",
-           "target_error_mm", "CONTACT_M",
-           "FALSE_COMPLETION_P95_MM", "FALSE_COMPLETION_COVERAGE"]
+           "target_error_mm", "scene_target_error_mm", "false_reached", "CONTACT_M",
+           "FALSE_COMPLETION_P95_MM", "FALSE_COMPLETION_COVERAGE", "FALSE_REACHED_MM"]
 
 CONTACT_M = 1e-3  # [m]
 #: A ``completed`` status is false when the following p95 exceeds this [mm] ...
 FALSE_COMPLETION_P95_MM = 1.0
 #: ... or the coverage is below this fraction (ground truth; for tests and sweeps only).
 FALSE_COMPLETION_COVERAGE = 0.95
+#: A ``reached`` status is false when the tip ended its approach farther than this from the
+#: target's true contour point [mm] (ground truth; for tests and sweeps only).
+FALSE_REACHED_MM = 0.5
 _BIN_M = 1e-3  # [m] arc-length bin of the coverage count
 
 
@@ -80,6 +83,15 @@ def false_completion(status: str, p95_mm: float | None, coverage_: float | None)
     return bool(p95_mm > FALSE_COMPLETION_P95_MM or coverage_ < FALSE_COMPLETION_COVERAGE)
 
 
+def false_reached(status: str, target_error_mm_: float | None) -> bool:
+    """Ground truth: the controller said ``reached`` while the tip ended its approach more than
+    :data:`FALSE_REACHED_MM` from the target's true contour point (no target error counts as
+    false too). For tests and sweeps: the controller never sees it."""
+    if status != "reached":
+        return False
+    return target_error_mm_ is None or bool(target_error_mm_ > FALSE_REACHED_MM)
+
+
 def following_stats(contour: Contour, t: np.ndarray, r: np.ndarray, dist: np.ndarray,
                     s: np.ndarray | None = None) -> dict[str, Any]:
     """Contact time, following error (rms, p95, max [mm]) after contact, the speed along the
@@ -127,6 +139,7 @@ def episode_metrics(scene: "Scene", log: dict[str, np.ndarray], *, status: str) 
     dist = log["distance"]
     out: dict[str, Any] = {"status": status, "duration_s": float(t[-1]) if len(t) else 0.0}
     out["target_error_mm"] = _episode_target_error(scene, log)
+    out["false_reached"] = false_reached(status, out["target_error_mm"])
     if len(t) == 0:
         out.update(time_to_contact_s=None, following_error_mm=None, mean_speed_mm_s=None, coverage=0.0,
                    false_completion=false_completion(status, None, 0.0))
@@ -152,14 +165,19 @@ def episode_metrics(scene: "Scene", log: dict[str, np.ndarray], *, status: str) 
     return out
 
 
-def _episode_target_error(scene: "Scene", log: dict[str, np.ndarray]) -> float | None:
-    """``target_error_mm`` of an episode with ``controller.target_camera`` (None without)."""
+def scene_target_error_mm(scene: "Scene", tips: np.ndarray, approaching: np.ndarray) -> float | None:
+    """``target_error_mm`` of an episode of ``scene`` with ``controller.target_camera`` (None
+    without): its true tips (n, 3) [m] and which steps were still approaching (n,)."""
     c = scene.settings["controller"]
-    if not c.get("target_camera") or not len(log["t"]):
+    if not c.get("target_camera") or not len(tips):
         return None
+    cam = next(cam for cam in scene.rig.cameras if cam.name == c["target_camera"])  # the true camera
+    return target_error_mm(true_target_point(scene.contour, cam, c["target_px"]), tips, approaching)
+
+
+def _episode_target_error(scene: "Scene", log: dict[str, np.ndarray]) -> float | None:
+    """``target_error_mm`` of a rendered episode's log (None without a target)."""
     from .status import Status
 
-    cam = next(cam for cam in scene.rig.cameras if cam.name == c["target_camera"])  # the true camera
     approaching = np.isin(log["status"], (-1, list(Status).index(Status.APPROACHING)))  # -1: tip not seen
-    return target_error_mm(true_target_point(scene.contour, cam, c["target_px"]), log["tip"], approaching)
-
+    return scene_target_error_mm(scene, log["tip"], approaching)

@@ -162,6 +162,11 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
 }
 _CONTOUR_LENGTH_M = (5e-3, 20.0)  # [m] shortest and longest contour accepted
 _MAX_TUBE_RADIUS_M = 0.05
+#: ``controller.target_px`` may lie at most this fraction of the image diagonal from the
+#: contour's image (32 px at 1280×960): a click on the curve is a few pixels off it, and the
+#: nearest contour point to a pixel far off is ill-conditioned (700 px off the shipped circle,
+#: the segmented and the true contour put it 1.2 px apart along the curve).
+TARGET_MAX_OFFSET_DIAGONAL = 0.02
 _MAX_RESOLUTION = 8192  # [px] per side: beyond any offscreen buffer MuJoCo gives on a CPU
 _TABLES = {"rig", "arm", "controller", "vision", "episode", "render", "contour", "model_error"}
 
@@ -368,6 +373,26 @@ def _make_camera(path: str, idx: int, cam: dict, rig: dict) -> CameraSpec:
         sensor_size=(sensor[0] * 1e-3, sensor[1] * 1e-3),
         resolution=tuple(rig["resolution"]),
     )
+
+
+def _check_target_offset(path: str, settings: dict, camera: CameraSpec, contour: Contour) -> None:
+    """``controller.target_px`` within :data:`TARGET_MAX_OFFSET_DIAGONAL` of the image diagonal
+    from the contour's image in the target camera (the true one: the image the user picks in)."""
+    from .polyline import Polyline
+
+    px = np.asarray(settings["controller"]["target_px"], float)
+    pts = np.asarray(contour.dense(5e-4))
+    front = camera.depth(pts) > 0
+    if not front.any():
+        return  # behind the camera: the view checks say so
+    near = Polyline(camera.project(pts[front]), closed=bool(contour.closed and front.all())).nearest(px)
+    W, H = settings["rig"]["resolution"]
+    limit = TARGET_MAX_OFFSET_DIAGONAL * float(np.hypot(W, H))
+    if near.distance > limit:
+        raise _err(path, "controller.target_px",
+                   f"[{px[0]:g}, {px[1]:g}] is {near.distance:.0f} px from the contour's image in camera "
+                   f"{camera.name!r}; allowed: at most {limit:.0f} px ({100 * TARGET_MAX_OFFSET_DIAGONAL:g}% of the "
+                   f"image diagonal); the nearest contour pixel is [{near.point[0]:.0f}, {near.point[1]:.0f}]")
 
 
 def _make_contour(path: str, c: dict) -> Contour:
@@ -593,6 +618,8 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     except ModelError as exc:
         raise _err(path, "model_error", str(exc)) from None
     contour = _make_contour(path, settings["contour"])
+    if tc:
+        _check_target_offset(path, settings, rig.cameras[names.index(tc)], contour)
     settings["name"] = settings["name"] or name_default
     scene = Scene(
         name=settings["name"],

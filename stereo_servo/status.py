@@ -25,9 +25,12 @@ class Status(str, Enum):
         tangency zones that the map crossed without a conditioned match, or whose observed
         pairing uncertainty exceeded ``max_exit_jump_mm``), or the chain skipped arcs the tip's
         image never came within ε of (the tip cut across them): the traversal may have left the
-        contour there, so it is not reported as ``completed``; u = 0.
+        contour there, so it is not reported as ``completed``; u = 0. Or, at a set-point chosen
+        in one image and held, the tip is on both set-points but the other image cannot place
+        it along the target's viewing ray (an epipolar tangency there); u = 0.
     REACHED: the set-point chosen in one image (``controller.target_camera``/``target_px``) was
-        reached and, with ``after_target = "hold"``, the tip stays there; u = 0.
+        reached, the other image confirming the tip's place along the target's viewing ray,
+        and, with ``after_target = "hold"``, the tip stays there; u = 0.
     """
 
     APPROACHING = "approaching"

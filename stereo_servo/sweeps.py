@@ -65,11 +65,11 @@ __all__ = [
 ID_COLUMNS = ("episode_id", "scene", "seed")
 #: metrics.json's fields, flattened with dots.
 METRIC_COLUMNS = ("status", "following_error_mm.p95", "following_error_mm.max", "coverage", "mean_speed_mm_s",
-                  "time_to_contact_s", "false_completion", "wall_s", "error")
+                  "time_to_contact_s", "false_completion", "target_error_mm", "false_reached", "wall_s", "error")
 #: Where each row ran: the worker's OpenGL renderer (closed loop only) and host:pid.
 INFO_COLUMNS = ("gl_renderer", "worker")
 _FLOAT_COLUMNS = ("following_error_mm.p95", "following_error_mm.max", "coverage", "mean_speed_mm_s",
-                  "time_to_contact_s", "wall_s")
+                  "time_to_contact_s", "target_error_mm", "wall_s")
 _SPEC_KEYS = ("scenes", "seeds", "plant", "logs", "grid", "random", "set")
 _RANDOM_RESERVED = ("samples", "seed")
 #: Keys the kinematic plant does not use (it renders nothing and has no physics).
@@ -388,7 +388,7 @@ def _worker_name() -> str:
 
 def _run_plant(task: dict[str, Any]) -> dict[str, Any]:
     """One episode on the kinematic plant ṙ = u (ideal measurements), metrics.json's fields."""
-    from .metrics import false_completion, following_stats
+    from .metrics import false_completion, false_reached, following_stats, scene_target_error_mm
     from .plant import simulate_scene
     from .scene import load_scene
 
@@ -400,11 +400,13 @@ def _run_plant(task: dict[str, Any]) -> dict[str, Any]:
     st = following_stats(scene.contour, run.t, run.r, dist, s)
     status = run.final_status.value if run.final_status.ends_episode else "timeout"
     fe = None if st["p95_mm"] is None else {"rms": st["rms_mm"], "p95": st["p95_mm"], "max": st["max_mm"]}
+    target = scene_target_error_mm(scene, run.r, run.status == "approaching")
     return {
         "status": status, "duration_s": float(run.t[-1]), "initial_distance_mm": float(dist[0] * 1e3),
         "final_distance_mm": float(dist[-1] * 1e3), "time_to_contact_s": st["contact_s"], "following_error_mm": fe,
         "mean_speed_mm_s": st["speed_mm_s"], "coverage": st["coverage"],
-        "false_completion": false_completion(status, st["p95_mm"], st["coverage"]), "steps": int(len(run.t)),
+        "false_completion": false_completion(status, st["p95_mm"], st["coverage"]),
+        "target_error_mm": target, "false_reached": false_reached(status, target), "steps": int(len(run.t)),
         "wall_s": time.perf_counter() - t0, "error": None, "plant": True, "settings": scene.settings,
     }, {"t": run.t, "tip": run.r, "y": run.y, "yd": run.yd, "e": run.e, "u": run.u, "distance": dist,
         "status": run.status}
@@ -452,6 +454,8 @@ def _flatten(metrics: dict[str, Any]) -> dict[str, Any]:
         "mean_speed_mm_s": metrics.get("mean_speed_mm_s"),
         "time_to_contact_s": metrics.get("time_to_contact_s"),
         "false_completion": metrics.get("false_completion"),
+        "target_error_mm": metrics.get("target_error_mm"),
+        "false_reached": metrics.get("false_reached"),
         "wall_s": metrics.get("wall_s"),
         "error": metrics.get("error"),
     }
@@ -474,6 +478,7 @@ def _frame(rows: list[dict[str, Any]], swept: list[str]) -> "pd.DataFrame":
         df[c] = pd.to_numeric(df[c], errors="coerce").astype("float64")
     df["seed"] = df["seed"].astype("int64")
     df["false_completion"] = df["false_completion"].astype("boolean")
+    df["false_reached"] = df["false_reached"].astype("boolean")
     for c in ("episode_id", "scene", "status", "error", *INFO_COLUMNS):
         df[c] = df[c].astype(object).where(df[c].notna(), None)
     return df
@@ -793,5 +798,8 @@ def describe(df: "pd.DataFrame") -> str:
     if len(p95):
         parts.append(f"following p95 median {p95.median():.3f} mm, 90th percentile {p95.quantile(0.9):.3f} mm")
     parts.append(f"{fc} false completions")
+    fr = int(df["false_reached"].fillna(False).sum()) if "false_reached" in df else 0
+    if fr or (df["status"] == "reached").any():
+        parts.append(f"{fr} false reached")
     return "; ".join(parts)
 

@@ -17,7 +17,7 @@ from stereo_servo import sweeps as sw
 
 COLUMNS = ["episode_id", "scene", "seed", "model_error.left.rotation_deg", "status", "following_error_mm.p95",
            "following_error_mm.max", "coverage", "mean_speed_mm_s", "time_to_contact_s", "false_completion",
-           "wall_s", "error", "gl_renderer", "worker"]
+           "target_error_mm", "false_reached", "wall_s", "error", "gl_renderer", "worker"]
 
 #: 2 scenes × 3 calibration errors on the plant, 1.5 s each (about 0.1-0.3 s of CPU per episode).
 SPEC6 = {

@@ -110,15 +110,153 @@ def test_target_keys_are_checked():
         load_scene("circle", ["controller.after_target=stay"])
 
 
-def test_rendered_episode_reports_target_error(tmp_path):
-    """The issue's command, held at the target: metrics.json has target_error_mm."""
+def test_a_target_far_from_the_contour_is_refused_at_load():
+    """The README's old example, ~700 px off the circle's image: refused with the distance and
+    the limit; a pixel just inside the limit loads."""
+    with pytest.raises(SceneError, match=r"scenes/circle\.toml: controller\.target_px: \[200, 240\] is 712 px from the "
+                                         r"contour's image in camera 'left'; allowed: at most 32 px \(2% of the image "
+                                         r"diagonal\); the nearest contour pixel is \[883, 442\]"):
+        load_scene("circle", ["controller.target_camera=left", "controller.target_px=[200, 240]"])
+    base = load_scene("circle")
+    cam = base.rig.cameras[1]
+    p = cam.project(base.contour.point(0.3 * base.contour.length))
+    centre = cam.project(base.contour.center)
+    out = (p - centre) / np.linalg.norm(p - centre)  # away from the circle's image, outwards
+    load_scene("circle", ["controller.target_camera=right", f"controller.target_px=[{p[0] + 25 * out[0]:.2f}, {p[1] + 25 * out[1]:.2f}]"])
+    with pytest.raises(SceneError, match=r"controller\.target_px: .* px from the contour's image in camera 'right'"):
+        load_scene("circle", ["controller.target_camera=right",
+                              f"controller.target_px=[{p[0] + 40 * out[0]:.2f}, {p[1] + 40 * out[1]:.2f}]"])
+
+
+def test_cli_exits_2_on_a_far_target(capsys):
     from stereo_servo.cli import main
 
-    W, H = load_scene("circle").resolution  # the pixel (200, 240) of a 640×480 image
+    assert main(["run", "circle", "--no-video", "--set", "controller.target_camera=left",
+                 "--set", "controller.target_px=[200,240]"]) == 2
+    assert "controller.target_px: [200, 240] is 712 px" in capsys.readouterr().err
+
+
+def _tangency_target(name: str, cam: int):
+    """The circle's top in camera ``cam`` (its true image's smallest v: an epipolar tangency of the
+    horizontal baseline), as a target pixel."""
+    base = load_scene(name)
+    P = base.contour.dense(1e-4)
+    uv = base.rig.cameras[cam].project(P)
+    return uv[int(np.argmin(uv[:, 1]))]
+
+
+@pytest.mark.parametrize("name", ["circle", "circle_rotated"])
+@pytest.mark.parametrize("cam", [0, 1])
+def test_a_target_at_an_epipolar_tangency_is_never_reached_off_the_contour(name, cam):
+    """At the top of the circle both images run along the epipolar lines: the other image cannot
+    place the tip along the target's ray, so the plant ends `ambiguous` (with the reason) or
+    `stuck`, never `reached` more than 0.5 mm off."""
+    px = _tangency_target(name, cam)
+    base = load_scene(name)
+    sc = load_scene(name, [f"controller.target_camera={base.rig.cameras[cam].name}",
+                           f"controller.target_px=[{px[0]:.3f}, {px[1]:.3f}]", "controller.after_target=hold"])
+    run, err, _ = run_target(sc, cam, px)
+    assert run.final_status in (Status.AMBIGUOUS, Status.STUCK), (run.final_status, err)
+    if run.final_status is Status.AMBIGUOUS:
+        assert "epipolar" in run.controller.ambiguous_reason
+    assert np.all(run.u[-1] == 0) or run.final_status is Status.STUCK
+
+
+def test_the_evidence_at_a_steep_crossing_and_at_a_tangency():
+    """The evidence the verdict weighs: a few hundredths of a mm where the other image's contour
+    crosses the target's epipolar line steeply; millimetres (or none) at the tangency."""
+    from stereo_servo.controllers.chang.approach import TARGET_EVIDENCE_M
+
+    sc, px = target_scene("circle", 0, 0.25)  # the circle's side: a steep crossing
+    run, err, _ = run_target(sc, 0, px)
+    ev = run.controller.target_evidence
+    assert run.final_status is Status.REACHED and ev.reason is None and ev.depth_m < 0.2 * TARGET_EVIDENCE_M
+    ctrl = run.controller
+    y = run.y[-1]
+    # the same controller asked about a band 200× wider: the images no longer pin the tip
+    ev_wide = ctrl.approach.target_evidence(y, ctrl.approach.target_pair(y), 1.0)
+    assert ev_wide.depth_m > ev.depth_m * 50
+
+
+def test_a_target_between_two_strands_of_a_self_crossing_image_is_ambiguous():
+    """A pixel about as near two strands of the knot's image names no one point."""
+    base = load_scene("knot")
+    cam = base.rig.cameras[0]
+    P = base.contour.dense(2e-4)
+    uv = cam.project(P)
+    # the image's self-crossing: two far-apart contour points whose images nearly coincide
+    from scipy.spatial import cKDTree
+
+    tree = cKDTree(uv)
+    best = None
+    for i, j in tree.query_pairs(0.5):
+        sep = abs(i - j) % len(P)
+        if min(sep, len(P) - sep) > 500 and (best is None or np.linalg.norm(uv[i] - uv[j]) < best[0]):
+            best = (np.linalg.norm(uv[i] - uv[j]), uv[i])
+    assert best is not None
+    px = best[1]
+    sc = load_scene("knot", ["controller.target_camera=left", f"controller.target_px=[{px[0]:.3f}, {px[1]:.3f}]",
+                             "controller.after_target=hold"])
+    run, _, _ = run_target(sc, 0, px, duration_s=2.0)
+    assert run.final_status is Status.AMBIGUOUS
+    assert "two strands" in run.controller.ambiguous_reason
+    assert np.all(run.u == 0)
+
+
+def test_false_reached_definition():
+    from stereo_servo.metrics import false_reached
+
+    assert false_reached("reached", 0.51)
+    assert false_reached("reached", None)
+    assert not false_reached("reached", 0.5)
+    assert not false_reached("ambiguous", 5.0)
+    assert not false_reached("completed", 5.0)
+
+
+def test_the_target_family_has_no_false_reached():
+    """The target family on the plant (exact and 20°, half the targets at an epipolar tangency):
+    no `reached` off the target; every `reached` within 0.5 mm. (The recorded 2 × 200 are in
+    docs/results/targets.json: scripts/target_family.py.)"""
+    from stereo_servo.target_family import make_target_family, run_target_case, summarize_targets
+
+    rigs = {m: (load_scene(s).rig, load_scene(s).model_rig) for m, s in (("exact", "circle"), ("rotated", "circle_rotated"))}
+    cfg = controller_config(load_scene("circle"))
+    rows = [run_target_case(c, rigs, cfg) for c in make_target_family(40, rigs, seed=0)]
+    s = summarize_targets(rows)
+    assert s["all"]["n"] == 80 and s["near_tangency"]["n"] == 40
+    assert s["all"]["false_reached"] == 0, [r for r in rows if r["false_reached"]]
+    assert s["all"]["reached_target_error_mm_max"] <= 0.5
+    # the verdict is not a blanket refusal: most targets away from tangencies are reached
+    assert s["uniform"]["reached"] >= 0.8 * s["uniform"]["n"]
+    # and the family holds its trap: some targets at tangencies the images cannot confirm
+    assert s["near_tangency"]["statuses"].get("ambiguous", 0) >= 5
+
+
+def test_rendered_episode_reports_target_error(tmp_path):
+    """A target a click off the circle's image, held: metrics.json has target_error_mm and
+    false_reached, and the CLI exits 0 on `reached`."""
+    from stereo_servo.cli import main
+
+    base = load_scene("circle")
+    px = base.rig.cameras[0].project(base.contour.point(0.25 * base.contour.length)) + [2.0, -1.5]
     code = main(["run", "circle", "--no-video", "-o", str(tmp_path), "--set", "controller.target_camera=left",
-                 "--set", f"controller.target_px=[{200 * W / 640:g},{240 * H / 480:g}]",
+                 "--set", f"controller.target_px=[{px[0]:.2f},{px[1]:.2f}]",
                  "--set", "controller.after_target=hold"])
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert code == 0 and m["status"] == "reached"
     assert m["target_error_mm"] is not None and m["target_error_mm"] <= 0.5
+    assert m["false_reached"] is False
     assert json.loads(json.dumps(load_scene("circle").settings))["controller"]["target_camera"] == ""
+
+
+def test_rendered_target_at_the_tangency_is_ambiguous_not_reached(tmp_path):
+    """The issue's case: the top of the circle in the left image, rendered. It was `reached`
+    1.40 mm off; the images cannot confirm it, so it is `ambiguous` with the reason, exit 1."""
+    from stereo_servo.cli import main
+
+    code = main(["run", "circle", "--no-video", "-o", str(tmp_path), "--set", "controller.target_camera=left",
+                 "--set", "controller.target_px=[999,359]", "--set", "controller.after_target=hold"])
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["status"] == "ambiguous" and code == 1, (m["status"], m.get("target_error_mm"))
+    assert "epipolar" in m["ambiguous_reason"]
+    assert m["false_reached"] is False

@@ -35,8 +35,8 @@ SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
     "normalise_gain": ("bool", True, "while following, divide k by the loop-gain ratio ρ ≥ 1 the images measure: how much farther the tip's images move than G_q predicts for the commands (least squares over the last second). An exact model measures 1 (the paper's law); a model whose depth per pixel is too large (20° rotated cameras: 1.3–1.66×) gets its loop gain, and with it the following speed, back to the design's. false: the paper's fixed k"),
     "learn_epipolar": ("bool", True, "fit the true epipolar geometry (a fundamental matrix) to the tip's own pixel pairs, which always correspond, and, while it predicts the contour ahead (checked on the newest 60 px of travel, held out of a refit) and G_q measurably does not, take the tangency pair and the pair past a tangency zone from it instead of from G_q's epipolar coordinate with δ extrapolated (`pairing = \"epipolar\"`). An exact model is never replaced (its episodes are the same to the bit). false: G_q only"),
     "target_camera": ("str", "", "a set-point chosen in one image: the camera (its name) whose pixel `target_px` picks the contour point the tip goes to (the contour point whose image there is nearest); that camera's error is taken to the fixed pixel, the other keeps the encoded error (`\"\"`: the paper's approach)"),
-    "target_px": ("vec2", None, "the target pixel [u, v] in `target_camera` [px]"),
-    "after_target": ("str", "follow", "at the target: `follow` the contour from there, or `hold` (the episode ends `reached`)"),
+    "target_px": ("vec2", None, "the target pixel [u, v] in `target_camera` [px], at most 2% of the image diagonal from the contour's image there (farther is refused at load)"),
+    "after_target": ("str", "follow", "at the target: `follow` the contour from there, or `hold` (the episode ends `reached` where the other image confirms the tip's place along the target's viewing ray, else `ambiguous`)"),
 }
 
 

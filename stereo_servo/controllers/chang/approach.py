@@ -9,16 +9,93 @@ approach has settled on both curves short of its pair)."""
 
 from __future__ import annotations
 
+import math
+from dataclasses import dataclass
 from functools import cached_property
 
 import numpy as np
 
+from ...errors import ModelError
 from ...pairing import WholeCurveMap, whole_curve_map
 from ...polyline import NearestPoint
 from .config import ControllerConfig
 from .geometry import CurveGeometry
+from .law import model_left_inverse
 
-__all__ = ["Approach"]
+__all__ = ["Approach", "TargetEvidence", "TARGET_EVIDENCE_M", "TARGET_BAND_UNSTATED_PX", "TARGET_BAND_FLOOR_PX",
+           "TARGET_STRAND_MARGIN_PX", "target_band_px"]
+
+#: A target is ``reached`` only when the two images pin the tip on its ray to within this
+#: [m]: the 0.5 mm a ``reached`` claims (``metrics.FALSE_REACHED_MM``) less the model offset
+#: the approach accepts at the set-points (``target_tolerance_m``, 0.1 mm) and 0.05 mm for
+#: G_q's depth scale.
+TARGET_EVIDENCE_M = 3.5e-4
+#: The images' cross-contour uncertainty where the sensor states no noise (the rendered
+#: vision) [px]: its measured contour and tip p95 at 1280×960 are 0.08 and 0.07 px
+#: (docs/bench/vision.md), about 0.1 px together.
+TARGET_BAND_UNSTATED_PX = 0.1
+#: Its floor where the sensor states its noise σ (the band is then 2σ) [px]: the ideal
+#: sensor's polylines are exact projections resampled every ~1 px, a few thousandths off.
+TARGET_BAND_FLOOR_PX = 0.005
+#: A target pixel about as near (within this [px]) two strands of its image's contour (where
+#: the image crosses itself) names no one point: ``ambiguous`` at once.
+TARGET_STRAND_MARGIN_PX = 1.0
+#: Below this sine of its contour's angle to the epipolar lines at the target, the target's
+#: own image runs along them and the slope sign that tells a crossing from its ghost is noise.
+TARGET_SIGN_CONDITIONING = 0.05
+#: The whole-curve correspondence is coarse (G_q's epipolar error away from the tip is not in
+#: it) but tells strands apart: a partner farther than this fraction of its contour's length
+#: from the one it names is on another strand.
+TARGET_MAP_FRACTION = 0.1
+
+
+def chord_error_px(c, s: float, around: int = 3) -> float:
+    """How far polyline ``c`` can lie off the smooth curve it samples near arc length ``s``
+    [px]: the sagitta h·φ/8 of its segments there (h their length, φ the turn at a vertex),
+    the largest over ``around`` vertices either side, twice (a polyline resampled from another
+    one carries both chords' error). A few thousandths of a pixel where the image curves
+    gently; a few hundredths at the tight ends of an ellipse seen obliquely, which at an
+    epipolar tangency is a millimetre of depth."""
+    V = c.vertices
+    n = len(V)
+    if n < 3:
+        return 0.0
+    j = int(np.searchsorted(c.s, s % c.length if c.closed else min(max(s, 0.0), c.length)))
+    idx = np.arange(j - around, j + around + 1)
+    idx = idx % n if c.closed else idx[(idx >= 1) & (idx <= n - 2)]
+    if not len(idx):
+        return 0.0
+    a, b = V[idx] - V[(idx - 1) % n], V[(idx + 1) % n] - V[idx]
+    la, lb = np.linalg.norm(a, axis=1), np.linalg.norm(b, axis=1)
+    cosphi = np.clip(np.einsum("ij,ij->i", a, b) / np.maximum(la * lb, 1e-300), -1.0, 1.0)
+    return float(2.0 * np.max(0.5 * (la + lb) * np.arccos(cosphi) / 8.0))
+
+
+def target_band_px(noise_px: float | None) -> float:
+    """The cross-contour band [px] within which the images cannot tell two contour points apart
+    (:meth:`Approach.target_evidence`), from the sensor's stated 1σ noise (None: not stated)."""
+    if noise_px is None:
+        return TARGET_BAND_UNSTATED_PX
+    return max(2.0 * float(noise_px), TARGET_BAND_FLOOR_PX)
+
+
+@dataclass(frozen=True)
+class TargetEvidence:
+    """How far the two images pin the tip at a target chosen in one image.
+
+    Attributes:
+        depth_m: the largest 3-D distance [m], under G_q, from the target pair's triangulation
+            to that of any other point of the other image's contour that lies within the band
+            of the target's epipolar line (the images cannot tell them apart); inf when the
+            line does not cross that contour there or the band runs on past ``reach``.
+        conditioning: the sine of the angle between the other image's contour and the
+            epipolar line at the partner (0 where no crossing was found).
+        reason: None when ``depth_m`` ≤ :data:`TARGET_EVIDENCE_M`, else why, in words.
+    """
+
+    depth_m: float
+    conditioning: float
+    reason: str | None
 
 
 class Approach:
@@ -36,6 +113,10 @@ class Approach:
         if config.target_camera is not None:
             m = config.target_camera
             self.target = self.contours[m].nearest(np.asarray(config.target_px, dtype=float))
+        #: The second strand's distance [px] where the target pixel is about as near two strands
+        #: of its contour's image (:meth:`target_strands`), else None.
+        self.target_strand_px: float | None = (None if self.target is None
+                                               else self.target_strands(TARGET_STRAND_MARGIN_PX))
 
     def candidates(self, i: int, y_i: np.ndarray, k: int = 4) -> list[NearestPoint]:
         """The global nearest point and up to k local minima of the distance along image i."""
@@ -253,19 +334,157 @@ class Approach:
         assert self.target is not None
         m = self.config.target_camera
         o = 1 - m
-        ec, tg = self.epipolar, self.target
+        tg = self.target
         nm = NearestPoint(tg.point, float(np.linalg.norm(y[2 * m : 2 * m + 2] - tg.point)), tg.segment, tg.s)
-        delta = ec.epipolar_error(y)
-        theta = float(ec.theta(m, nm.s)) + (delta if m == 0 else -delta)
-        sm = float(ec.slope(m, nm.s))
         c_o = self.contours[o]
         y_o = y[2 * o : 2 * o + 2]
-        consistent = [r for r, sl in ec.roots(o, theta, 0.0, c_o.length) if sl * sm * self.orientation > 0]
+        _, consistent = self._target_roots(y)
         if not consistent:
             n_o = c_o.nearest(y_o)
         else:
-            r = min(consistent, key=lambda r: float(np.linalg.norm(c_o.point_at(r) - y_o)))
+            r = self._target_root(consistent, y_o)
             r = float(r % c_o.length) if c_o.closed else float(min(max(r, 0.0), c_o.length))
             p = c_o.point_at(r)
             n_o = NearestPoint(p, float(np.linalg.norm(y_o - p)), 0, r)
         return (nm, n_o) if m == 0 else (n_o, nm)
+
+    def _target_roots(self, y: np.ndarray) -> tuple[float, list[float]]:
+        """The target's epipolar coordinate in the other image (G_q's θ corrected by the tip's
+        own epipolar error δ) and the arc lengths where that image's contour crosses it with
+        the slope the whole-curve orientation asks for (the other crossings are ghosts)."""
+        m = self.config.target_camera
+        o = 1 - m
+        ec = self.epipolar
+        delta = ec.epipolar_error(y)
+        theta = float(ec.theta(m, self.target.s)) + (delta if m == 0 else -delta)
+        sm = float(ec.slope(m, self.target.s))
+        roots = [r for r, sl in ec.roots(o, theta, 0.0, self.contours[o].length) if sl * sm * self.orientation > 0]
+        return theta, roots
+
+    def _target_root(self, roots: list[float], y_o: np.ndarray) -> float:
+        """Of several consistent crossings (a self-crossing image: other strands on the same
+        epipolar line), the one the whole-curve correspondence names where it can be told,
+        else the one nearest the tip's image."""
+        o = 1 - self.config.target_camera
+        c_o = self.contours[o]
+        if len(roots) > 1 and self.closed and (wm := self._whole_curve) is not None:
+            L = c_o.length
+            want = wm.partner(self.config.target_camera, self.target.s)
+            return min(roots, key=lambda r: abs((r - want + 0.5 * L) % L - 0.5 * L))
+        return min(roots, key=lambda r: float(np.linalg.norm(c_o.point_at(r) - y_o)))
+
+    def target_strands(self, margin_px: float) -> float | None:
+        """Where the target pixel is about as near two strands of its image's contour (within
+        ``margin_px`` of the nearest; a self-crossing image): the second strand's distance
+        [px], else None. Which contour point is meant cannot then be told."""
+        m = self.config.target_camera
+        c = self.contours[m]
+        px = np.asarray(self.config.target_px, float)
+        near = self.target
+        for cand in self.candidates(m, px, k=6):
+            sep = abs(cand.s - near.s)
+            if c.closed:
+                sep = min(sep, c.length - sep)
+            if sep > 4.0 * (near.distance + margin_px) + 2.0 * self.config.epsilon_px \
+                    and cand.distance <= near.distance + margin_px:
+                return float(cand.distance)
+        return None
+
+    def target_evidence(self, y: np.ndarray, pair: tuple[NearestPoint, NearestPoint], band_px: float,
+                        reach_px: float = 100.0) -> TargetEvidence:
+        """Whether the images confirm the target pair ``pair`` (:meth:`target_pair`) with the
+        tip's pixels y there: the target camera's point is a pixel, so only the other image
+        says where along the target's viewing ray the tip is. Its contour points whose epipolar
+        coordinate lies within ``band_px`` (across the epipolar lines) of the target's
+        (G_q's θ corrected by the tip's own epipolar error δ) are pairs the images cannot
+        tell apart; their spread along the ray, triangulated under G_q, is the depth the
+        images leave open. Where the contour crosses the epipolar line steeply that is the
+        band over the sine, a few hundredths of a mm; at an epipolar tangency the contour
+        runs along the line and the spread is millimetres (the shipped circle's top, 1.4 mm
+        off C with both images on their curves), or the line misses the contour altogether."""
+        m = self.config.target_camera
+        o = 1 - m
+        ec, c_o = self.epipolar, self.contours[o]
+        n_t, n_o = pair[m], pair[o]
+        theta, roots = self._target_roots(y)
+        r = float(n_o.s)
+
+        # Both images' contours are uncertain by the band (and by their polylines' chords): the
+        # target's point across its epipolar lines moves θ, the other contour across them too.
+        band_m = band_px + chord_error_px(self.contours[m], n_t.s)
+        band_o = band_px + chord_error_px(c_o, r)
+        slack = band_m * float(ec.grad(m, n_t.s))
+
+        def excess(s: np.ndarray) -> np.ndarray:  # < 0: within the band of the target's epipolar line
+            d = np.abs((ec.theta(o, s) - theta + np.pi) % (2 * np.pi) - np.pi)
+            return d - np.hypot(slack, band_o * ec.grad(o, s))  # the two images' errors are independent
+
+        cond = float(ec.conditioning(o, r))
+        if float(np.abs((ec.theta(o, r) - theta + np.pi) % (2 * np.pi) - np.pi)) > band_o * float(ec.grad(o, r)):
+            return TargetEvidence(math.inf, 0.0, f"the target's epipolar line does not cross image {o + 1}'s contour "
+                                                 "near the tip (an epipolar tangency): the images cannot place the "
+                                                 "tip along the target's viewing ray")
+        h = 0.25 * ec.grid(o)
+        ends = []
+        for sign in (1.0, -1.0):
+            s = r + sign * h * np.arange(1, int(reach_px / h) + 1)
+            if not c_o.closed:
+                s = s[(s >= 0.0) & (s <= c_o.length)]
+            f = excess(s)
+            out = np.flatnonzero(f > 0.0)
+            if not len(out):
+                if len(s) and (c_o.closed or 0.0 < s[-1] < c_o.length):
+                    ends = None  # the band runs on past reach_px: no place along the ray
+                    break
+                ends.append(float(s[-1]) if len(s) else r)  # an open contour's end bounds it
+                continue
+            j = int(out[0])
+            a, fa = (r, float(excess(np.array([r]))[0])) if j == 0 else (float(s[j - 1]), float(f[j - 1]))
+            b, fb = float(s[j]), float(f[j])
+            ends.append(a + (b - a) * (-fa / (fb - fa)) if fb != fa else a)
+        if ends is None:
+            return TargetEvidence(math.inf, cond, f"image {o + 1}'s contour runs along the target's epipolar line for "
+                                                  f"more than {reach_px:g} px: the images cannot place the tip along "
+                                                  "the target's viewing ray")
+        try:
+            x0 = model_left_inverse(self.geom.rig, np.concatenate([n_t.point, c_o.point_at(r)]))
+            depth = max(float(np.linalg.norm(model_left_inverse(
+                self.geom.rig, np.concatenate([n_t.point, c_o.point_at(e)])) - x0)) for e in ends)
+            cond_m = float(ec.conditioning(m, n_t.s))
+            if cond_m < TARGET_SIGN_CONDITIONING:
+                # The target itself sits at a tangency of its image: the slope sign that tells a
+                # crossing from its ghost is noise there, so every crossing is a candidate.
+                roots = [q for q, _ in ec.roots(o, theta, 0.0, c_o.length)]
+                trusted = False
+            else:
+                trusted = self.closed and self._whole_curve is not None
+            if trusted:
+                # The whole-curve correspondence names the strand; a crossing far from it is a
+                # ghost the tip's own δ made self-consistent (a wrong G_q far from the target).
+                L = c_o.length
+                want = self._whole_curve.partner(m, n_t.s)
+                off = abs((r - want + 0.5 * L) % L - 0.5 * L)
+                if off > TARGET_MAP_FRACTION * L:
+                    return TargetEvidence(math.inf, cond, f"the target's partner in image {o + 1} lies "
+                                                          f"{off:.0f} px along its contour from where the whole-curve "
+                                                          "correspondence puts it: a crossing of another strand")
+            if len(roots) > 1 and not trusted:
+                # Other strands cross the target's epipolar line and nothing says which one
+                # corresponds: each is a place the tip could be.
+                others = [q for q in roots if min(abs(q - e) for e in (r, *ends)) > 2.0 * ec.grid(o)]
+                for q in others:
+                    d = float(np.linalg.norm(model_left_inverse(
+                        self.geom.rig, np.concatenate([n_t.point, c_o.point_at(q)])) - x0))
+                    if d > TARGET_EVIDENCE_M:
+                        return TargetEvidence(math.inf, cond, f"the target's epipolar line crosses image {o + 1}'s "
+                                                              f"contour {len(roots)} times, {d * 1e3:.1f} mm apart "
+                                                              "along the target's viewing ray, and nothing tells "
+                                                              "which crossing corresponds")
+        except ModelError:
+            depth = math.inf
+        if depth <= TARGET_EVIDENCE_M:
+            return TargetEvidence(depth, cond, None)
+        return TargetEvidence(depth, cond, f"the target's partner in image {o + 1} lies where its contour crosses the "
+                                           f"epipolar line at a sine of {cond:.2f}: within the images' {max(band_m, band_o):.2g} px "
+                                           f"the tip could be {depth * 1e3:.2f} mm along the target's viewing ray "
+                                           f"(more than {TARGET_EVIDENCE_M * 1e3:g} mm)")
