@@ -11,7 +11,8 @@ geometry (tangency_gq.json, tangency_rendered_gq.json, accuracy_gq.json: their s
 `--set` learn_epipolar=false), docs/bench/rigs.json
 (scripts/rig_family.py), docs/bench/comparison.json
 (scripts/compare_controllers.py), docs/bench/circle.json (stereo-servo bench) and
-docs/bench/vision.md (scripts/bench_vision.py --accuracy).
+docs/bench/vision.md (scripts/bench_vision.py --accuracy), docs/results/targets.json
+(scripts/target_family.py; it carries its provenance, and the table refuses a file without).
 """
 
 from __future__ import annotations
@@ -311,6 +312,36 @@ def rigs_table(name: str = "rigs.json") -> str:
 
 
 BLOCKS["rigs-table"] = rigs_table
+
+RESULTS = REPO_ROOT / "docs" / "results"
+
+
+def target_table(name: str = "targets.json") -> str:
+    """The target family (scripts/target_family.py): set-points chosen in one image and held, on
+    the plant (exact and 20°) and rendered; half of them at an epipolar tangency. Refuses a JSON
+    without provenance."""
+    from stereo_servo.provenance import check_provenance
+
+    path = RESULTS / name
+    d = json.loads(path.read_text())
+    prov = check_provenance(d, str(path.relative_to(REPO_ROOT)))
+    rows = ["| where | model | targets | reached | **false reached** | ambiguous | stuck | reached error median / max [mm] "
+            "| at a tangency: reached / ambiguous |", "|---|---|---|---|---|---|---|---|---|"]
+    groups = [("plant", m, g) for m, g in d["summary"]["plant"].items()]
+    if "rendered" in d["summary"]:
+        groups.append(("rendered", "both", d["summary"]["rendered"]))
+    for where, model, g in groups:
+        a, t = g["all"], g["near_tangency"]
+        rows.append(f"| {where} | {model} | {a['n']} | {a['reached']} | **{a['false_reached']}** | "
+                    f"{a['statuses'].get('ambiguous', 0)} | {a['statuses'].get('stuck', 0)} | "
+                    f"{_f(a['reached_target_error_mm_median'], '.3f')} / {_f(a['reached_target_error_mm_max'], '.3f')} | "
+                    f"{t['reached']} / {t['statuses'].get('ambiguous', 0)} |")
+    cpu = prov["machine"].get("cpu")
+    rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {cpu} ({prov['date'][:10]})."]
+    return "\n".join(rows)
+
+
+BLOCKS["target-table"] = target_table
 
 
 def main(argv: list[str] | None = None) -> int:

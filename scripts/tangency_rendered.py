@@ -22,40 +22,21 @@ from pathlib import Path
 import numpy as np
 
 from stereo_servo.bench import machine_info
-from stereo_servo.contour import Circle, Ellipse
 from stereo_servo.episode import run_episode
 from stereo_servo.errors import StereoServoError
+from stereo_servo.family import case_scene as family_case_scene
 from stereo_servo.family import make_family
 from stereo_servo.records import to_jsonable
 from stereo_servo.robot import REPO_ROOT
-from stereo_servo.scene import _read_toml, load_scene, parse_override, scene_from_dict
+from stereo_servo.scene import load_scene, parse_override
 
 SCENES = {"exact": "circle", "rotated": "circle_rotated"}
-
-
-def contour_table(c, tube_radius_m: float) -> dict:
-    """The ``[contour]`` table of a family contour."""
-    if isinstance(c, Circle):  # (a Circle is an Ellipse too)
-        return {"kind": "circle", "center_m": c.center.tolist(), "radius_m": float(c.radius),
-                "normal": c.normal.tolist(), "tube_radius_m": tube_radius_m}
-    if isinstance(c, Ellipse):
-        return {"kind": "ellipse", "center_m": c.center.tolist(), "semi_axes_m": list(c.semi_axes),
-                "normal": c.normal.tolist(), "major_axis": c._a.tolist(), "tube_radius_m": tube_radius_m}
-    raise TypeError(f"not a closed family contour: {type(c).__name__}")
 
 
 def case_scene(case, **tables):
     """The shipped scene of the case's model with the case's contour and start (``tables``:
     more keys per table, e.g. ``vision={"capture": "survey"}``)."""
-    base = load_scene(SCENES[case.model])
-    raw = _read_toml(base.path)
-    for table, keys in tables.items():
-        raw.setdefault(table, {}).update(keys)
-    raw["contour"] = contour_table(case.contour, base.settings["contour"]["tube_radius_m"])
-    raw.setdefault("arm", {}).pop("initial_q_rad", None)
-    raw["arm"]["initial_tip_m"] = case.r0.tolist()
-    raw.setdefault("episode", {})["duration_s"] = 45.0
-    return scene_from_dict(raw, str(base.path), name_default=f"{case.family}{case.index}_{case.model}")
+    return family_case_scene(case, SCENES[case.model], **tables)
 
 
 def main(argv: list[str] | None = None) -> int:

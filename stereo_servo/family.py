@@ -38,7 +38,8 @@ from .controller import ControllerConfig
 from .metrics import false_completion, following_stats
 from .plant import simulate
 
-__all__ = ["Case", "make_family", "run_case", "summarize", "summary_lines", "other_rigs", "FAMILIES", "OTHER_RIG_NAMES"]
+__all__ = ["Case", "make_family", "run_case", "summarize", "summary_lines", "other_rigs", "contour_table", "case_scene",
+           "FAMILIES", "OTHER_RIG_NAMES"]
 
 FAMILIES = ("closed", "knot", "line", "spline")
 
@@ -278,3 +279,36 @@ def summary_lines(groups: dict[str, dict[str, Any]], label: str = "family") -> l
                    f"{f(g['p95_mm_90th'], '%.3f'):>9}{100 * g['share_p95_le_0.3']:>6.0f}%{100 * g['share_p95_le_0.5']:>6.0f}%"
                    f"{f(g['coverage_median'], '%.3f'):>8}{f(g['speed_mm_s_median'], '%.1f'):>7}  {g['statuses']}")
     return out
+
+
+def contour_table(c: Contour, tube_radius_m: float) -> dict[str, Any]:
+    """The scene's ``[contour]`` table of a family contour (circle, ellipse, line, spline)."""
+    if isinstance(c, Circle):  # (a Circle is an Ellipse too)
+        return {"kind": "circle", "center_m": c.center.tolist(), "radius_m": float(c.radius),
+                "normal": c.normal.tolist(), "tube_radius_m": tube_radius_m}
+    if isinstance(c, Ellipse):
+        return {"kind": "ellipse", "center_m": c.center.tolist(), "semi_axes_m": list(c.semi_axes),
+                "normal": c.normal.tolist(), "major_axis": c._a.tolist(), "tube_radius_m": tube_radius_m}
+    if isinstance(c, Line):
+        return {"kind": "line", "start_m": c.start.tolist(), "end_m": c.end.tolist(), "tube_radius_m": tube_radius_m}
+    if isinstance(c, Spline):
+        return {"kind": "points", "points_m": c.points.tolist(), "closed": bool(c.closed),
+                "tube_radius_m": tube_radius_m}
+    raise TypeError(f"not a family contour: {type(c).__name__}")
+
+
+def case_scene(case, scene: str, *, duration_s: float = 45.0, name: str | None = None, **tables: dict[str, Any]):
+    """The shipped scene ``scene`` with a family case's contour and start (anything with
+    ``contour``, ``r0``, ``family``, ``index``, ``model``) for a rendered episode; ``tables``:
+    more keys per table, e.g. ``vision={"capture": "survey"}``."""
+    from .scene import _read_toml, load_scene, scene_from_dict
+
+    base = load_scene(scene)
+    raw = _read_toml(base.path)
+    for table, keys in tables.items():
+        raw.setdefault(table, {}).update(keys)
+    raw["contour"] = contour_table(case.contour, base.settings["contour"]["tube_radius_m"])
+    raw.setdefault("arm", {}).pop("initial_q_rad", None)
+    raw["arm"]["initial_tip_m"] = case.r0.tolist()
+    raw.setdefault("episode", {})["duration_s"] = duration_s
+    return scene_from_dict(raw, str(base.path), name_default=name or f"{case.family}{case.index}_{case.model}")
