@@ -131,3 +131,6 @@ register_controller(ibvs_stereo.KIND)
 from . import chang_adaptive  # noqa: E402
 
 register_controller(chang_adaptive.KIND)
+from .chang import paper as _chang_paper  # noqa: E402
+
+register_controller(_chang_paper.KIND)
