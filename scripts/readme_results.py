@@ -8,7 +8,7 @@ accuracy_adaptive.json (scripts/accuracy_table.py), docs/bench/tangency.json and
 tangency_adaptive.json (scripts/tangency_family.py), tangency_rendered.json and
 tangency_rendered_adaptive.json (scripts/tangency_rendered.py), the same three without the learnt epipolar
 geometry (tangency_gq.json, tangency_rendered_gq.json, accuracy_gq.json: their scripts with
-`--set` learn_epipolar=false), docs/bench/rigs.json
+`--set` learn_epipolar=false, the scene key controller.learning.enabled = false), docs/bench/rigs.json
 (scripts/rig_family.py), docs/bench/comparison.json
 (scripts/compare_controllers.py), docs/bench/circle.json (stereo-servo bench) and
 docs/bench/vision.md (scripts/bench_vision.py --accuracy), docs/results/targets.json
@@ -279,7 +279,7 @@ BLOCKS["tangency-rendered-table"] = tangency_rendered_table
 BLOCKS["tangency-adaptive-table"] = lambda: tangency_table("tangency_adaptive.json")
 BLOCKS["tangency-rendered-adaptive-table"] = lambda: tangency_rendered_table("tangency_rendered_adaptive.json")
 BLOCKS["accuracy-adaptive-table"] = lambda: accuracy_table("accuracy_adaptive.json")
-# Without the learnt epipolar geometry (controller.learn_epipolar = false), for comparison
+# Without the learnt epipolar geometry (controller.learning.enabled = false), for comparison
 BLOCKS["tangency-gq-table"] = lambda: tangency_table("tangency_gq.json")
 BLOCKS["tangency-rendered-gq-table"] = lambda: tangency_rendered_table("tangency_rendered_gq.json")
 BLOCKS["accuracy-gq-table"] = lambda: accuracy_table("accuracy_gq.json")

@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
                     help="the family's seed (the recorded JSON uses 0; another one draws contours never tuned on)")
     ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "bench" / "tangency_rendered.json")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
-                    help="a scene key for every episode (e.g. controller.max_exit_jump_mm=1.0)")
+                    help="a scene key for every episode (e.g. controller.pairing.min_conditioning=0.3)")
     args = ap.parse_args(argv)
     tables: dict[str, dict] = {}
     for item in args.set:

@@ -333,7 +333,7 @@ class StereoServoController:
         eps = cfg.epsilon_px
         r_c = cfg.contact_px if cfg.contact_px is not None else min(eps, max(0.25 * eps, 0.35))
         target = self.approach.target is not None  # a set-point chosen in one image
-        if target and self.approach.target_strand_px is not None:
+        if target and self.approach.target_strand_px is not None and cfg.verdict:
             # The pixel is about as near two strands of its contour's image: no one point is meant.
             m = cfg.target_camera
             st.ambiguous_reason = (f"controller.target_px is {self.approach.target.distance:.1f} px and "
@@ -372,8 +372,9 @@ class StereoServoController:
                 # sit mm along the target's ray with both images on their curves.
                 ev = self.approach.target_evidence(y, (n1, n2), target_band_px(self._noise_px))
                 self.target_evidence = ev
-                self._phase = Status.REACHED if ev.reason is None else Status.AMBIGUOUS
-                st.ambiguous_reason = ev.reason
+                ok = ev.reason is None or not cfg.verdict  # without the verdict layer: the paper's reached
+                self._phase = Status.REACHED if ok else Status.AMBIGUOUS
+                st.ambiguous_reason = None if ok else ev.reason
             else:
                 self._phase = self.follower.contact(y, f1, f2, t, self._last_u)
             if not self._phase.terminal:

@@ -80,7 +80,8 @@ def _weak_tip_verdict(scene: Scene, log: dict[str, np.ndarray], status: str, met
     arcs = log["tip_arc_deg"][following]
     frac = float(np.mean(np.any(arcs < v.min_tip_arc_deg, axis=1))) if len(arcs) else 0.0
     metrics["weak_tip_fraction"] = frac
-    if status == "completed" and frac > v.max_weak_tip_fraction:
+    verdict = (scene.settings["controller"].get("verdict") or {}).get("enabled", True)  # chang's verdict layer
+    if status == "completed" and frac > v.max_weak_tip_fraction and verdict:
         metrics["ambiguous_reason"] = (
             f"the tip's centre rested on less than {v.min_tip_arc_deg:g}° of its outline (a partly hidden disk) "
             f"in {100 * frac:.0f}% of the following steps (vision.max_weak_tip_fraction = {v.max_weak_tip_fraction:g})")

@@ -470,14 +470,30 @@ def _check_controller(path: str, raw: dict) -> dict:
     kind = raw.get("kind", DEFAULT_CONTROLLER)
     if not isinstance(kind, str) or kind not in CONTROLLERS:
         raise _err(path, "controller.kind", f"unknown controller kind {kind!r}; allowed: {', '.join(CONTROLLERS)}")
+    entry = CONTROLLERS[kind]
     keys = SCHEMA["controller"].for_kind(kind)
+    raw = dict(raw)
+    layers = {name: raw.pop(name, {}) for name in entry.layers}
     for k in raw:
         if k not in keys:
-            other = [n for n, c in CONTROLLERS.items() if k in c.scene_keys]
+            if k in entry.renamed:
+                raise _err(path, f"controller.{k}", f"this key was replaced by {entry.renamed[k]} "
+                           f"(controller.kind = {kind!r})")
+            other = [n for n, c in CONTROLLERS.items() if k in c.scene_keys or k in c.layers]
             if other:
                 raise _err(path, f"controller.{k}", f"not a key of controller.kind = {kind!r} "
-                           f"(it belongs to {', '.join(repr(o) for o in other)}); allowed: {', '.join(sorted(keys))}")
-    return _check_table(path, "controller", raw, keys)
+                           f"(it belongs to {', '.join(repr(o) for o in other)}); allowed: "
+                           f"{', '.join(sorted([*keys, *entry.layers]))}")
+    out = _check_table(path, "controller", raw, keys)
+    for name, sub in layers.items():
+        if not isinstance(sub, dict) and name in entry.renamed:  # an earlier version's flat key of this name
+            raise _err(path, f"controller.{name}", f"this key was replaced by {entry.renamed[name]} "
+                       f"(controller.kind = {kind!r})")
+        if not isinstance(sub, dict):
+            raise _err(path, f"controller.{name}", f"expected a table ([controller.{name}]) with the keys "
+                       f"{', '.join(entry.layers[name])}, got {sub!r:.60}")
+        out[name] = _check_table(path, f"controller.{name}", sub, entry.layers[name])
+    return out
 
 
 def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "scene", check_reach: bool = True) -> Scene:
@@ -630,13 +646,26 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         contour=contour,
         settings=settings,
     )
-    if "window_px" in settings["controller"] and settings["controller"]["window_px"] < 2 * scene.epsilon_px:
-        raise _err(path, "controller.window_px", f"must be at least 2 ε = {2 * scene.epsilon_px:.3g} px, "
-                   f"got {settings['controller']['window_px']}")
     _check_view(path, scene, settings["rig"]["margin_px"])
     scene.config = _typed(settings)
     scene.check_reach = check_reach
     return scene
+
+
+def _typed_controller(c: dict[str, Any]):
+    """The ``[controller]`` table, frozen; a layer's sub-table as that layer's own dataclass."""
+    kind = c["kind"]
+    entry = CONTROLLERS[kind]
+    keys = {**SCHEMA["controller"].for_kind(kind),
+            **{name: ("table", None, f"the {name} layer") for name in entry.layers}}
+    values = dict(c)
+    if entry.layers:
+        from .controllers.chang.layers import LAYERS
+
+        for name in entry.layers:
+            values[name] = LAYERS[name].from_table(c[name]) if name in LAYERS else freeze_table(
+                f"Layer_{name}", entry.layers[name], c[name])
+    return freeze_table(f"ControllerSettings_{kind}", keys, values)
 
 
 def _typed(settings: dict[str, Any]) -> SceneSettings:
@@ -648,8 +677,7 @@ def _typed(settings: dict[str, Any]) -> SceneSettings:
         rig=freeze_table("RigSettings", SCHEMA["rig"], settings["rig"]),
         cameras=tuple(freeze_table("CameraSettings", _CAMERA_KEYS, c) for c in settings["rig"]["camera"]),
         arm=freeze_table("ArmSettings", SCHEMA["arm"], settings["arm"]),
-        controller=freeze_table(f"ControllerSettings_{settings['controller']['kind']}",
-                                SCHEMA["controller"].for_kind(settings["controller"]["kind"]), settings["controller"]),
+        controller=_typed_controller(settings["controller"]),
         vision=freeze_table("VisionSettings", SCHEMA["vision"], settings["vision"]),
         episode=freeze_table("EpisodeSettings", SCHEMA["episode"], settings["episode"]),
         render=freeze_table("RenderSettings", SCHEMA["render"], settings["render"]),
@@ -772,8 +800,16 @@ def reference_table() -> str:
     add("model_error.CAMERA.", _MODEL_ERROR_KEYS)
     add("arm.", SCHEMA["arm"])
     add("controller.", COMMON_KEYS)
+    seen_layers: set[tuple[str, ...]] = set()
     for kind, entry in CONTROLLERS.items():
         add(f"controller.({kind}) ", entry.scene_keys)
+        sig = tuple(entry.layers)
+        if entry.layers and sig in seen_layers:
+            rows.append(f"| `controller.({kind}) LAYER.…` | table | | the same layers as above |")
+            continue
+        seen_layers.add(sig)
+        for layer, keys in entry.layers.items():
+            add(f"controller.({kind}) {layer}.", keys)
     for table in ("vision", "episode", "render"):
         add(f"{table}.", SCHEMA[table])
     return "\n".join(rows)

@@ -71,8 +71,8 @@ def test_registered_with_chang_keys_and_its_own():
             "initial_scale", "initial_rotation_deg"} <= set(kind.scene_keys)
     with pytest.raises(StereoServoError, match="min_motion_px"):
         default_settings("chang_adaptive", min_motion_px=0.0)
-    with pytest.raises(StereoServoError, match="tangent_weight"):  # Chang's own checks apply
-        default_settings("chang_adaptive", tangent_weight=2.0)
+    with pytest.raises(StereoServoError, match=r"tangent_weight\.weight"):  # Chang's own checks apply
+        default_settings("chang_adaptive", tangent_weight={"weight": 2.0})
     with pytest.raises(ControllerError, match="estimator"):
         AdaptiveConfig(estimator="kalman")
 

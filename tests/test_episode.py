@@ -151,7 +151,7 @@ def test_following_off_the_contour_is_not_a_completion():
     from stereo_servo.controllers.chang.config import OFFSET_FLOOR_PX
     from conftest import verged
 
-    r = run_episode(verged("line_rotated", 10.0, gain_backoff=1.0), video=False, figure=False)
+    r = run_episode(verged("line_rotated", 10.0, gain_guard={"enabled": False}), video=False, figure=False)
     assert r.metrics["following_error_mm"]["p95"] > 1.0  # really off (ground truth)
     assert r.status == "ambiguous" and not r.metrics["false_completion"]
     cfg = controller_config(r.scene)

@@ -160,7 +160,7 @@ def test_the_learnt_geometry_keeps_the_rotated_circles_tangency_pairs(rotated):
     at the same speed, and the exact model's episode is the same to the bit."""
     out = {}
     for learn in (False, True):
-        sc = load_scene("circle_rotated", [f"controller.learn_epipolar={str(learn).lower()}"])
+        sc = load_scene("circle_rotated", [f"controller.learning.enabled={str(learn).lower()}"])
         for seed in range(3):
             run = simulate_scene(sc, noise_px=0.03, seed=seed)
             st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
@@ -172,7 +172,7 @@ def test_the_learnt_geometry_keeps_the_rotated_circles_tangency_pairs(rotated):
         assert out[True, seed][0] < out[False, seed][0] - 0.03, out
         assert out[True, seed][1] == pytest.approx(out[False, seed][1], rel=0.05)
     for noise in (0.03, 0.0):  # (noise-free, G_q's and the fit's residuals are both ~1e-10 px)
-        runs = [simulate_scene(load_scene("circle", [f"controller.learn_epipolar={v}"]), noise_px=noise, seed=0)
+        runs = [simulate_scene(load_scene("circle", [f"controller.learning.enabled={v}"]), noise_px=noise, seed=0)
                 for v in ("false", "true")]
         assert np.array_equal(runs[0].r, runs[1].r)
         lr = runs[1].controller.follower.learner

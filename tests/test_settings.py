@@ -14,10 +14,13 @@ from stereo_servo.scene import SCHEMA, load_scene, resolve_start
 
 
 def test_every_table_is_a_frozen_typed_view_of_the_resolved_settings():
-    sc = load_scene("circle", ["episode.duration_s=12", "controller.window_px=25"])
+    sc = load_scene("circle", ["episode.duration_s=12", "controller.tangent_weight.weight=0.25"])
     cfg, raw = sc.config, sc.settings
     assert cfg.episode.duration_s == 12.0 == raw["episode"]["duration_s"]
-    assert cfg.controller.kind == "chang" and cfg.controller.window_px == 25.0
+    assert cfg.controller.kind == "chang" and cfg.controller.tangent_weight.weight == 0.25
+    assert raw["controller"]["tangent_weight"] == {"enabled": True, "weight": 0.25}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        cfg.controller.tangent_weight.weight = 0.5  # a layer's settings are frozen too
     for table in ("rig", "arm", "vision", "episode", "render"):
         view = getattr(cfg, table)
         assert {f.name for f in dataclasses.fields(view)} == set(SCHEMA[table])

@@ -4,6 +4,7 @@ the honest statuses and a small random family with zero false completions."""
 from __future__ import annotations
 
 import dataclasses
+import re
 
 import numpy as np
 import pytest
@@ -211,12 +212,26 @@ def test_statuses_that_end_an_episode():
         assert not s.ends_episode
 
 
-@pytest.mark.parametrize("key,value", [("controller.pairing", "nearest"), ("controller.min_conditioning", 1.5),
-                                       ("controller.min_conditioning_floor", 0.0),
-                                       ("controller.max_unverified_fraction", 1.0)])
+@pytest.mark.parametrize("key,value", [("controller.pairing.enabled", "nearest"),
+                                       ("controller.pairing.min_conditioning", 1.5),
+                                       ("controller.pairing.min_conditioning", 0.0),
+                                       ("controller.verdict.max_unverified_fraction", 1.0)])
 def test_bad_pairing_keys_name_the_key(key, value):
-    with pytest.raises(SceneError, match=key.split(".")[1]):
+    with pytest.raises(SceneError, match=key.replace(".", r"\.")):
         load_scene("circle", {key: value})
+
+
+@pytest.mark.parametrize("old,new", [("pairing", "controller.pairing.enabled"),
+                                     ("min_conditioning", "controller.pairing.min_conditioning"),
+                                     ("min_conditioning_floor", "MIN_CONDITIONING_FLOOR"),
+                                     ("learn_epipolar", "controller.learning.enabled"),
+                                     ("tangent_weight", "controller.tangent_weight.weight"),
+                                     ("max_unverified_fraction", "controller.verdict.max_unverified_fraction"),
+                                     ("max_chatter_fraction", "MAX_CHATTER_FRACTION")])
+def test_old_flat_keys_name_what_replaced_them(old, new):
+    """A scene of an earlier version: its flat key is refused with the key (or constant) that replaced it."""
+    with pytest.raises(SceneError, match=rf"controller\.{old}: this key was replaced by .*{re.escape(new)}"):
+        load_scene("circle", {f"controller.{old}": 0.3})
 
 
 @pytest.mark.parametrize("name", ["circle_tilted", "knot"])

@@ -27,12 +27,12 @@ def test_family_cases_become_scenes_with_the_same_contour_and_start():
     cases = make_family("closed", 6, rigs)
     kinds = set()
     for case in cases:
-        sc = tr.case_scene(case, controller={"max_exit_jump_mm": 1.0})
+        sc = tr.case_scene(case, controller={"pairing": {"min_conditioning": 0.3}})
         kinds.add(sc.contour.kind)
         s = np.linspace(0.0, case.contour.length, 50)
         np.testing.assert_allclose(sc.contour.point(s), case.contour.point(s), atol=1e-9)
         np.testing.assert_allclose(sc.settings["arm"]["initial_tip_m"], case.r0)
-        assert sc.rig is not None and sc.settings["controller"]["max_exit_jump_mm"] == 1.0
+        assert sc.rig is not None and sc.settings["controller"]["pairing"]["min_conditioning"] == 0.3
         assert (sc.model_rig.cameras[0].rotation != sc.rig.cameras[0].rotation).any() == (case.model == "rotated")
     assert kinds == {"circle", "ellipse"}  # both kinds are covered by the first cases
 

@@ -2,7 +2,7 @@
 the law chattering about the contour (G_q's depth gain far off), or the tip's images staying
 off the contour's images. Found by the controller comparison: at 7–17° of vergence error the
 tip followed 1.2 mm off the contour and the episode said `completed`. The depth-gain guard
-(``controller.gain_backoff``) now stops that chatter; with the paper's fixed k
+(``controller.gain_guard``) now stops that chatter; with the paper's fixed k
 (``gain_backoff = 1``) the verdict still has to catch it."""
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ from stereo_servo.plant import simulate, simulate_scene
 @pytest.mark.parametrize("deg", [10.0, 15.0])
 def test_chattering_about_the_contour_is_not_a_completion(name, deg):
     # the paper's fixed k: neither the depth-gain guard nor the measured loop gain lowers it
-    sc = verged(name, deg, gain_backoff=1.0, normalise_gain=False)
+    sc = verged(name, deg, gain_guard={"enabled": False}, loop_gain={"enabled": False})
     run = simulate_scene(sc)
     st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
     assert st["p95_mm"] > 1.0 or st["coverage"] < 0.95  # it really went wrong (ground truth)

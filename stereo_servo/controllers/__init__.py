@@ -60,6 +60,8 @@ class ControllerKind:
         scene_keys: this kind's own ``[controller]`` keys, key → (type, default, meaning).
         build: see :data:`Builder`.
         check: see :data:`Checker` (value checks beyond the types; ``None``: none).
+        layers: the kind's layer sub-tables, layer → keys (``[controller.<layer>]``).
+        renamed: keys the kind no longer has → what replaced them.
     """
 
     name: str
@@ -67,6 +69,10 @@ class ControllerKind:
     build: Builder
     scene_keys: dict[str, tuple[str, Any, str]] = field(default_factory=dict)
     check: Checker | None = None
+    #: sub-tables ``[controller.<layer>]``: layer → its keys (type, default, meaning).
+    layers: Mapping[str, dict[str, tuple[str, Any, str]]] = field(default_factory=dict)
+    #: keys this kind no longer has → what replaced them (named in the error).
+    renamed: Mapping[str, str] = field(default_factory=dict)
 
 
 #: kind → its entry, in the order messages list them.
@@ -98,14 +104,21 @@ def get_controller_kind(name: str) -> ControllerKind:
 
 
 def default_settings(kind: str, **values: Any) -> dict[str, Any]:
-    """A ``[controller]`` table of ``kind`` with every key at its default, then ``values``
+    """A ``[controller]`` table of ``kind`` with every key at its default (each layer's sub-table
+    too, a layer's given keys merged into it), then ``values``
     (for building a controller without a scene, e.g. on the kinematic plant)."""
     entry = get_controller_kind(kind)
     keys = {**COMMON_KEYS, **entry.scene_keys}
-    unknown = set(values) - set(keys)
+    unknown = set(values) - set(keys) - set(entry.layers)
     if unknown:
         raise StereoServoError(f"controller.kind = {kind!r} has no keys {sorted(unknown)}; allowed: {', '.join(keys)}")
     out = {k: v[1] for k, v in keys.items()}
+    for layer, lkeys in entry.layers.items():
+        given = values.pop(layer, None) or {}
+        bad = set(given) - set(lkeys)
+        if bad:
+            raise StereoServoError(f"controller.{layer} has no keys {sorted(bad)}; allowed: {', '.join(lkeys)}")
+        out[layer] = {**{k: v[1] for k, v in lkeys.items()}, **given}
     out.update(kind=kind, **values)
     for key, msg in (entry.check(out) if entry.check is not None else ()):
         raise StereoServoError(f"controller.{key}: {msg} (controller.kind = {kind!r})")

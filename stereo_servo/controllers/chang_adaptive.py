@@ -426,4 +426,6 @@ KIND = ControllerKind(
     build=build,
     scene_keys=SCENE_KEYS,
     check=check,
+    layers=chang.LAYER_KEYS,
+    renamed=chang.RENAMED,
 )

@@ -1,8 +1,9 @@
-"""``controller.kind = "chang"``: the paper's correspondence-free law (the default).
+"""``controller.kind = "chang"``: the paper's law (``chang_paper``) plus its layers (the default).
 
 The implementation is :class:`stereo_servo.controller.StereoServoController`; this module is its
-registry entry: its scene keys, their value checks and the scene → :class:`ControllerConfig`
-conversion (mm → m, ε mm → px).
+registry entry: its scene keys (the target's, flat; every repair's in its layer's sub-table,
+:mod:`stereo_servo.controllers.chang.layers`), their value checks and the scene →
+:class:`ControllerConfig` conversion (mm → m, ε mm → px, the layers' overrides).
 """
 
 from __future__ import annotations
@@ -13,64 +14,59 @@ from typing import Any, Iterable, Mapping
 
 from .. import ControllerKind
 
-__all__ = ["KIND", "SCENE_KEYS", "config_from_settings", "check"]
+__all__ = ["KIND", "SCENE_KEYS", "LAYER_KEYS", "RENAMED", "config_from_settings", "check"]
 
-#: Chang's own ``[controller]`` keys (the common ones are in :data:`..COMMON_KEYS`).
+#: Chang's own flat ``[controller]`` keys (the common ones are in :data:`..COMMON_KEYS`): the
+#: target chosen in one image. Everything else is a layer's (:data:`LAYER_KEYS`).
 SCENE_KEYS: dict[str, tuple[str, Any, str]] = {
-    "tangent_weight": ("float", 0.1, "weight γ ∈ (0, 1] of the along-contour error components in the law (1: the paper's law)"),
-    "open_approach": ("str", "end", "open contours: approach the nearer end pair (`end`; the farther one where only the nearer end is within `min_epipolar_angle_deg` of an epipolar plane) or eq. 4's nearest point (`nearest`)"),
-    "window_px": ("float", 30.0, "length of the local set-point search window beyond the falsified chain [px]"),
-    "min_epipolar_angle_deg": ("float", 5.0, "contact with the contour closer than this to an epipolar plane ends `degenerate` [deg]"),
-    "avoid_ghosts": ("bool", True, "approach: prefer the nearest pair whose orientations agree (whole-curve correspondence)"),
-    "pairing": ("str", "epipolar", "how image 2's set-point is paired with image 1's: `epipolar` (G_q's epipolar coordinate, corrected by the tip's own epipolar error, interpolated across tangencies) or `frontier` (equal pixel leads, for comparison)"),
-    "min_conditioning": ("float", 0.2, "sine of the smallest contour-to-epipolar-line angle at which the epipolar match is trusted where the sensor states no measurement noise (the rendered vision), in (0, 1); whatever it states, the approach's threshold and the base of the 2× a zone's exit pair and the contact anchor need"),
-    "min_conditioning_floor": ("float", 0.1, "where the sensor states its measurement noise σ (the kinematic plant's ideal sensor does, with contour images `simulate` projected itself; the rendered vision does not), the epipolar match is trusted down to the sine σ / 0.25 px (a match errs by about σ over the sine), but not below this nor above `min_conditioning`, in (0, 1); at or above `min_conditioning`: a fixed threshold"),
-    "max_exit_jump_mm": ("float", 1.5, "a tangency zone is verified when its observed pairing uncertainty (the exit jump, or the drift of the pair past it while crossing), in G_q's depth per pixel, stays below this [mm]"),
-    "max_unverified_fraction": ("float", 0.05, "more of the contour than this followed through unverified zones ends `ambiguous`, not `completed`"),
-    "max_zone_fraction": ("float", 0.15, "a tangency zone longer than this fraction of the contour's image is unverified (its interpolated pairing cannot be checked)"),
-    "max_offset_eps": ("float", 0.25, "M(t) exhausted with the tip's images off the contour's images while following (the median of the larger image distance) by more than this many ε, and more than 0.25 px, ends `ambiguous`: the tip followed off C"),
-    "max_chatter_fraction": ("float", 0.4, "M(t) exhausted after more than this fraction of the following commands reversed the previous one (the law chattering about C: G_q's depth gain far off) ends `ambiguous`"),
-    "gain_backoff": ("float", 0.5, "k is multiplied by this each time the error along the depth (e along the image motion of J_q's weakest direction) swings sign by more than 0.3 px on two consecutive steps (the sampled loop overshooting: G_q's depth gain too high); it grows back by e per 0.7 s, up to k. 1: the paper's fixed k"),
-    "integral_gain": ("float", 0.0, "integral action on each image's cross-track error while following [1/s]: its integral (learnt where the set-points are a matched pair, capped at ε/4 per image) times this is added across the contour to e, driving out the steady offset a model error leaves (the lead, mapped through G_q's wrong Jacobian, pushing the tip off the curves). On the kinematic plant 10 (k/2) helps most; the dynamic arm's lag allows about 3. 0: the paper's law"),
-    "normalise_gain": ("bool", True, "while following, divide k by the loop-gain ratio ρ ≥ 1 the images measure: how much farther the tip's images move than G_q predicts for the commands (least squares over the last second). An exact model measures 1 (the paper's law); a model whose depth per pixel is too large (20° rotated cameras: 1.3–1.66×) gets its loop gain, and with it the following speed, back to the design's. false: the paper's fixed k"),
-    "learn_epipolar": ("bool", True, "fit the true epipolar geometry (a fundamental matrix) to the tip's own pixel pairs, which always correspond, and, while it predicts the contour ahead (checked on the newest 60 px of travel, held out of a refit) and G_q measurably does not, take the tangency pair and the pair past a tangency zone from it instead of from G_q's epipolar coordinate with δ extrapolated (`pairing = \"epipolar\"`). An exact model is never replaced (its episodes are the same to the bit). false: G_q only"),
     "target_camera": ("str", "", "a set-point chosen in one image: the camera (its name) whose pixel `target_px` picks the contour point the tip goes to (the contour point whose image there is nearest); that camera's error is taken to the fixed pixel, the other keeps the encoded error (`\"\"`: the paper's approach)"),
     "target_px": ("vec2", None, "the target pixel [u, v] in `target_camera` [px], at most 2% of the image diagonal from the contour's image there (farther is refused at load)"),
     "after_target": ("str", "follow", "at the target: `follow` the contour from there, or `hold` (the episode ends `reached` where the other image confirms the tip's place along the target's viewing ray, else `ambiguous`)"),
 }
 
 
+def _layer_keys() -> dict[str, dict[str, tuple[str, Any, str]]]:
+    from .layers import layer_keys
+
+    return layer_keys()
+
+
+#: Each layer's sub-table ``[controller.<layer>]``: its keys (``enabled`` and its own settings).
+LAYER_KEYS: dict[str, dict[str, tuple[str, Any, str]]] = _layer_keys()
+
+_CONST = "stereo_servo.controllers.chang.layers"
+#: The flat keys of earlier versions → what replaced them (a scene that sets one is refused with this).
+RENAMED: dict[str, str] = {
+    "avoid_ghosts": "controller.approach.enabled",
+    "open_approach": "controller.approach.enabled (false: eq. 4's nearest point, then both ways along an open contour)",
+    "pairing": "controller.pairing.enabled (false: the frontier pairing, equal pixel leads)",
+    "min_conditioning": "controller.pairing.min_conditioning",
+    "min_conditioning_floor": f"the constant {_CONST}.pairing.MIN_CONDITIONING_FLOOR",
+    "window_px": f"the constant {_CONST}.pairing.WINDOW_PX",
+    "learn_epipolar": "controller.learning.enabled",
+    "tangent_weight": "controller.tangent_weight.weight (controller.tangent_weight.enabled = false: γ = 1)",
+    "normalise_gain": "controller.loop_gain.enabled",
+    "gain_backoff": "controller.gain_guard.enabled (its factor is the constant " + _CONST + ".gain_guard.BACKOFF)",
+    "integral_gain": "controller.integral.enabled and controller.integral.gain_per_s",
+    "max_unverified_fraction": "controller.verdict.max_unverified_fraction",
+    "min_epipolar_angle_deg": f"the constant {_CONST}.verdict.MIN_EPIPOLAR_ANGLE_DEG (controller.verdict.enabled switches the tests)",
+    "max_exit_jump_mm": f"the constant {_CONST}.verdict.MAX_EXIT_JUMP_MM (controller.verdict.enabled switches the tests)",
+    "max_zone_fraction": f"the constant {_CONST}.verdict.MAX_ZONE_FRACTION (controller.verdict.enabled switches the tests)",
+    "max_offset_eps": f"the constant {_CONST}.verdict.MAX_OFFSET_EPS (controller.verdict.enabled switches the tests)",
+    "max_chatter_fraction": f"the constant {_CONST}.verdict.MAX_CHATTER_FRACTION (controller.verdict.enabled switches the tests)",
+}
+
+
 def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
-    """The (key, message) of each value Chang's controller rejects."""
-    for key in ("k", "v_max_mm_s", "epsilon_mm", "window_px", "stuck_time_s"):
+    """The (key, message) of each value Chang's controller rejects (a layer's: ``layer.key``)."""
+    from .layers import LAYERS
+
+    for key in ("k", "v_max_mm_s", "epsilon_mm", "stuck_time_s"):
         if not c[key] > 0:
             yield key, f"must be > 0, got {c[key]}"
-    if not 0 < c["tangent_weight"] <= 1:
-        yield "tangent_weight", f"must be in (0, 1], got {c['tangent_weight']}"
-    if c["open_approach"] not in ("end", "nearest"):
-        yield "open_approach", f"must be 'end' or 'nearest', got {c['open_approach']!r}"
-    if c["pairing"] not in ("epipolar", "frontier"):
-        yield "pairing", f"must be 'epipolar' or 'frontier', got {c['pairing']!r}"
-    if not 0 < c["min_conditioning"] < 1:
-        yield "min_conditioning", f"must be in (0, 1), got {c['min_conditioning']}"
-    if not 0 < c["min_conditioning_floor"] < 1:
-        yield "min_conditioning_floor", f"must be in (0, 1), got {c['min_conditioning_floor']}"
-    if not c["max_exit_jump_mm"] > 0:
-        yield "max_exit_jump_mm", f"must be > 0, got {c['max_exit_jump_mm']}"
-    if not 0 < c["max_zone_fraction"] <= 1:
-        yield "max_zone_fraction", f"must be in (0, 1], got {c['max_zone_fraction']}"
-    if not 0 <= c["max_unverified_fraction"] < 1:
-        yield "max_unverified_fraction", f"must be in [0, 1), got {c['max_unverified_fraction']}"
-    if not 0 <= c["min_epipolar_angle_deg"] < 90:
-        yield "min_epipolar_angle_deg", f"must be in [0, 90), got {c['min_epipolar_angle_deg']}"
-    if not 0 < c["max_chatter_fraction"] <= 1:
-        yield "max_chatter_fraction", f"must be in (0, 1], got {c['max_chatter_fraction']}"
-    if not (c["integral_gain"] >= 0 and math.isfinite(c["integral_gain"])):
-        yield "integral_gain", f"must be a finite number ≥ 0 [1/s] (0: the paper's law), got {c['integral_gain']}"
-    if not 0 < c["gain_backoff"] <= 1:
-        yield "gain_backoff", f"must be in (0, 1] (1: the paper's fixed k), got {c['gain_backoff']}"
-    if not c["max_offset_eps"] > 0:
-        yield "max_offset_eps", f"must be > 0, got {c['max_offset_eps']}"
+    for name, cls in LAYERS.items():
+        for key, msg in cls.problems(c.get(name) or {}):
+            yield f"{name}.{key}", msg
     if c["after_target"] not in ("follow", "hold"):
         yield "after_target", f"must be 'follow' or 'hold', got {c['after_target']!r}"
     if bool(c["target_camera"]) != (c["target_px"] is not None):
@@ -91,31 +87,19 @@ def config_from_settings(c: Mapping[str, Any], epsilon_px: float, camera_names: 
                                   f"allowed: {', '.join(camera_names)}")
         target = list(camera_names).index(c["target_camera"])
 
+    from .layers import config_overrides, layers_from_settings
+    from .layers.pairing import WINDOW_PX
+
     return ControllerConfig(
         k=c["k"],
         v_max=c["v_max_mm_s"] * 1e-3,
         epsilon_px=epsilon_px,
-        tangent_weight=c["tangent_weight"],
-        open_approach=c["open_approach"],
-        window_px=c["window_px"],
+        window_px=max(WINDOW_PX, 2.0 * epsilon_px),
         stuck_time_s=c["stuck_time_s"],
-        min_epipolar_angle_deg=c["min_epipolar_angle_deg"],
-        avoid_ghosts=c["avoid_ghosts"],
-        pairing=c["pairing"],
-        min_conditioning=c["min_conditioning"],
-        min_conditioning_floor=c["min_conditioning_floor"],
-        max_exit_jump_mm=c["max_exit_jump_mm"],
-        max_unverified_fraction=c["max_unverified_fraction"],
-        max_zone_fraction=c["max_zone_fraction"],
         target_camera=target,
         target_px=tuple(c["target_px"]) if target is not None else None,
         after_target=c["after_target"],
-        max_offset_eps=c["max_offset_eps"],
-        max_chatter_fraction=c["max_chatter_fraction"],
-        gain_backoff=c["gain_backoff"],
-        integral_gain=c["integral_gain"],
-        normalise_gain=c["normalise_gain"],
-        learn_epipolar=c["learn_epipolar"],
+        **config_overrides(layers_from_settings(c)),
     )
 
 
@@ -128,8 +112,10 @@ def build(model_rig, c: Mapping[str, Any], epsilon_px: float):
 
 KIND = ControllerKind(
     name="chang",
-    description="Chang's encoded error, falsifier and saturated law, image 2's set-point paired through epipolar tangencies",
+    description="chang_paper plus its layers (approach, pairing, learning, tangent_weight, loop_gain, gain_guard, verdict; integral off)",
     build=build,
     scene_keys=SCENE_KEYS,
     check=check,
+    layers=LAYER_KEYS,
+    renamed=RENAMED,
 )

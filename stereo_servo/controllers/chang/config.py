@@ -146,6 +146,8 @@ class ControllerConfig:
             contour ahead and G_q measurably does not
             (:class:`~stereo_servo.fundamental.EpipolarLearner`); False: G_q's epipolar
             coordinate with δ extrapolated only.
+        verdict: the ``verdict`` layer's tests (``degenerate``, ``ghost``, ``ambiguous``; the
+            target's evidence). False: the paper's verdict, M(t) exhausted is ``completed``.
         target_tolerance_m: the target is reached when the tip is within the contact radius of
             the set-points in both images and G_q's first-order 3-D offset ‖Q J_q' e‖ is below
             this [m], > 0.
@@ -180,6 +182,7 @@ class ControllerConfig:
     integral_gain: float = 0.0  # [1/s]
     normalise_gain: bool = True
     learn_epipolar: bool = True
+    verdict: bool = True
 
     def __post_init__(self) -> None:
         def need(name: str, ok: bool, allowed: str) -> None:

@@ -118,10 +118,10 @@ class Follower:
         )
         angle = self.geom.epipolar_angle((n1.s, n2.s))
         self.state.contact_epipolar_angle_deg = angle
-        if angle < self.config.min_epipolar_angle_deg:
+        if angle < self.config.min_epipolar_angle_deg and self.config.verdict:
             self.falsifier.falsify(i1, i2, extend_chain=False)
             return Status.DEGENERATE
-        if agree < 0.0:
+        if agree < 0.0 and self.config.verdict:
             self.falsifier.falsify(i1, i2, extend_chain=False)
             return Status.GHOST
         self.falsifier.falsify(i1, i2, extend_chain=True)
@@ -253,9 +253,10 @@ class Follower:
             for i in range(2):
                 # One image done while the other has much left: the two images were traversed
                 # inconsistently, the tip followed a ghost.
-                if rem[i] <= 1e-9 and rem[1 - i] > self.config.ghost_end_fraction * self.contours[1 - i].length:
+                if (rem[i] <= 1e-9 and rem[1 - i] > self.config.ghost_end_fraction * self.contours[1 - i].length
+                        and self.config.verdict):
                     return Status.GHOST, None
-            if self.config.pairing == "epipolar" and max(rem) > 2.0 * self.config.epsilon_px:
+            if (self.config.pairing == "epipolar" or not self.config.verdict) and max(rem) > 2.0 * self.config.epsilon_px:
                 # One image is done, the other is not quite: the rest of the contour is
                 # foreshortened in the first (it runs along that camera's rays). Finish it with
                 # the done image's set-point held at its end; completion needs both.
@@ -420,6 +421,8 @@ class Follower:
                                for k, v in sorted(parts.items(), key=lambda kv: -kv[1]) if v > 0)
             reasons.append(f"{100 * frac:.1f}% of the contour was followed without the images confirming it "
                            f"(controller.max_unverified_fraction = {100 * c.max_unverified_fraction:g}%): {causes}")
+        if not c.verdict:
+            reasons = []  # the paper's verdict: M(t) exhausted is completed (the figures above are kept)
         self.state.ambiguous_reason = "; ".join(reasons) if reasons else None
         if not reasons:
             return Status.COMPLETED

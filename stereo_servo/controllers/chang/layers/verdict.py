@@ -1,0 +1,69 @@
+"""Layer ``verdict``: every test that can turn the paper's ``completed`` into something else.
+
+Answers: the paper's only verdict is M(t) exhausted, which says ``completed`` whenever the
+falsifier has swept both images, however far from C the tip went (``chang_paper`` on
+``ellipse_tilted``: ``completed`` 17.6 mm off). The layer refuses a verdict the images did not
+support:
+
+- at contact, a contour within :data:`MIN_EPIPOLAR_ANGLE_DEG` of an epipolar plane ends
+  ``degenerate``; an open contour whose image ends in one image while the other still has more
+  than a fifth ahead ends ``ghost``;
+- with M(t) exhausted, ``ambiguous`` when more than ``max_unverified_fraction`` of the contour was
+  followed through tangency zones whose pairing the images did not confirm (zones longer than
+  :data:`MAX_ZONE_FRACTION` of the contour, or whose exit jump or drift exceeds
+  :data:`MAX_EXIT_JUMP_MM`), across occluded stretches, or over arcs the chain skipped; when the
+  tip's images stayed off the contour's images (median above :data:`MAX_OFFSET_EPS` ε and
+  0.25 px); when the law chattered (more than :data:`MAX_CHATTER_FRACTION` of the commands
+  reversed the previous one);
+- at a target held in one image, ``ambiguous`` where the other image cannot place the tip along
+  the target's ray;
+- in the rendered episode, ``ambiguous`` when the tip's centre rested on a partly hidden disk
+  over more than ``vision.max_weak_tip_fraction`` of the following.
+
+Ablation row: ``chang − verdict``. Disabled: the paper's verdict (M(t) exhausted: ``completed``;
+a held target: ``reached``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from . import Layer, finite_in, setting
+
+__all__ = ["Verdict", "MIN_EPIPOLAR_ANGLE_DEG", "MAX_EXIT_JUMP_MM", "MAX_ZONE_FRACTION", "MAX_OFFSET_EPS",
+           "MAX_CHATTER_FRACTION"]
+
+#: A contact closer than this to an epipolar plane ends ``degenerate`` [deg]: below it the two
+#: back-projected tangent planes meet at less than the measured images' angular noise.
+MIN_EPIPOLAR_ANGLE_DEG = 5.0
+#: A tangency zone is verified when its observed pairing uncertainty stays below this [mm]:
+#: what a zone may cost before the images are said not to confirm it.
+MAX_EXIT_JUMP_MM = 1.5
+#: A tangency zone longer than this fraction of the contour's image is unverified whatever its
+#: exit evidence: an 87 × 44 mm ellipse at 55° hugs the epipolar planes over 23% and ended
+#: 1.5 mm off with a clean exit.
+MAX_ZONE_FRACTION = 0.15
+#: The tip's images off the contour's images by more than this many ε (median, and 0.25 px)
+#: while following is ``ambiguous``: healthy following stays at the vision's noise (≤ 0.17 px).
+MAX_OFFSET_EPS = 0.25
+#: More than this share of the following commands reversing the previous one is chatter
+#: (healthy following reverses at most 15%; a 40× depth gain reverses every command).
+MAX_CHATTER_FRACTION = 0.4
+
+
+@dataclass(frozen=True)
+class Verdict(Layer):
+    """The evidence tests of the verdict."""
+
+    name: ClassVar[str] = "verdict"
+    max_unverified_fraction: float = setting(
+        0.05, "float", "more of the contour than this followed without the images confirming the pairing "
+        "(unverified tangency zones, occluded or skipped arcs) ends `ambiguous`, not `completed`",
+        check=finite_in(0.0, 1.0, lo_open=False, hi_open=True), allowed="in [0, 1)")
+
+    def overrides(self) -> dict[str, Any]:
+        return {"verdict": self.enabled, "max_unverified_fraction": self.max_unverified_fraction,
+                "min_epipolar_angle_deg": MIN_EPIPOLAR_ANGLE_DEG, "max_exit_jump_mm": MAX_EXIT_JUMP_MM,
+                "max_zone_fraction": MAX_ZONE_FRACTION, "max_offset_eps": MAX_OFFSET_EPS,
+                "max_chatter_fraction": MAX_CHATTER_FRACTION}
