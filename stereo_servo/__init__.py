@@ -20,7 +20,17 @@ from .errors import (
     VisionError,
 )
 
-__version__ = "0.1.0"
+def _installed_version() -> str:
+    """The installed distribution's version (pyproject.toml's, one source of truth)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("stereo_servo")
+    except metadata.PackageNotFoundError:  # a source tree on sys.path, not installed
+        return "0+unknown"
+
+
+__version__ = _installed_version()
 
 _LAZY = {
     # camera model and curves

@@ -1,6 +1,7 @@
 """``stereo-servo``: headless command-line front end.
 
     stereo-servo list                          shipped scenes, one line each
+    stereo-servo keys [SCENE] [--set ...]      every key the scene can set: key, type, default, meaning
     stereo-servo export SCENE -o world.xml     the assembled MJCF (opens in MuJoCo's viewer)
     stereo-servo render SCENE -o DIR           both camera images as PNG
     stereo-servo run SCENE [-o DIR] [--set key=value ...] [--seed N] [--no-video]
@@ -31,6 +32,18 @@ def _cmd_list(args: argparse.Namespace) -> int:
     width = max(len(n) for n, _ in scenes)
     for name, desc in scenes:
         print(f"{name:<{width}}  {desc}")
+    return 0
+
+
+def _cmd_keys(args: argparse.Namespace) -> int:
+    from .scene import REQUIRED, load_scene, scene_keys
+
+    scene = load_scene(args.scene, args.set, check_reach=False)
+    for key, typ, default, desc in scene_keys(scene):
+        d = "(required)" if default is REQUIRED else ("" if default is None else
+                                                      (str(default).lower() if isinstance(default, bool) else repr(default)
+                                                       if isinstance(default, str) else str(default)))
+        print(f"{key}\t{typ}\t{d}\t{desc}")
     return 0
 
 
@@ -123,7 +136,10 @@ def _cmd_sweep_plot(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
     ap = argparse.ArgumentParser(prog="stereo-servo", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--version", action="version", version=f"stereo-servo {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("list", help="list the shipped scenes")
@@ -135,6 +151,11 @@ def build_parser() -> argparse.ArgumentParser:
         else:
             p.add_argument("scene", nargs="?", default=default, help=f"scene (default: {default})")
         p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene key, e.g. controller.k=10")
+
+    p = sub.add_parser("keys", help="every key a scene can set (its contour and controller kind): "
+                       "key, type, default, meaning, tab-separated")
+    scene_args(p, default="circle")
+    p.set_defaults(func=_cmd_keys)
 
     p = sub.add_parser("export", help="write the assembled MJCF of a scene")
     scene_args(p)

@@ -772,6 +772,30 @@ def list_scenes() -> list[tuple[str, str]]:
     return out
 
 
+def scene_keys(scene: "Scene") -> list[tuple[str, str, Any, str]]:
+    """Every key ``scene`` can set, for its contour kind and its ``controller.kind`` (a layer's
+    as ``controller.<layer>.<key>``): (key, type, default, description)."""
+    out: list[tuple[str, str, Any, str]] = []
+
+    def add(prefix: str, keys: Mapping[str, tuple[str, Any, str]]) -> None:
+        out.extend((f"{prefix}{k}", typ, default, desc) for k, (typ, default, desc) in keys.items())
+
+    add("", SCHEMA[""])
+    add("rig.", SCHEMA["rig"])
+    add("rig.camera[i].", _CAMERA_KEYS)
+    add("contour.", {**_contour_common(), **_CONTOUR_KEYS[scene.settings["contour"]["kind"]]})
+    for cam in scene.rig.cameras:
+        add(f"model_error.{cam.name}.", _MODEL_ERROR_KEYS)
+    add("arm.", SCHEMA["arm"])
+    kind = scene.settings["controller"]["kind"]
+    add("controller.", SCHEMA["controller"].for_kind(kind))
+    for layer, keys in CONTROLLERS[kind].layers.items():
+        add(f"controller.{layer}.", keys)
+    for table in ("vision", "episode", "render"):
+        add(f"{table}.", SCHEMA[table])
+    return out
+
+
 def reference_table() -> str:
     """The scene-file reference (Markdown table) generated from the schema."""
 
