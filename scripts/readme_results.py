@@ -344,6 +344,40 @@ def target_table(name: str = "targets.json") -> str:
 BLOCKS["target-table"] = target_table
 
 
+def ablation_table(name: str = "ablation.json") -> str:
+    """The ablation (scripts/ablation.py): per variant, on the plant family (exact and 20°), its
+    held-out draw and the rendered subset: completed, false completions, false alarms, the share
+    within 0.5 mm, the median p95 and speed. Refuses a JSON without provenance."""
+    from stereo_servo.provenance import check_provenance
+
+    path = RESULTS / name
+    d = json.loads(path.read_text())
+    prov = check_provenance(d, str(path.relative_to(REPO_ROOT)))
+    groups = [g for g in ("plant_exact", "plant_rotated", "held_out", "rendered")
+              if any(g in v for v in d["summary"].values())]
+    label = {"plant_exact": "plant exact", "plant_rotated": "plant 20°", "held_out": "held-out (seed 1)",
+             "rendered": "rendered"}
+    head = "| variant | " + " | ".join(f"{label[g]}: done / **false** / alarms / ≤0.5 / p95 / mm/s" for g in groups) + " |"
+    rows = [head, "|---|" + "---|" * len(groups)]
+
+    def cell(s):
+        if s is None:
+            return "—"
+        return (f"{s['completed']}/{s['n']} / **{s['false_completions']}** / {s['false_alarms']} / "
+                f"{100 * s['share_p95_le_0.5']:.0f}% / {_f(s['p95_mm_median'], '.3f')} / {_f(s['speed_mm_s_median'], '.1f')}")
+
+    for v in d["variants"]:
+        summ = d["summary"][v["name"]]
+        rows.append(f"| `{v['name']}` | " + " | ".join(cell(summ.get(g)) for g in groups) + " |")
+    cpu = prov["machine"].get("cpu")
+    rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {cpu} ({prov['date'][:10]}), "
+                 f"{len(d['rows'])} episodes in {d['total_wall_s'] / 60:.0f} min."]
+    return "\n".join(rows)
+
+
+BLOCKS["ablation-table"] = ablation_table
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true")
