@@ -123,7 +123,7 @@ def run_plant_case(scene_name: str, kind: str, error_type: str, level: float,
                    duration_factor: float = PLANT_DURATION_FACTOR, duration_s: float | None = None,
                    return_run: bool = False):
     """One case on the kinematic plant: a row (and the scene and PlantRun with ``return_run``)."""
-    from stereo_servo.controller import ControllerConfig
+    from stereo_servo.controllers.chang.config import ControllerConfig
     from stereo_servo.controllers import COMMON_KEYS, get_controller_kind
     from stereo_servo.metrics import following_stats
     from stereo_servo.plant import simulate

@@ -1,7 +1,7 @@
 """stereo_servo: correspondence-free stereo visual servoing of a robot tool tip (W.-C. Chang).
 
 The public API is flat: ``import stereo_servo as ss; ss.run_episode(ss.load_scene("circle"))``.
-Names are imported on first use, so ``import stereo_servo.controller`` (numpy only) does not
+Names are imported on first use, so ``import stereo_servo.controllers.chang.controller`` (numpy only) does not
 pull in MuJoCo, Pinocchio or OpenCV.
 """
 
@@ -38,8 +38,9 @@ _LAZY = {
     "Contour": "contour", "Line": "contour", "Circle": "contour", "Ellipse": "contour", "Helix": "contour",
     "Spline": "contour", "Polyline": "polyline", "NearestPoint": "polyline",
     # controller and kinematic plant
-    "ControllerConfig": "controller", "StereoServoController": "controller", "ControlStep": "controller",
-    "Status": "controller", "simulate": "plant", "image_contours": "plant",
+    "ControllerConfig": "controllers.chang.config", "StereoServoController": "controllers.chang.controller",
+    "ControlStep": "controllers.chang.controller", "ChangPaperController": "controllers.chang.paper",
+    "Status": "status", "simulate": "plant", "image_contours": "plant",
     # scenes, world, rendering, vision
     "Scene": "scene", "load_scene": "scene", "list_scenes": "scene",
     "World": "world", "build_world": "world", "export_xml": "world", "StereoRenderer": "render",

@@ -461,7 +461,7 @@ def controller_scaling(
     (global nearest points and ghost avoidance). Nearest-point queries are ``queries`` random
     points in the image contour's bounding box grown by 20 px.
     """
-    from .controller import StereoServoController
+    from .controllers.chang.controller import StereoServoController
     from .episode import controller_config
     from .plant import image_contours
 
@@ -593,7 +593,7 @@ with tempfile.TemporaryDirectory(prefix="stereo_servo_mem_") as tmp:
     res = run_episode(scene, overrides=overrides, out_dir=tmp, video=True, figure=False, stop_on=stop_on)
     size = os.path.getsize(os.path.join(tmp, "video.mp4")) if os.path.exists(os.path.join(tmp, "video.mp4")) else 0
 encoder = kids.stop()
-from stereo_servo.controller import Status
+from stereo_servo.status import Status
 idx = int(res.log["status"][-1]) if len(res.log["status"]) else None
 last = None if idx is None else (list(Status)[idx].value if idx >= 0 else "tip not seen")
 hwm = rss = None

@@ -29,7 +29,8 @@ from . import _gl  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 
 import numpy as np
 
-from .controller import ControllerConfig, Status
+from .controllers.chang.config import ControllerConfig
+from .status import Status
 from .controllers import build_controller
 from .errors import StereoServoError
 from .loop import PHASES, LoopEnd, PhaseTimer, StepRecord, run_loop

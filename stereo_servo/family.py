@@ -34,7 +34,7 @@ import numpy as np
 
 from .camera import CameraSpec, StereoRig, look_at_rotation
 from .contour import Circle, Contour, Ellipse, Line, Spline
-from .controller import ControllerConfig
+from .controllers.chang.config import ControllerConfig
 from .metrics import false_completion, following_stats
 from .plant import simulate
 

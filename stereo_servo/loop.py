@@ -33,7 +33,7 @@ from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
 import numpy as np
 
-from .controller import Status
+from .status import Status
 from .errors import IKError, StereoServoError
 from .polyline import Polyline
 

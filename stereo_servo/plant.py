@@ -17,7 +17,9 @@ from typing import Any
 import numpy as np
 
 from .camera import StereoRig
-from .controller import ControllerConfig, Status, StereoServoController
+from .controllers.chang.config import ControllerConfig
+from .controllers.chang.controller import StereoServoController
+from .status import Status
 from .loop import StepRecord, run_loop
 from .plants import KinematicPlant
 from .polyline import Polyline

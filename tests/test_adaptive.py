@@ -12,7 +12,7 @@ from stereo_servo.controllers import CONTROLLERS, default_settings, get_controll
 from stereo_servo.controllers.chang_adaptive import AdaptiveChangController, AdaptiveConfig
 from stereo_servo.errors import ControllerError, StereoServoError
 from stereo_servo.plant import image_contours, simulate
-from stereo_servo.controller import Status
+from stereo_servo.status import Status
 
 #: The model rotated 40° about each camera's image-down axis, the way circle_rotated's is 20°
 #: (the true cameras verged 40° inwards relative to G_q).

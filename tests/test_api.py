@@ -15,7 +15,7 @@ def test_every_public_name_resolves():
 
 def test_controller_camera_contour_polyline_import_numpy_only():
     code = (
-        "import sys; import stereo_servo.controller, stereo_servo.camera, stereo_servo.contour, "
+        "import sys; import stereo_servo.controllers.chang.controller, stereo_servo.camera, stereo_servo.contour, "
         "stereo_servo.polyline, stereo_servo.plant; "
         "bad = [m for m in ('mujoco', 'cv2', 'pinocchio') if m in sys.modules]; print(bad); sys.exit(bool(bad))"
     )

@@ -7,7 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from stereo_servo.controller import ControllerConfig, Status
+from stereo_servo.controllers.chang.config import ControllerConfig
+from stereo_servo.status import Status
 from stereo_servo.controllers import COMMON_KEYS, default_settings, get_controller_kind
 from stereo_servo.errors import ControllerError, SceneError
 from stereo_servo.metrics import following_stats

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from stereo_servo.controllers import CONTROLLERS, COMMON_KEYS
-from stereo_servo.controllers.chang.paper import PaperController
+from stereo_servo.controllers.chang.paper import ChangPaperController
 from stereo_servo.errors import ControllerError
 from stereo_servo.metrics import CONTACT_M, following_stats
 from stereo_servo.plant import simulate_scene
@@ -53,7 +53,7 @@ def test_the_paper_law_has_no_keys_of_its_own():
 def test_bad_parameters_and_inputs_are_controller_errors():
     rig = load_scene("circle").model_rig
     with pytest.raises(ControllerError, match=r"chang_paper parameter 'k' = -1 is invalid"):
-        PaperController(rig, k=-1)
-    c = PaperController(rig)
+        ChangPaperController(rig, k=-1)
+    c = ChangPaperController(rig)
     with pytest.raises(ControllerError, match="start"):
         c.step(np.zeros(4), 0.0)

@@ -9,12 +9,10 @@ import pytest
 from stereo_servo.camera import CameraSpec, StereoRig, look_at_rotation
 from stereo_servo.contour import Circle, Line
 from stereo_servo.controllers.chang.variants import NaiveRuleController, RateMatchedController
-from stereo_servo.controller import (
-    ControllerConfig,
-    Status,
-    StereoServoController,
-    saturated_law,
-)
+from stereo_servo.controllers.chang.config import ControllerConfig
+from stereo_servo.controllers.chang.controller import StereoServoController
+from stereo_servo.controllers.chang.law import saturated_law
+from stereo_servo.status import Status
 from stereo_servo.errors import ControllerError
 from stereo_servo.metrics import following_stats
 from stereo_servo.plant import image_contours, simulate

@@ -9,7 +9,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from stereo_servo.controller import Status, model_left_inverse, saturated_law
+from stereo_servo.controllers.chang.law import model_left_inverse, saturated_law
+from stereo_servo.status import Status
 from stereo_servo.controllers import (
     COMMON_KEYS,
     CONTROLLERS,

@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from stereo_servo.contour import Circle, Ellipse
-from stereo_servo.controller import Status, StereoServoController
+from stereo_servo.controllers.chang.controller import StereoServoController
+from stereo_servo.status import Status
 from stereo_servo.episode import controller_config
 from stereo_servo.errors import SceneError
 from stereo_servo.family import OTHER_RIG_NAMES, make_family, other_rigs, run_case, summarize

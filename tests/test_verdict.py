@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 from conftest import verged
 
-from stereo_servo.controller import ControllerConfig, Status
+from stereo_servo.controllers.chang.config import ControllerConfig
+from stereo_servo.status import Status
 from stereo_servo.errors import ControllerError
 from stereo_servo.metrics import false_completion, following_stats
 from stereo_servo.controllers import build_controller

@@ -1,6 +1,6 @@
 """``controller.kind = "chang_adaptive"``: Chang's law with the image Jacobian estimated online.
 
-Chang's controller (:class:`~stereo_servo.controller.StereoServoController`: encoded error,
+Chang's controller (:class:`~stereo_servo.controllers.chang.controller.StereoServoController`: encoded error,
 falsifier, epipolar pairing, eq. 10's saturated law) with the law's Jacobian learnt from how
 the tip's images actually move under the commands sent: Δy ≈ Ĵ Σ u dt.
 
@@ -74,8 +74,9 @@ from typing import Any, Iterable, Literal, Mapping
 
 import numpy as np
 
-from . import ControllerKind
 from . import chang
+from .chang.controller import ControlStep, StereoServoController
+from .registry import ControllerKind
 
 __all__ = [
     "KIND",
@@ -183,73 +184,8 @@ def adaptive_config_from_settings(c: Mapping[str, Any]) -> AdaptiveConfig:
     return AdaptiveConfig(**{k: c[k] for k in ADAPTIVE_KEYS})
 
 
-def _make_step_class():
-    from ..controller import ControlStep
-
-    @dataclass(frozen=True)
-    class AdaptiveStep(ControlStep):
-        """Chang's :class:`~stereo_servo.controller.ControlStep` and the estimate's state.
-
-        Attributes (besides Chang's):
-            jacobian: Ĵ = J_q·A the law inverted at this step [px/m], (4, 3).
-            correction: A, (3, 3).
-            jacobian_update_norm: ‖ΔA‖_F of this step's update (0: none).
-            updates: accepted updates this episode; rejected: rejected ones (outliers,
-                reflections, non-finite).
-        """
-
-        jacobian: np.ndarray = field(default_factory=lambda: np.full((4, 3), np.nan))
-        correction: np.ndarray = field(default_factory=lambda: np.eye(3))
-        jacobian_update_norm: float = 0.0
-        updates: int = 0
-        rejected: int = 0
-
-        @property
-        def info(self) -> dict[str, object]:
-            out = dict(ControlStep.info.fget(self))  # type: ignore[attr-defined]
-            out.update(jacobian=self.jacobian, correction=self.correction,
-                       jacobian_update_norm=self.jacobian_update_norm, updates=self.updates,
-                       rejected=self.rejected)
-            return out
-
-    AdaptiveStep.__module__ = __name__
-    AdaptiveStep.__qualname__ = "AdaptiveStep"
-    return AdaptiveStep
-
-
-def _make_controller_class():
-    from ..controller import StereoServoController
-
-    class AdaptiveChangController(_AdaptiveMixin, StereoServoController):
-        """Chang's controller whose law uses Ĵ = J_q(G_q⁻¹(y)) · A, A learnt online.
-
-        Args:
-            model_rig: G_q. contour_images: as Chang's. config: Chang's
-                :class:`~stereo_servo.controller.ControllerConfig`. adaptive: :class:`AdaptiveConfig`.
-        """
-
-    AdaptiveChangController.__module__ = __name__
-    AdaptiveChangController.__qualname__ = "AdaptiveChangController"
-    return AdaptiveChangController
-
-
-_LAZY = {"AdaptiveStep": _make_step_class, "AdaptiveChangController": _make_controller_class}
-_MADE: dict[str, type] = {}
-
-
-def __getattr__(name: str):
-    """``AdaptiveStep`` and ``AdaptiveChangController`` subclass Chang's classes in
-    :mod:`stereo_servo.controller`, which imports this package: they are made on first use (no
-    import cycle)."""
-    if name in _LAZY:
-        if name not in _MADE:
-            _MADE[name] = _LAZY[name]()
-        return _MADE[name]
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
 class _AdaptiveMixin:
-    """The adaptive part, on top of :class:`~stereo_servo.controller.StereoServoController`
+    """The adaptive part, on top of :class:`~stereo_servo.controllers.chang.controller.StereoServoController`
     (see :data:`AdaptiveChangController`)."""
 
     def __init__(self, model_rig, contour_images=None, config=None, adaptive: AdaptiveConfig | None = None) -> None:
@@ -311,7 +247,7 @@ class _AdaptiveMixin:
         self._prev = (float(t), np.array(st.u, dtype=float))
         r, Jq = self._model_terms(yv)
         base = {f.name: getattr(st, f.name) for f in fields(st)}
-        return __getattr__("AdaptiveStep")(**base, jacobian=Jq @ self.A, correction=self.A.copy(),
+        return AdaptiveStep(**base, jacobian=Jq @ self.A, correction=self.A.copy(),
                             jacobian_update_norm=self._last_update_norm, updates=self.updates,
                             rejected=self.rejected)
 
@@ -414,9 +350,44 @@ class _AdaptiveMixin:
         return True
 
 
+@dataclass(frozen=True)
+class AdaptiveStep(ControlStep):
+    """Chang's :class:`~stereo_servo.controllers.chang.controller.ControlStep` and the estimate's state.
+
+    Attributes (besides Chang's):
+        jacobian: Ĵ = J_q·A the law inverted at this step [px/m], (4, 3).
+        correction: A, (3, 3).
+        jacobian_update_norm: ‖ΔA‖_F of this step's update (0: none).
+        updates: accepted updates this episode; rejected: rejected ones (outliers,
+            reflections, non-finite).
+    """
+
+    jacobian: np.ndarray = field(default_factory=lambda: np.full((4, 3), np.nan))
+    correction: np.ndarray = field(default_factory=lambda: np.eye(3))
+    jacobian_update_norm: float = 0.0
+    updates: int = 0
+    rejected: int = 0
+
+    @property
+    def info(self) -> dict[str, object]:
+        out = dict(ControlStep.info.fget(self))  # type: ignore[attr-defined]
+        out.update(jacobian=self.jacobian, correction=self.correction,
+                   jacobian_update_norm=self.jacobian_update_norm, updates=self.updates,
+                   rejected=self.rejected)
+        return out
+
+
+class AdaptiveChangController(_AdaptiveMixin, StereoServoController):
+    """Chang's controller whose law uses Ĵ = J_q(G_q⁻¹(y)) · A, A learnt online.
+
+    Args:
+        model_rig: G_q. contour_images: as Chang's. config: Chang's
+            :class:`~stereo_servo.controllers.chang.config.ControllerConfig`. adaptive: :class:`AdaptiveConfig`.
+    """
+
 def build(model_rig, c: Mapping[str, Any], epsilon_px: float):
     names = tuple(cam.name for cam in model_rig.cameras)  # controller.target_camera → index
-    return __getattr__("AdaptiveChangController")(model_rig, config=chang.config_from_settings(c, epsilon_px, names),
+    return AdaptiveChangController(model_rig, config=chang.config_from_settings(c, epsilon_px, names),
                                    adaptive=adaptive_config_from_settings(c))
 
 

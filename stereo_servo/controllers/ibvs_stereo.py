@@ -4,7 +4,7 @@ At ``start`` the two contour images are matched along G_q's epipolar lines into 
 sequence of pixel pairs y*_j = [p1_j, p2_j] (:mod:`.stereo_match`, the matching ``pbvs`` uses;
 samples every ``pair_spacing_px`` px of image 1's contour; across tangency zones the pair is
 G_q's projection of the interpolated 3-D point). The law is Chang's saturated law
-(:func:`stereo_servo.controller.saturated_law`, eq. 10) on the stacked 4×3 image Jacobian J_q of
+(:func:`stereo_servo.controllers.chang.law.saturated_law`, eq. 10) on the stacked 4×3 image Jacobian J_q of
 both model cameras at the triangulated tip G_q⁻¹(y), but on the error to a *matched* set-point,
 e = y − y*_j: the classic point-to-point stereo IBVS.
 
@@ -29,7 +29,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from . import ControllerKind
+from .registry import ControllerKind
 from ..camera import StereoRig
 from ..errors import ControllerError, ModelError
 from ..status import Status

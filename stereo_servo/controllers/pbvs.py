@@ -3,7 +3,7 @@ correspondences.
 
 At ``start`` the contour is reconstructed in 3-D under the model rig G_q from its two t = 0
 images (epipolar matching and triangulation, :mod:`.stereo_match`): an ordered 3-D polyline.
-Each step the tip is triangulated under G_q (:func:`stereo_servo.controller.model_left_inverse`,
+Each step the tip is triangulated under G_q (:func:`stereo_servo.controllers.chang.law.model_left_inverse`,
 the same G_q⁻¹ that built the curve), and the law is a Cartesian path follower::
 
     approaching:  u = sat(k (p − r̂))
@@ -35,7 +35,7 @@ from typing import Any, Iterable, Mapping
 
 import numpy as np
 
-from . import ControllerKind
+from .registry import ControllerKind
 from ..camera import StereoRig
 from ..errors import ControllerError, ModelError
 from ..polyline import Polyline

@@ -21,7 +21,7 @@ Pure numpy. How a pair is found (the textbook procedure, done once at ``start``)
    2's contour at the rate L_2/L_1 of s_1, in the orientation's sense (least squares on the
    steps; for an open contour also its ends pinned to image 2's ends).
 4. **Triangulation.** Each matched pair is triangulated under G_q with
-   :func:`stereo_servo.controller.model_left_inverse` (the midpoint of the rays' common
+   :func:`stereo_servo.controllers.chang.law.model_left_inverse` (the midpoint of the rays' common
    perpendicular, in front of both cameras): the same G_q⁻¹ a controller applies to the tip.
 5. **Gaps.** Skipped samples keep image 1's ray exactly and take the depth along it from a
    cubic interpolation (periodic for a closed contour) of the matched samples' depths; their
@@ -58,7 +58,7 @@ def check_match_settings(c) -> Iterator[tuple[str, str]]:
 
 def triangulate_pairs(rig: StereoRig, p1: np.ndarray, p2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """G_q⁻¹ of pixel pairs (n, 2), (n, 2) → (points (n, 3), depth along camera 1's ray (n,)),
-    vectorised :func:`stereo_servo.controller.model_left_inverse` (mirrored ray parameters where
+    vectorised :func:`stereo_servo.controllers.chang.law.model_left_inverse` (mirrored ray parameters where
     the rays meet behind a camera). NaN where the rays are parallel."""
     c1, c2 = rig.cameras
     d1, d2 = c1.ray(np.atleast_2d(p1)), c2.ray(np.atleast_2d(p2))

@@ -1,6 +1,6 @@
 """``controller.kind = "chang"``: the paper's law (``chang_paper``) plus its layers (the default).
 
-The implementation is :class:`stereo_servo.controller.StereoServoController`; this module is its
+The implementation is :class:`stereo_servo.controllers.chang.controller.StereoServoController`; this module is its
 registry entry: its scene keys (the target's, flat; every repair's in its layer's sub-table,
 :mod:`stereo_servo.controllers.chang.layers`), their value checks and the scene →
 :class:`ControllerConfig` conversion (mm → m, ε mm → px, the layers' overrides).
@@ -12,7 +12,7 @@ import math
 
 from typing import Any, Iterable, Mapping
 
-from .. import ControllerKind
+from ..registry import ControllerKind
 
 __all__ = ["KIND", "SCENE_KEYS", "LAYER_KEYS", "RENAMED", "config_from_settings", "check"]
 
@@ -75,9 +75,9 @@ def check(c: Mapping[str, Any]) -> Iterable[tuple[str, str]]:
 
 
 def config_from_settings(c: Mapping[str, Any], epsilon_px: float, camera_names: tuple[str, ...] = ()):
-    """The :class:`~stereo_servo.controller.ControllerConfig` of a scene's ``[controller]`` table
+    """The :class:`~stereo_servo.controllers.chang.config.ControllerConfig` of a scene's ``[controller]`` table
     (``camera_names``: the rig's, in order, to turn ``target_camera`` into an index)."""
-    from ...controller import ControllerConfig
+    from .config import ControllerConfig
     from ...errors import ControllerError
 
     target = None
@@ -104,7 +104,7 @@ def config_from_settings(c: Mapping[str, Any], epsilon_px: float, camera_names: 
 
 
 def build(model_rig, c: Mapping[str, Any], epsilon_px: float):
-    from ...controller import StereoServoController
+    from .controller import StereoServoController
 
     names = tuple(cam.name for cam in model_rig.cameras)
     return StereoServoController(model_rig, config=config_from_settings(c, epsilon_px, names))

@@ -34,11 +34,12 @@ from ...errors import ControllerError, ModelError
 from ...polyline import NearestPoint, Polyline
 from ...status import Status
 from ..inputs import check_contours, check_measurement
+from ..registry import ControllerKind
 from .falsifier import _Intervals
 from .geometry import whole_curve_orientation
 from .law import Stall, encoded_error, model_left_inverse, saturated_law
 
-__all__ = ["PaperController", "PaperStep", "KIND"]
+__all__ = ["ChangPaperController", "PaperStep", "KIND"]
 
 #: The largest condition number of J_q' J_q the law inverts (an ill-posed G_q⁻¹ is an error).
 MAX_CONDITION = 1e10
@@ -61,7 +62,7 @@ class PaperStep:
         return self._info
 
 
-class PaperController:
+class ChangPaperController:
     """Eq. (3)–(10) of the paper on the model rig G_q.
 
     Args:
@@ -226,9 +227,9 @@ class PaperController:
         return PaperStep(t, np.asarray(u, float), status, info)
 
 
-def build(model_rig: StereoRig, c: Mapping[str, Any], epsilon_px: float) -> PaperController:
+def build(model_rig: StereoRig, c: Mapping[str, Any], epsilon_px: float) -> ChangPaperController:
     """The registry's builder: the common keys only (k, v_max, ε, stuck_time_s)."""
-    return PaperController(model_rig, k=c["k"], v_max=c["v_max_mm_s"] * 1e-3, epsilon_px=epsilon_px,
+    return ChangPaperController(model_rig, k=c["k"], v_max=c["v_max_mm_s"] * 1e-3, epsilon_px=epsilon_px,
                            stuck_time_s=c["stuck_time_s"])
 
 
@@ -239,8 +240,6 @@ def check(c: Mapping[str, Any]):
 
 
 def _kind():
-    from .. import ControllerKind
-
     return ControllerKind(name="chang_paper",
                           description="Chang's law as the paper wrote it (eq. 3-10): nearest points, the falsifier, "
                                       "the saturated law; no repairs",

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...controller import StereoServoController
+from .controller import StereoServoController
 from ...status import Status
 from .follow import Follower
 from .law import model_left_inverse

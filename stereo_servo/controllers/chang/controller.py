@@ -63,20 +63,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import StereoRig
-from .controllers.chang.approach import Approach, TargetEvidence, target_band_px
-from .controllers.chang.config import PAPER_EPSILON_M, ControllerConfig, epsilon_px_from_sensor
-from .controllers.chang.falsifier import Falsifier
-from .controllers.chang.follow import Follower
-from .controllers.chang.geometry import CurveGeometry, whole_curve_orientation
-from .controllers.inputs import check_contours, check_measurement
-from .controllers.chang.law import (INTEGRAL_LIMIT_EPS, CrossTrackIntegral, DepthGainGuard, LoopGain, Stall,
-                                    along_contour_weight, contour_normals, encoded_error, model_left_inverse,
-                                    model_offset, saturated_law)
-from .errors import ControllerError, ModelError
-from .fundamental import EpipolarLearner
-from .polyline import Polyline
-from .status import Status
+from ...camera import StereoRig
+from .approach import Approach, TargetEvidence, target_band_px
+from .config import PAPER_EPSILON_M, ControllerConfig, epsilon_px_from_sensor
+from .falsifier import Falsifier
+from .follow import Follower
+from .geometry import CurveGeometry, whole_curve_orientation
+from ..inputs import check_contours, check_measurement
+from .law import (INTEGRAL_LIMIT_EPS, CrossTrackIntegral, DepthGainGuard, LoopGain, Stall,
+                   along_contour_weight, contour_normals, encoded_error, model_left_inverse,
+                   model_offset, saturated_law)
+from ...errors import ControllerError, ModelError
+from ...fundamental import EpipolarLearner
+from ...polyline import Polyline
+from ...status import Status
 
 __all__ = [
     "Status",
