@@ -273,6 +273,8 @@ def parse_override(text: str) -> tuple[str, Any]:
     key, value = key.strip(), value.strip()
     if "\n" in value or "\r" in value or "\n" in key or "\r" in key:
         raise _err("<overrides>", key.splitlines()[0] if key else key, "an override must be one line (key=value)")
+    if not key or any(not part.strip() for part in key.split(".")):
+        raise _err("<overrides>", str(text), "an override's key must be dotted names, e.g. controller.k=10")
     try:
         parsed = tomllib.loads(f"v = {value}")["v"]
     except tomllib.TOMLDecodeError:

@@ -1,8 +1,9 @@
 """Closed-loop episodes in MuJoCo: rendered images → vision → controller → IK → dynamic arm.
 
 For the line, the circle and the helix, with exact calibration and with the 20°-inwards
-cameras: the 3-D distance converges below 1 mm, stays below 1 mm (95th percentile) after
-contact, the circle is covered to ≥ 95%, joint limits hold and the status is ``completed``;
+cameras: the 3-D distance converges below 1 mm, stays within 0.5 mm (95th percentile) after
+contact at >= 15 mm/s, as the README claims; the closed contours are covered to >= 99%, joint
+limits hold and the status is ``completed``;
 where the images may not confirm the pairing through tangencies (the 20° circle, the tilted
 circle), the episode never ends in a false ``completed``.
 """
@@ -49,7 +50,8 @@ def test_episode_reaches_and_follows_the_contour(episodes, name):
     assert m["time_to_contact_s"] is not None
     log = r.log
     i0 = int(np.argmax(log["distance"] < 1e-3))
-    assert m["following_error_mm"]["p95"] < 1.0, m["following_error_mm"]
+    # README: every shipped scene follows within 0.5 mm (p95) at >= 15 mm/s at 1280x960
+    assert m["following_error_mm"]["p95"] <= 0.5, m["following_error_mm"]
     assert log["distance"][-1] < 1e-3
     # The approach runs at almost constant v_max (50 mm/s) until it gets close.
     v = np.linalg.norm(np.diff(log["tip"], axis=0), axis=1) / np.diff(log["t"])
@@ -57,7 +59,7 @@ def test_episode_reaches_and_follows_the_contour(episodes, name):
     far[: int(0.5 * 30)] = False  # the arm accelerates during the first half second
     assert np.median(v[far]) > 0.040, np.median(v[far])
     # Following: it moves along the contour rather than hovering.
-    assert m["mean_speed_mm_s"] > 10.0, m["mean_speed_mm_s"]
+    assert m["mean_speed_mm_s"] >= 15.0, m["mean_speed_mm_s"]
     assert i0 > 0
 
 
@@ -66,9 +68,9 @@ def test_tangency_scenes_never_claim_a_false_success(episodes, name):
     m = episodes(name).metrics
     assert m["status"] in ("completed", "ambiguous"), (m["status"], m.get("error"))
     assert m["false_completion"] is False, (m["status"], m["following_error_mm"], m["coverage"])
-    assert m["following_error_mm"]["p95"] < 1.5, m["following_error_mm"]
-    assert m["coverage"] >= 0.9
-    assert m["mean_speed_mm_s"] > 10.0
+    assert m["following_error_mm"]["p95"] <= 0.5, m["following_error_mm"]
+    assert m["coverage"] >= 0.99
+    assert m["mean_speed_mm_s"] >= 15.0
     if m["status"] == "ambiguous":  # the verdict says why, and its parts add up
         assert m["ambiguous_reason"], m
         if m["unverified_fraction"] > 0.05:
@@ -88,14 +90,14 @@ def test_the_learnt_epipolar_geometry_is_trusted_only_where_g_q_is_wrong(episode
     assert exact["refits"] > 20 and exact["trusted_refits"] == 0 and exact["trusted_from_s"] is None
 
 
-@pytest.mark.parametrize("name", ["circle", "circle_panda"])
-def test_the_circle_is_covered(episodes, name):
-    assert episodes(name).metrics["coverage"] >= 0.95
+@pytest.mark.parametrize("name", ["circle", "circle_rotated", "helix", "helix_rotated", "circle_panda"])
+def test_the_closed_contours_are_covered(episodes, name):
+    assert episodes(name).metrics["coverage"] >= 0.99  # README: coverage >= 99% on closed contours
 
 
 @pytest.mark.parametrize("name", ["line", "line_rotated"])
 def test_the_line_is_traversed_end_to_end(episodes, name):
-    assert episodes(name).metrics["coverage"] >= 0.95
+    assert episodes(name).metrics["coverage"] >= 0.98  # README's resolution table: 98.4%
 
 
 @pytest.mark.parametrize("name", SCENES + HONEST)

@@ -223,7 +223,12 @@ def test_set_strings_load_or_name_the_override(overrides):
         load_scene("line", overrides)
     except SceneError as exc:
         assert exc.path.endswith("line.toml") or exc.path == "<overrides>", exc
-        assert exc.key is not None or "line.toml" in exc.path, exc
+        if exc.path == "<overrides>":  # a malformed override: the error quotes it
+            assert exc.key is not None and any(exc.key in o for o in overrides), (exc.key, overrides)
+        else:  # a bad value or an unknown key: the error names it, in a table the user set
+            tops = {o.split("=", 1)[0].strip().split(".")[0] for o in overrides if "=" in o}
+            assert exc.key and exc.key.split(".")[0] in tops, (exc.key, overrides)
+            assert exc.key in str(exc), exc
 
 
 @pytest.mark.parametrize(
@@ -235,13 +240,49 @@ def test_set_strings_load_or_name_the_override(overrides):
         ("description.x=1", "description.x"),
         ("vision=3", "vision"),
         ("contour.kind=\"spiral\"", "contour.kind"),
+        # found by the fuzzers and fixed (README, "Reliability"): each raised another exception
+        ("contour.kind=[\"circle\"]", "contour.kind"),  # a list as the kind: TypeError
+        ("model_error.left=3", "model_error.left"),  # a non-table sub-table: AttributeError
+        ("rig.resolution=[8193, 960]", "rig.resolution"),  # over 8192 px
+        ("=1", "=1"),  # an empty key
+        ("a..b=1", "a..b=1"),  # an empty dotted part
     ],
 )
 def test_examples_of_bad_overrides(text, key):
     with pytest.raises(SceneError) as info:
         load_scene("line", [text])
-    if key is not None:
-        assert info.value.key == key, info.value
+    assert info.value.key == key, info.value
+
+
+@pytest.mark.parametrize("radius_m", [1e9, 1e-6])
+def test_a_contour_of_absurd_size_is_refused_with_its_length(radius_m):
+    """Found by the fuzzer: numpy and scipy raised ValueError/OverflowError on such curves."""
+    with pytest.raises(SceneError, match=r"length must be in \[5 mm, 20 m\]") as info:
+        load_scene("circle", [f"contour.radius_m={radius_m}"])
+    assert info.value.key == "contour", info.value
+
+
+def test_non_finite_spline_points_are_refused(tmp_path):
+    """Found by the fuzzer: a NaN among the points went on into the spline fit."""
+    text = SCENES["line"].split("[contour]")[0] + (
+        "[contour]\nkind = \"points\"\n"
+        "points_m = [[0.47, -0.07, 0.30], [0.5, nan, 0.4], [0.53, 0.06, 0.50], [0.5, 0.1, 0.45]]\n"
+        + "[arm]" + SCENES["line"].split("[arm]", 1)[1])
+    p = tmp_path / "nan_points.toml"
+    p.write_text(text, encoding="utf-8")
+    with pytest.raises(SceneError) as info:
+        load_scene(p)
+    assert info.value.key == "contour.points_m" and "nan_points.toml" in info.value.path, info.value
+
+
+def test_invalid_utf8_names_the_file_and_the_line(tmp_path):
+    """Found by the fuzzer: invalid UTF-8 raised UnicodeDecodeError."""
+    p = tmp_path / "bad.toml"
+    p.write_bytes(SCENES["line"].encode("utf-8").replace(b"[contour]", b"[cont\xffour]", 1))
+    line = SCENES["line"].split("[contour]")[0].count("\n") + 1
+    with pytest.raises(SceneError, match=rf"not UTF-8 text: byte 0xff at line {line}") as info:
+        load_scene(p)
+    assert info.value.path.endswith("bad.toml")
 
 
 def test_override_value_with_a_newline_is_refused():

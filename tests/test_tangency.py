@@ -314,6 +314,20 @@ def test_tangency_pair_is_the_two_images_extreme_points(rigs):
     assert tr._extremum(0, j - 15, j + 15, 1, 0.0) is None
 
 
+def _start_trap(case, rigs, model):
+    """What the case's start shows the pairing: the image contours, the epipolar coordinate
+    under G_q, the tip's images and their nearest contour points' arc lengths and conditioning.
+    Cases picked from a family run assert with it that they still show the trap they were
+    picked for (a change to the family's draw would otherwise make them silently easy)."""
+    true_rig, model_rig = rigs[model]
+    cs = image_contours(true_rig, case.contour.dense(5e-4), getattr(case.contour, "closed", True))
+    coord = EpipolarCoordinate(model_rig, cs)
+    y = true_rig.project(case.r0)
+    s = [cs[i].nearest(y[2 * i: 2 * i + 2]).s for i in (0, 1)]
+    cond = [float(coord.conditioning(i, s[i])) for i in (0, 1)]
+    return cs, coord, y, s, cond
+
+
 def test_an_approach_into_a_tangency_zone_still_makes_contact(rigs, config):
     """Family contour 64 (a 75-mm circle, normal 17° off axis): from its start both images'
     nearest contour points lie in a tangency zone, the two rows 1.9 px apart. Eq. (4)'s pair
@@ -321,6 +335,9 @@ def test_an_approach_into_a_tangency_zone_still_makes_contact(rigs, config):
     0.6 px either side of the curves, 36 mm off C (status stuck). The approach now heads for the
     nearest well-conditioned point and its partner, and makes contact."""
     case = [c for c in make_family("closed", 65, rigs) if c.index == 64 and c.model == "exact"][0]
+    cs, _, _, s, cond = _start_trap(case, rigs, "exact")
+    assert max(cond) < 0.2, cond  # the trap: both nearest points inside a zone
+    assert abs(cs[0].point_at(s[0])[1] - cs[1].point_at(s[1])[1]) < 3.0  # rows px apart
     true_rig, model_rig = rigs["exact"]
     run = simulate(true_rig, model_rig, case.contour, case.r0, config=config, duration_s=20.0, seed=case.index)
     assert run.final_status is not Status.STUCK
@@ -340,6 +357,8 @@ def test_an_approach_whose_partner_lies_in_the_other_images_zone_makes_contact(r
     curves: "contact" 25 mm off C after 12 steps, status degenerate. The approach now moves on
     to the nearest point well past the zone and its partner."""
     case = _rotated_case(rigs, 111)
+    cond = _start_trap(case, rigs, "rotated")[4]
+    assert cond[0] < 0.2 <= cond[1], cond  # the trap: the zones differ by image
     true_rig, model_rig = rigs["rotated"]
     run = simulate(true_rig, model_rig, case.contour, case.r0, config=config, duration_s=30.0, seed=case.index)
     assert run.final_status is not Status.DEGENERATE
@@ -355,6 +374,7 @@ def test_an_approach_settled_on_both_curves_short_of_its_pair_makes_contact(rigs
     until the stall clock said stuck. Settled within ε of both curves is eq. (5)'s contact; the
     follower and the verdict judge that pair."""
     case = _rotated_case(rigs, 76)
+    assert max(_start_trap(case, rigs, "rotated")[4]) < 0.2  # the trap: it starts inside a zone
     row = run_case(case, rigs, config, duration_s=45.0)
     assert row["status"] != "stuck"
     assert row["coverage"] >= 0.95 and not row["false_completion"]
@@ -447,6 +467,11 @@ def test_an_approach_on_a_self_crossing_image_takes_the_corresponding_strand(rig
     nearer is another strand: the tip "contacted" a ghost 50 mm off C and followed a ghost
     branch until stuck (138 mm off). The whole-curve correspondence picks the other."""
     case = [c for c in make_family("knot", 4, rigs) if c.index == 3 and c.model == "exact"][0]
+    cs, coord, y, s, _ = _start_trap(case, rigs, "exact")
+    same = [a for a, slope in coord.roots(1, float(coord.theta(0, s[0])), 0.0, cs[1].length)
+            if np.sign(slope) == np.sign(float(coord.slope(0, s[0])))]
+    near = sorted(float(np.linalg.norm(cs[1].point_at(a) - y[2:])) for a in same)
+    assert len(near) == 2 and near[1] < 60.0, near  # the trap: two strands of the right orientation
     row = run_case(case, rigs, config, duration_s=45.0)
     assert row["status"] == "completed" and not row["false_completion"]
     assert row["p95_mm"] < 0.3 and row["coverage"] >= 0.99
