@@ -77,6 +77,7 @@ def test_registered_with_chang_keys_and_its_own():
         AdaptiveConfig(estimator="kalman")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["line", "circle"])
 def test_exact_model_completes_the_shipped_scenes(name):
     scene, run, rec = plant_run(name)
@@ -88,6 +89,7 @@ def test_exact_model_completes_the_shipped_scenes(name):
     assert rec.info[-1]["updates"] > 100
 
 
+@pytest.mark.slow
 def test_rendered_circle_episode_completes():
     from stereo_servo.episode import run_episode
 
@@ -97,6 +99,7 @@ def test_rendered_circle_episode_completes():
     assert res.metrics["coverage"] >= 0.95
 
 
+@pytest.mark.slow
 def test_bad_initial_guess_converges_to_the_true_jacobian():
     """A₀ = 3·R_z(40°) with an exact model: Ĵ starts > 200 % off and ends within 10 %."""
     scene, run, rec = plant_run("helix", initial_scale=3.0, initial_rotation_deg=40.0)
@@ -106,6 +109,7 @@ def test_bad_initial_guess_converges_to_the_true_jacobian():
     assert run.final_status is Status.COMPLETED
 
 
+@pytest.mark.slow
 def test_beats_chang_at_40_degrees_rotation():
     """circle at 40°: Chang's law follows at ~1 mm/s and covers ~12 % in 40 s; the adaptive law
     completes (the pairing still uses the bad G_q; the law's Jacobian is what was wrong)."""

@@ -5,6 +5,8 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
 import stereo_servo
 
 
@@ -13,6 +15,7 @@ def test_every_public_name_resolves():
         assert getattr(stereo_servo, name) is not None, name
 
 
+@pytest.mark.slow
 def test_controller_camera_contour_polyline_import_numpy_only():
     code = (
         "import sys; import stereo_servo.controllers.chang.controller, stereo_servo.camera, stereo_servo.contour, "

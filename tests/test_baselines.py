@@ -44,6 +44,7 @@ def build(kind: str, scene):
 
 
 # --- exact model: both baselines follow the shipped line and circle -------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["line", "circle"])
 @pytest.mark.parametrize("kind", BASELINES)
 def test_baseline_completes_the_shipped_scene_with_the_exact_model(kind, name):
@@ -60,6 +61,7 @@ def test_pbvs_follows_at_its_follow_speed_key():
 
 
 # --- rendered closed loop --------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", BASELINES)
 def test_baseline_rendered_episode_on_the_circle(kind):
     from stereo_servo.episode import run_episode
@@ -77,6 +79,7 @@ def test_baseline_rendered_episode_on_the_circle(kind):
 
 
 # --- model error: the correspondences break, Chang's law does not need them ------------------
+@pytest.mark.slow
 def test_pbvs_error_grows_with_camera_rotation_while_changs_stays_within_1mm():
     p95 = []
     for deg in (0, 10, 20):

@@ -16,7 +16,7 @@ from stereo_servo.scene import load_scene
 
 # Under pytest-xdist (scripts/test.sh --dist loadgroup) one worker runs all of this module's
 # tests, so its module-scoped fixtures (episodes, runs) are computed once, not once per worker.
-pytestmark = pytest.mark.xdist_group("test_bench")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("test_bench")]
 
 
 @pytest.fixture(scope="module")

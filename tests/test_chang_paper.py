@@ -23,6 +23,7 @@ def _run(name: str):
     return sc, run, following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["circle", "circle_rotated"])
 def test_the_paper_law_follows_the_circle_within_a_millimetre(name):
     sc, run, st = _run(name)
@@ -36,6 +37,7 @@ def test_the_paper_law_follows_the_circle_within_a_millimetre(name):
     assert np.all(np.isfinite(run.u)) and np.all(np.linalg.norm(run.u, axis=1) <= 0.05 + 1e-12)
 
 
+@pytest.mark.slow
 def test_the_paper_law_fails_on_the_tilted_ellipse():
     """The trap the layers answer: the elongated ellipse hugs the epipolar planes, eq. 7's two
     nearest points stop corresponding, and the tip follows millimetres off C while both images

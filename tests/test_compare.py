@@ -14,7 +14,7 @@ from stereo_servo.scene import load_scene, parse_override
 
 # Under pytest-xdist (scripts/test.sh --dist loadgroup) one worker runs all of this module's
 # tests, so its module-scoped fixtures (episodes, runs) are computed once, not once per worker.
-pytestmark = pytest.mark.xdist_group("test_compare")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("test_compare")]
 
 spec = importlib.util.spec_from_file_location("compare_controllers", REPO_ROOT / "scripts" / "compare_controllers.py")
 cc = importlib.util.module_from_spec(spec)

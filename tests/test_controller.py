@@ -82,6 +82,7 @@ def circle_runs():
             for rot in (0.0, 20.0)}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rot", [0.0, 20.0])
 def test_line_approach_at_vmax_then_follows_end_to_end(line_runs, rot):
     run = line_runs[rot]
@@ -98,6 +99,7 @@ def test_line_approach_at_vmax_then_follows_end_to_end(line_runs, rot):
     assert run.coverage() >= 0.98  # end to end, to within ε at each end
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("trim_px", [0.0, 1.2, 2.0])
 def test_line_whose_segmented_ends_do_not_correspond_still_makes_contact(trim_px):
     """The images locate a tube's ends only to a fraction of a pixel along it, so the two end
@@ -116,6 +118,7 @@ def test_line_whose_segmented_ends_do_not_correspond_still_makes_contact(trim_px
     assert run.distance[tracking(run)].max() < 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rot", [0.0, 20.0])
 def test_circle_is_covered_within_1mm(circle_runs, rot):
     run = circle_runs[rot]
@@ -128,6 +131,7 @@ def test_circle_is_covered_within_1mm(circle_runs, rot):
         assert run.distance[m].max() < 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("angle", [70.0, 90.0])
 @pytest.mark.parametrize("r0", [[0.7, -0.1, 0.45], [0.6, 0.12, 0.2]])
 def test_lines_at_several_orientations_from_both_sides(angle, r0):
@@ -138,6 +142,7 @@ def test_lines_at_several_orientations_from_both_sides(angle, r0):
     assert run.coverage() >= 0.98
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("angle", [15.0, 20.0, 45.0])
 def test_lines_closer_to_the_epipolar_plane(angle):
     run = simulate(rig(), rig(), line_at(angle), [0.6, 0.12, 0.2], config=CFG, duration_s=40)
@@ -145,6 +150,7 @@ def test_lines_closer_to_the_epipolar_plane(angle):
     assert run.distance[tracking(run)].max() < 1e-3
 
 
+@pytest.mark.slow
 def test_naive_rule_deadlocks_where_frontier_rule_does_not():
     # Contact in the middle of the line (eq. 4's nearest point): unvisited contour on both sides.
     start = [0.6, 0.12, 0.2]
@@ -158,12 +164,14 @@ def test_naive_rule_deadlocks_where_frontier_rule_does_not():
     assert ours.coverage(tol=3e-3) > 0.95
 
 
+@pytest.mark.slow
 def test_degenerate_line_in_the_epipolar_plane_is_detected():
     run = simulate(rig(), rig(), line_at(0.0), [0.7, -0.1, 0.45], duration_s=20)
     assert run.final_status is Status.DEGENERATE
     assert np.all(run.u[-1] == 0)
 
 
+@pytest.mark.slow
 def test_ghost_is_reported_when_avoidance_is_off():
     # The shipped circle scene's start behind the circle converges to a ghost ~60 mm away.
     circle = Circle([0.5, 0.0, 0.4], 0.07, [1.0, 0.0, 0.3])
@@ -174,6 +182,7 @@ def test_ghost_is_reported_when_avoidance_is_off():
     assert np.max(np.abs(run.e[-1])) < 1.0  # e ≈ 0 although the tip is off the contour
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "variant",
     [dict(spacing_px=(0.5, 2.0)), dict(spacing_px=(1.7, 0.6), start_shift=(0.3, 0.81)), dict(reverse=(False, True))],
@@ -188,6 +197,7 @@ def test_no_hidden_correspondence(circle_runs, variant):
     assert abs(run.t[-1] - base.t[-1]) < 1.0
 
 
+@pytest.mark.slow
 def test_line_with_one_image_reversed():
     c1, c2 = image_contours(rig(), line_at(70).dense(5e-4), False, spacing_px=(0.7, 1.9), reverse=(True, False))
     run = simulate(rig(), rig(), line_at(70), [0.7, -0.1, 0.45], contours=(c1, c2), config=CFG, duration_s=40)
@@ -302,6 +312,7 @@ def scene_run(name: str, **kw):
                            duration_s=scene.settings["episode"]["duration_s"], **kw)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("eps", ["paper", "scenes"])
 @pytest.mark.parametrize("shape", ["line", "circle"])
 def test_papers_epsilon_exact_calibration(shape, eps):
@@ -315,6 +326,7 @@ def test_papers_epsilon_exact_calibration(shape, eps):
     assert run.coverage() >= 0.99
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["helix", "helix_rotated"])
 def test_helix_is_followed_over_its_whole_length_without_jumping_loops(name):
     scene, run = scene_run(name)
@@ -329,6 +341,7 @@ def test_helix_is_followed_over_its_whole_length_without_jumping_loops(name):
     assert along_speed(run, m) >= 15e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["circle", "circle_rotated"])
 def test_shipped_circles_on_the_plant(name):
     scene, run = scene_run(name)
@@ -339,6 +352,7 @@ def test_shipped_circles_on_the_plant(name):
     assert along_speed(run, m) >= 15e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("r0", [[0.46, 0.12, 0.42], [0.46, -0.13, 0.38], [0.44, 0.10, 0.30], [0.55, -0.12, 0.45]])
 def test_circle_approach_from_several_starts_reaches_the_circle_or_says_ghost(r0):
     """From outside the circle's images the approach reaches the circle itself; the status
@@ -401,6 +415,7 @@ def test_cross_track_integral_acts_across_the_contour_only_and_is_capped():
             ControllerConfig(integral_gain=bad)
 
 
+@pytest.mark.slow
 def test_the_cross_track_integral_removes_the_offset_a_rotated_model_leaves():
     """On the plant with ideal measurements and the 20°-rotated model, the proportional law
     holds the tip's images off the contour's images while following (the lead mapped through
@@ -474,6 +489,7 @@ def test_the_loop_gain_estimate_measures_how_much_more_the_images_move_than_pred
     assert off.factor == 1.0
 
 
+@pytest.mark.slow
 def test_the_measured_loop_gain_brings_a_rotated_models_following_speed_back():
     """On the plant, the 20°-rotated model's commands move the tip's images 1.3–1.66× farther
     than G_q predicts and the circle is followed at ~24 mm/s; with the measured loop gain

@@ -83,6 +83,7 @@ def test_the_minimal_controller_satisfies_the_loop_protocols(registered):
     assert "test_nearest" in CONTROLLERS and set(KIND.scene_keys).isdisjoint(COMMON_KEYS)
 
 
+@pytest.mark.slow
 def test_a_registered_kind_runs_by_name_on_the_kinematic_plant(registered):
     sc = load_scene("circle", ["controller.kind=test_nearest"])
     assert sc.settings["controller"]["reach_eps"] == 2.0  # its own key, defaulted
@@ -96,6 +97,7 @@ def test_a_registered_kind_runs_by_name_on_the_kinematic_plant(registered):
     assert np.all(np.isfinite(run.u))
 
 
+@pytest.mark.slow
 def test_a_registered_kind_runs_a_rendered_episode(registered):
     from stereo_servo.episode import run_episode
 

@@ -18,7 +18,7 @@ from stereo_servo.robot import load_pinocchio_arm
 
 # Under pytest-xdist (scripts/test.sh --dist loadgroup) one worker runs all of this module's
 # tests, so its module-scoped fixtures (episodes, runs) are computed once, not once per worker.
-pytestmark = pytest.mark.xdist_group("test_episode")
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("test_episode")]
 
 #: (circle_rotated completes since the pairing takes its far pairs from the epipolar geometry
 #: learnt from the tip's pixel pairs: without it, it ended ``ambiguous``.)

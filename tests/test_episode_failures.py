@@ -12,6 +12,8 @@ from stereo_servo.cli import main as cli_main
 import stereo_servo.render as render_mod
 from stereo_servo.render import StereoRenderer
 
+pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
+
 
 def patched_renderer(monkeypatch, edit):
     """Make the episode's renderer pass every image it reads out through ``edit(k, images)``

@@ -96,6 +96,7 @@ def _feed(learner, rig, P, noise, rng):
         learner.add(y)
 
 
+@pytest.mark.slow
 def test_the_learner_adopts_the_geometry_only_when_it_predicts_and_g_q_does_not(rotated):
     rng = np.random.default_rng(4)
     contour = rotated.contour
@@ -153,6 +154,7 @@ def test_the_learner_adopts_the_geometry_only_when_it_predicts_and_g_q_does_not(
     assert lr._n == n
 
 
+@pytest.mark.slow
 def test_the_learnt_geometry_keeps_the_rotated_circles_tangency_pairs(rotated):
     """On the plant with 0.03 px of tip noise the 20° circle's p95 is set by its tangency
     passages, where δ's extrapolation errs; with the learnt geometry giving the tangency pair

@@ -127,6 +127,7 @@ def odd_frames(draw):
     return img
 
 
+@pytest.mark.slow
 @given(odd_frames(), st.sampled_from([None, True, False]))
 def test_odd_valid_frames_give_wellformed_observations_or_vision_error(image, closed_hint):
     try:

@@ -88,6 +88,7 @@ def _brute_force_box_qp(H, g, lb, ub):
     return best[1]
 
 
+@pytest.mark.slow
 def test_box_qp_matches_brute_force():
     rng = np.random.default_rng(0)
     for _ in range(30):
@@ -204,6 +205,7 @@ def _assert_within(arm, ik, q, dq):
     return q_next
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("speed", [0.05, 10.0])  # [m/s]; 10 m/s saturates every joint
 def test_limits_hold_when_pushed_into(speed):
     """Joint ranges of ±0.15 rad around HOME: commands in many directions run every joint into

@@ -10,6 +10,8 @@ import pytest
 
 from stereo_servo.robot import REPO_ROOT
 
+pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
+
 
 @pytest.fixture(scope="module")
 def ic():

@@ -16,6 +16,8 @@ import pytest
 
 from stereo_servo.robot import REPO_ROOT
 
+pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
+
 SOURCES = ["pyproject.toml", "setup.py", "README.md", "stereo_servo", "models", "scenes"]
 
 CHECK = r"""

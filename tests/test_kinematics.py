@@ -89,6 +89,7 @@ def test_robot_file_carries_urdf_limits_and_home_keyframe(robot):
     assert 0.3 < p[0] < 0.7 and p[2] > 0.2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("robot", ROBOT_NAMES)
 def test_robot_file_is_what_the_generator_writes(tmp_path, robot):
     """models/<robot>.xml is generated, not edited: regenerating it gives the same file."""

@@ -88,6 +88,7 @@ def test_keys_lists_at_most_15_user_keys_for_chang(capsys):
                      "controller.stuck_time_s"]
 
 
+@pytest.mark.slow
 def test_without_the_verdict_layer_a_target_at_a_tangency_is_a_false_reached():
     """What the verdict layer buys, on one case: the circle's top held in the right image ends
     `ambiguous` with the layer and `reached` ~1 mm off C without it (the paper's verdict)."""

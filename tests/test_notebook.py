@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import pytest
 import os
 
 import nbformat
 from nbclient import NotebookClient
 
 from stereo_servo.robot import REPO_ROOT
+
+pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
 
 
 def test_quickstart_notebook_executes(tmp_path, monkeypatch):

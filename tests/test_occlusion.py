@@ -17,6 +17,8 @@ from stereo_servo.scene import load_scene
 from stereo_servo.vision import capture_contours
 from stereo_servo.world import build_world
 
+pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
+
 IN_FRONT = "arm.initial_tip_m=[0.60,0.04,0.33]"
 
 

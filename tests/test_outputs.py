@@ -86,6 +86,7 @@ def _short_run(out, **kw):
     return run_episode(load_scene("circle", check_reach=False), out_dir=out, max_steps=4, **kw)
 
 
+@pytest.mark.slow
 def test_second_run_replaces_the_first_completely(tmp_path, monkeypatch):
     monkeypatch.setenv("STEREO_SERVO_NO_VIDEO", "0")
     (tmp_path / "notes.txt").write_text("the user's own file")
@@ -102,6 +103,7 @@ def test_second_run_replaces_the_first_completely(tmp_path, monkeypatch):
         assert len(log["t"]) == second.metrics["steps"]
 
 
+@pytest.mark.slow
 def test_crash_while_writing_results_leaves_the_previous_set_whole(tmp_path, monkeypatch):
     first = _short_run(tmp_path, video=False, figure=False)
     before = {n: (tmp_path / n).read_bytes() for n in ("metrics.json", "log.npz")}

@@ -35,6 +35,7 @@ def _velocity_response(scene_name: str, seed: int = 0) -> np.ndarray:
     return coef
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scene_name", ["circle", "circle_panda"])
 def test_arm_realises_each_command_within_its_period(scene_name):
     a, b, c = _velocity_response(scene_name)

@@ -4,6 +4,7 @@ bit-identical results in two processes; SIGINT to the process group (what Ctrl-C
 
 from __future__ import annotations
 
+import pytest
 import json
 import os
 import signal
@@ -12,6 +13,8 @@ import sys
 import time
 
 import numpy as np
+
+pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
 
 #: metrics that measure the machine, not the episode
 WALL_KEYS = ("wall_s", "realtime_factor", "timing_ms")

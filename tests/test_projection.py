@@ -17,6 +17,7 @@ def centroid(mask: np.ndarray) -> np.ndarray:
     return np.array([xs.mean(), ys.mean()])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["line", "circle_rotated"])
 def test_projected_tip_matches_rendered_centroid(name):
     scene = load_scene(name)

@@ -68,6 +68,7 @@ def test_a_window_renders_the_full_frames_crop(offset_world, samples):
                     f"{cam.name} {win}: max {diff.max()}, mean {diff.mean():.4f}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", SCENE_FILES, ids=[p.stem for p in SCENE_FILES])
 def test_the_tip_in_a_window_agrees_with_the_full_frame(path):
     """Every shipped scene, tip poses across the view, the scene's own anti-aliasing: the
@@ -117,6 +118,7 @@ def test_a_window_that_cuts_the_tip_is_refused(offset_world):
         assert tr.last_radius_px == state[1]
 
 
+@pytest.mark.slow
 def test_an_episode_reads_windows_and_starts_like_the_full_frame_one():
     from stereo_servo.episode import run_episode
 
@@ -137,6 +139,7 @@ def test_an_episode_reads_windows_and_starts_like_the_full_frame_one():
     assert np.abs(roi.log["y"][:n] - full.log["y"][:n]).max() <= 0.02
 
 
+@pytest.mark.slow
 def test_windows_fall_back_to_a_full_frame_when_the_tip_is_lost(monkeypatch):
     """The tip hidden in every readout for a few steps: full frames until it is seen again."""
     import stereo_servo.episode as episode_mod
@@ -223,6 +226,7 @@ def test_bad_roi_settings_are_scene_errors(key, value, msg):
         load_scene("line", [f"{key}={value}"])
 
 
+@pytest.mark.slow
 def test_parallel_windows_are_the_serial_ones_to_the_bit(offset_world):
     """Windows on the tip, one camera's full frame beside the other's window, a window of
     another size, and a single window through render_camera: the same pixels either way."""
@@ -242,6 +246,7 @@ def test_parallel_windows_are_the_serial_ones_to_the_bit(offset_world):
     assert not any(t._thread.is_alive() for t in threads)  # closed with the renderer
 
 
+@pytest.mark.slow
 def test_an_episode_is_the_same_with_the_cameras_rendered_at_once():
     from stereo_servo.episode import run_episode
 
@@ -254,6 +259,7 @@ def test_an_episode_is_the_same_with_the_cameras_rendered_at_once():
         np.testing.assert_array_equal(par.log[key], ser.log[key])
 
 
+@pytest.mark.slow
 def test_a_failing_render_thread_names_its_camera_and_the_key(offset_world, monkeypatch):
     def broken(self, name, window):
         raise RuntimeError("GL context lost")
@@ -287,6 +293,7 @@ def test_render_parallel_follows_the_gl_backend(monkeypatch):
         load_scene("line", ['render.parallel="on"'])
 
 
+@pytest.mark.slow
 def test_a_stale_answer_is_never_returned_and_a_dropped_renderer_stops_its_threads(offset_world):
     """An interrupted wait leaves its answer unread: the next call still gets its own window.
     A renderer dropped without close() still ends its threads (which hold the world)."""

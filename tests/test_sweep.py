@@ -15,6 +15,8 @@ from distributed.diagnostics.plugin import WorkerPlugin
 from stereo_servo import cli
 from stereo_servo import sweeps as sw
 
+pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
+
 COLUMNS = ["episode_id", "scene", "seed", "model_error.left.rotation_deg", "status", "following_error_mm.p95",
            "following_error_mm.max", "coverage", "mean_speed_mm_s", "time_to_contact_s", "false_completion",
            "target_error_mm", "false_reached", "wall_s", "error", "gl_renderer", "worker"]

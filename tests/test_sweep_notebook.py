@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import os
 
 import nbformat
@@ -9,6 +10,8 @@ import pandas as pd
 from nbclient import NotebookClient
 
 from stereo_servo.robot import REPO_ROOT
+
+pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
 
 
 def test_sweep_notebook_executes(tmp_path, monkeypatch):

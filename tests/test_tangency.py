@@ -75,6 +75,7 @@ def test_conditioning_vanishes_at_the_epipolar_tangencies(rigs):
     assert c.max() > 0.9
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["exact", "rotated"])
 def test_partner_follows_the_true_correspondence_through_tangencies(rigs, model):
     true_rig, model_rig = rigs[model]
@@ -131,6 +132,7 @@ def _delta_prediction_error(rigs, model, noise_px, degree_test, ahead_px):
     return float(np.percentile(errs, 95))
 
 
+@pytest.mark.slow
 def test_delta_fit_keeps_only_the_terms_the_tip_supports(rigs):
     """An exact model's δ is zero plus the tip's measurement noise: a full quadratic at the
     window's edge turns that noise into a slope the tracker carries ahead to a zone's far
@@ -143,6 +145,7 @@ def test_delta_fit_keeps_only_the_terms_the_tip_supports(rigs):
     assert varying < 1.1 * varying_full + 0.01, (varying, varying_full)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model,p95_max", [("exact", 0.3), ("rotated", 0.5)])
 def test_tilted_circle_follows_within_target(rigs, config, model, p95_max):
     true_rig, model_rig = rigs[model]
@@ -154,6 +157,7 @@ def test_tilted_circle_follows_within_target(rigs, config, model, p95_max):
     assert st["speed_mm_s"] >= 12.0  # not bought by crawling (the paper: ~15 mm/s)
 
 
+@pytest.mark.slow
 def test_confidence_is_logged_per_step(rigs, config):
     true_rig, model_rig = rigs["exact"]
     run = simulate(true_rig, model_rig, TILTED, _r0(), config=config, duration_s=40.0)
@@ -165,6 +169,7 @@ def test_confidence_is_logged_per_step(rigs, config):
     assert 0.03 < np.mean(c == 0.0) < 0.3
 
 
+@pytest.mark.slow
 def test_frontier_rule_no_longer_claims_completion_on_the_tilted_circle(rigs, config):
     """The equal-lead rule leaves the contour by mm near the tangencies; it must not end
     `completed` (the old false success), since nothing confirmed its pairing there."""
@@ -176,6 +181,7 @@ def test_frontier_rule_no_longer_claims_completion_on_the_tilted_circle(rigs, co
     assert run.final_status is Status.AMBIGUOUS
 
 
+@pytest.mark.slow
 def test_random_family_has_no_false_completion(rigs, config):
     rows = []
     for fam, n in (("closed", 5), ("line", 2)):
@@ -235,6 +241,7 @@ def test_old_flat_keys_name_what_replaced_them(old, new):
         load_scene("circle", {f"controller.{old}": 0.3})
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["circle_tilted", "knot"])
 def test_new_scenes_complete_on_the_plant(name):
     from stereo_servo.robot import load_pinocchio_arm
@@ -248,6 +255,7 @@ def test_new_scenes_complete_on_the_plant(name):
     assert st["p95_mm"] < 0.5 and st["coverage"] > 0.97
 
 
+@pytest.mark.slow
 def test_long_tangency_zones_are_not_claimed_as_verified():
     """The elongated ellipse hugs the epipolar planes over ~20% of its image at each of its two
     tangencies (more than ``max_zone_fraction``): the interpolated pairing there is a guess the
@@ -328,6 +336,7 @@ def _start_trap(case, rigs, model):
     return cs, coord, y, s, cond
 
 
+@pytest.mark.slow
 def test_an_approach_into_a_tangency_zone_still_makes_contact(rigs, config):
     """Family contour 64 (a 75-mm circle, normal 17° off axis): from its start both images'
     nearest contour points lie in a tangency zone, the two rows 1.9 px apart. Eq. (4)'s pair
@@ -350,6 +359,7 @@ def _rotated_case(rigs, index):
     return [c for c in make_family("closed", index + 1, rigs) if c.index == index and c.model == "rotated"][0]
 
 
+@pytest.mark.slow
 def test_an_approach_whose_partner_lies_in_the_other_images_zone_makes_contact(rigs, config):
     """Family contour 111 with the 20° model (a 90×48-mm ellipse): image 2's nearest point is
     just conditioned (0.23), its partner in image 1 is not (0.13: the zones differ by image),
@@ -367,6 +377,7 @@ def test_an_approach_whose_partner_lies_in_the_other_images_zone_makes_contact(r
     assert st["p95_mm"] is not None and st["p95_mm"] < 1.0
 
 
+@pytest.mark.slow
 def test_an_approach_settled_on_both_curves_short_of_its_pair_makes_contact(rigs, config):
     """Family contour 76 with the 20° model (a 62-mm circle, normal 57° off axis): the approach
     pair (image 2's point and its partner through the tip's own epipolar error) moves with the
@@ -380,6 +391,7 @@ def test_an_approach_settled_on_both_curves_short_of_its_pair_makes_contact(rigs
     assert row["coverage"] >= 0.95 and not row["false_completion"]
 
 
+@pytest.mark.slow
 def test_adaptive_jacobian_removes_the_rotated_models_following_bias(rigs, config):
     """Family closed #19 with the 20° model: Chang's fixed G_q follows a steady 0.6 mm off the
     contour (its depth gain too high, the tip 0.1-0.2 px off both image contours at a lead of
@@ -395,6 +407,7 @@ def test_adaptive_jacobian_removes_the_rotated_models_following_bias(rigs, confi
     assert 15.0 <= learnt["speed_mm_s"] <= fixed["speed_mm_s"]  # not bought by crawling
 
 
+@pytest.mark.slow
 def test_run_case_builds_a_named_controller_kind(rigs, config):
     """``run_case(controller=...)`` runs that kind from its ``[controller]`` table; a key the
     kind does not have is an error naming the allowed keys."""
@@ -418,6 +431,7 @@ def _tangency_family_script():
     return mod
 
 
+@pytest.mark.slow
 def test_tangency_family_script_runs_another_kind_and_records_it(tmp_path):
     """``--controller chang_adaptive``: the cases run with that kind, the JSON names it and
     holds its ``[controller]`` table (with the ``--set`` key applied); a key the kind does not
@@ -461,6 +475,7 @@ def test_whole_curve_map_pairs_a_self_crossing_knot(rigs):
     assert whole_curve_map(EpipolarCoordinate(rigs["exact"][1], open_cs), 1, 0.2) is None
 
 
+@pytest.mark.slow
 def test_an_approach_on_a_self_crossing_image_takes_the_corresponding_strand(rigs, config):
     """Family knot #3 (exact model): image 1's nearest point has two epipolar partners of the
     right orientation on image 2's self-crossing curve, 14 and 39 px from the tip's image. The
@@ -477,6 +492,7 @@ def test_an_approach_on_a_self_crossing_image_takes_the_corresponding_strand(rig
     assert row["p95_mm"] < 0.3 and row["coverage"] >= 0.99
 
 
+@pytest.mark.slow
 def test_an_open_contour_ending_in_a_tangency_zone_is_paired_to_its_end_points(rigs, config):
     """Family spline #16 (exact model) ends along the epipolar planes: no conditioned pair is
     left before its end, and the map's last slope, carried on (``"extrapolated"``), put the
@@ -532,6 +548,7 @@ def test_other_rigs_are_the_shipped_cameras_placed_elsewhere():
         other_rigs("no_such_rig")
 
 
+@pytest.mark.slow
 def test_a_contact_inside_a_tangency_zone_pairs_on_from_the_contact_pair():
     """Diagonal baseline, small calibration error, family closed #18 (contact 0.2-0.4
     conditioned: inside a zone). The interpolation used to start at the conditioned pair behind
@@ -544,6 +561,7 @@ def test_a_contact_inside_a_tangency_zone_pairs_on_from_the_contact_pair():
     assert not row["false_completion"]
 
 
+@pytest.mark.slow
 def test_an_interpolation_that_loses_its_exit_goes_on_from_its_last_pair():
     """Wide verged pair, exact model, family closed #23: inside a zone whose exit pair vanished
     (image 1 conditioned again, image 2 not yet), the map was extrapolated from the anchor
@@ -556,6 +574,7 @@ def test_an_interpolation_that_loses_its_exit_goes_on_from_its_last_pair():
     assert row["p95_mm"] < 1.0 and not row["false_completion"]
 
 
+@pytest.mark.slow
 def test_rig_family_script_records_each_rig_and_model(tmp_path):
     import importlib.util
     import json
@@ -575,6 +594,7 @@ def test_rig_family_script_records_each_rig_and_model(tmp_path):
     assert d["command"].startswith("python scripts/rig_family.py")
 
 
+@pytest.mark.slow
 def test_an_open_contour_is_approached_at_its_end_that_is_not_degenerate():
     """Diagonal baseline, exact model, family spline #4: the nearer end runs within 5° of an
     epipolar plane, so contact there ended ``degenerate`` at once (1.6% covered). The other
@@ -591,6 +611,7 @@ def test_an_open_contour_is_approached_at_its_end_that_is_not_degenerate():
     assert min(angles) < config.min_epipolar_angle_deg <= max(angles)  # one end degenerate, one not
 
 
+@pytest.mark.slow
 def test_an_open_contours_orientation_takes_the_models_error_at_the_tip_off():
     """Wide verged pair with the calibration error (2°, 4 px: 20-25 px of reprojection residual
     on every pair), family line #4, 12° from the epipolar plane: the two end pairings' residuals
@@ -611,6 +632,7 @@ def test_an_open_contours_orientation_takes_the_models_error_at_the_tip_off():
     assert not row["false_completion"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model", ["exact", "approx"])
 def test_a_stretch_along_one_cameras_rays_is_followed_not_cut_across(model):
     """Diagonal baseline, family spline #6 of seed 3 (a family never tuned on): just after
@@ -650,6 +672,7 @@ def test_arcs_the_chain_closes_over_are_counted_as_skipped():
     assert f.skipped == pytest.approx([1.0, 20.0]) and f.chain == [[0.0, 9.0], [0.0, 28.5]]
 
 
+@pytest.mark.slow
 def test_a_zone_whose_exit_showed_the_pair_off_counts_twice():
     """The verdict's unverified arc: a zone verified by its exit counts nothing, an unconfirmed
     one (too long) its length, one whose exit jump exceeds max_exit_jump_mm its length twice
@@ -695,6 +718,7 @@ def _near_epipolar_line(rigs):
     return [c for c in make_family("line", 7, rigs) if c.index == 6 and c.model == "rotated"][0]
 
 
+@pytest.mark.slow
 def test_a_line_near_an_epipolar_plane_is_matched_when_the_sensor_is_exact(rigs, config):
     """Below the 0.2 threshold the whole line is one tangency zone, interpolated from the contact
     pair to the end pair; the map's slope changes by 10% along it (the true cameras verge, G_q
@@ -721,6 +745,7 @@ def test_a_line_near_an_epipolar_plane_is_matched_when_the_sensor_is_exact(rigs,
     assert st["p95_mm"] > 1.0 and run.final_status is not Status.COMPLETED
 
 
+@pytest.mark.slow
 def test_noisy_or_unstated_measurements_keep_the_fixed_threshold(rigs, config):
     """0.05 px of noise (the rendered vision's) matches at 0.2 as before, and contours the sensor
     was handed (accuracy unknown) state nothing: the floor then has no effect at all, the runs

@@ -13,6 +13,8 @@ from stereo_servo.family import make_family
 from stereo_servo.robot import REPO_ROOT
 from stereo_servo.scene import load_scene
 
+pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
+
 
 def _script():
     spec = importlib.util.spec_from_file_location("tangency_rendered", REPO_ROOT / "scripts" / "tangency_rendered.py")

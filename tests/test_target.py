@@ -37,6 +37,7 @@ def run_target(sc, cam: int, px, r0=None, duration_s: float = 12.0):
     return run, target_error_mm(target, run.r, run.status == "approaching"), target
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["circle", "circle_rotated", "line_rotated", "helix_rotated"])
 @pytest.mark.parametrize("cam", [0, 1])
 @pytest.mark.parametrize("frac", [0.1, 0.4, 0.7])
@@ -48,6 +49,7 @@ def test_target_is_reached_within_half_a_millimetre(name, cam, frac):
     assert np.all(run.u[-1] == 0)  # held: u = 0 once reached
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("dr", [(0.03, 0.0, 0.0), (-0.02, 0.03, 0.02), (0.0, -0.03, -0.03)])
 def test_from_several_starts(dr):
     sc, px = target_scene("circle_rotated", 0, 0.25)
@@ -56,6 +58,7 @@ def test_from_several_starts(dr):
     assert run.final_status is Status.REACHED and err <= 0.5
 
 
+@pytest.mark.slow
 def test_the_ghost_crossing_is_not_taken():
     """Start the tip at the ghost: the point where the target's viewing ray meets the other
     crossing of its epipolar line with the other image's contour. Both images already show the
@@ -84,6 +87,7 @@ def test_the_ghost_crossing_is_not_taken():
     assert run.final_status is Status.REACHED and err <= 0.5
 
 
+@pytest.mark.slow
 def test_follow_after_the_target_completes_an_open_contour_from_its_middle():
     sc, px = target_scene("helix_rotated", 0, 0.4, after="follow")
     run, err, _ = run_target(sc, 0, px, duration_s=60)
@@ -145,6 +149,7 @@ def _tangency_target(name: str, cam: int):
     return uv[int(np.argmin(uv[:, 1]))]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["circle", "circle_rotated"])
 @pytest.mark.parametrize("cam", [0, 1])
 def test_a_target_at_an_epipolar_tangency_is_never_reached_off_the_contour(name, cam):
@@ -162,6 +167,7 @@ def test_a_target_at_an_epipolar_tangency_is_never_reached_off_the_contour(name,
     assert np.all(run.u[-1] == 0) or run.final_status is Status.STUCK
 
 
+@pytest.mark.slow
 def test_the_evidence_at_a_steep_crossing_and_at_a_tangency():
     """The evidence the verdict weighs: a few hundredths of a mm where the other image's contour
     crosses the target's epipolar line steeply; millimetres (or none) at the tangency."""
@@ -178,6 +184,7 @@ def test_the_evidence_at_a_steep_crossing_and_at_a_tangency():
     assert ev_wide.depth_m > ev.depth_m * 50
 
 
+@pytest.mark.slow
 def test_a_target_between_two_strands_of_a_self_crossing_image_is_ambiguous():
     """A pixel about as near two strands of the knot's image names no one point."""
     base = load_scene("knot")
@@ -213,6 +220,7 @@ def test_false_reached_definition():
     assert not false_reached("completed", 5.0)
 
 
+@pytest.mark.slow
 def test_the_target_family_has_no_false_reached():
     """The target family on the plant (exact and 20°, half the targets at an epipolar tangency):
     no `reached` off the target; every `reached` within 0.5 mm. (The recorded 2 × 200 are in

@@ -18,6 +18,8 @@ from stereo_servo.metrics import false_completion, following_stats
 from stereo_servo.controllers import build_controller
 from stereo_servo.plant import simulate, simulate_scene
 
+pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
+
 
 @pytest.mark.parametrize("name", ["line_rotated", "circle_rotated", "helix_rotated"])
 @pytest.mark.parametrize("deg", [10.0, 15.0])

@@ -27,6 +27,7 @@ def test_lazy_api_names_come_from_the_facade():
             assert getattr(stereo_servo, name) is getattr(vision, name), name
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mod", ["stereo_servo.tip", "stereo_servo.centreline", "stereo_servo.vision_base"])
 def test_parts_import_on_their_own(mod):
     """No import cycle: each part imports first, in a fresh interpreter."""
