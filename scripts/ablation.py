@@ -104,6 +104,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 2))
     ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "results" / "ablation.json")
     args = ap.parse_args(argv)
+    # the tree as it is when the run starts (files edited while it runs are not its code)
+    prov = provenance("python scripts/ablation.py " + " ".join(sys.argv[1:] if argv is None else argv))
     names = [v.name for v in VARIANTS]
     chosen = args.variants or names
     bad = [v for v in chosen if v not in names]
@@ -146,7 +148,7 @@ def main(argv: list[str] | None = None) -> int:
                 groups[f"plant_{model}"] = summarize(
                     [r for r in rows if r["variant"] == name and r["group"] == "plant" and r["model"] == model])
     write_json(args.output, {
-        "provenance": provenance("python scripts/ablation.py " + " ".join(sys.argv[1:] if argv is None else argv)),
+        "provenance": prov,
         "variants": [{"name": VARIANTS[i].name, "kind": VARIANTS[i].kind, "layers": VARIANTS[i].layers} for i in vis],
         "summary": summary, "rows": rows, "total_wall_s": time.time() - t0})
     for name, groups in summary.items():

@@ -47,6 +47,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="the family's seed (the recorded JSON uses 0)")
     ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "results" / "targets.json")
     args = ap.parse_args(argv)
+    # the tree as it is when the run starts (files edited while it runs are not its code)
+    prov = provenance("python scripts/target_family.py " + " ".join(sys.argv[1:] if argv is None else argv))
     t0 = time.time()
     rigs = {m: (load_scene(s).rig, load_scene(s).model_rig) for m, s in SCENES.items()}
     cfg = controller_config(load_scene("circle"))
@@ -89,7 +91,7 @@ def main(argv: list[str] | None = None) -> int:
     if rendered:
         summary["rendered"] = summarize_targets(rendered)
     write_json(args.output, {
-        "provenance": provenance("python scripts/target_family.py " + " ".join(sys.argv[1:] if argv is None else argv)),
+        "provenance": prov,
         "summary": summary, "plant": plant, "rendered": rendered, "skipped": skipped,
         "plant_wall_s": plant_s, "total_wall_s": time.time() - t0})
     for where, groups in summary.items():
