@@ -1,6 +1,7 @@
 """``stereo-servo``: headless command-line front end.
 
-    stereo-servo list                          shipped scenes, one line each
+    stereo-servo list [--paths]                shipped scenes, one line each (or their files)
+    stereo-servo show NAME                     a shipped scene's TOML, comments included
     stereo-servo keys [SCENE] [--set ...]      every key the scene can set: key, type, default, meaning
     stereo-servo export SCENE -o world.xml     the assembled MJCF (opens in MuJoCo's viewer)
     stereo-servo render SCENE -o DIR           both camera images as PNG
@@ -26,12 +27,31 @@ __all__ = ["main"]
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
+    from .data import scene_files
     from .scene import list_scenes
 
     scenes = list_scenes()
+    if args.paths:
+        paths = {p.stem: p for p in scene_files()}
+        for name, _ in scenes:
+            print(paths[name])
+        return 0
     width = max(len(n) for n, _ in scenes)
     for name, desc in scenes:
         print(f"{name:<{width}}  {desc}")
+    return 0
+
+
+def _cmd_show(args: argparse.Namespace) -> int:
+    """The shipped scene's TOML as it is installed, comments and all, ready to redirect into a
+    file of your own and load by path."""
+    from .data import scene_files
+    from .scene import list_scenes
+
+    paths = {p.stem: p for p in scene_files()}
+    if args.name not in paths:
+        raise StereoServoError(f"show: no shipped scene {args.name!r}; allowed: {', '.join(n for n, _ in list_scenes())}")
+    sys.stdout.write(paths[args.name].read_text(encoding="utf-8"))
     return 0
 
 
@@ -135,6 +155,13 @@ def _cmd_sweep_plot(args: argparse.Namespace) -> int:
     return 0
 
 
+_EXIT = "exit status: 0 done, 2 bad input (the message names the file, the key and what is allowed)"
+
+
+def _epilog(example: str, exit_status: str = _EXIT) -> str:
+    return f"example:\n  {example}\n\n{exit_status}"
+
+
 def build_parser() -> argparse.ArgumentParser:
     from . import __version__
 
@@ -142,8 +169,20 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--version", action="version", version=f"stereo-servo {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
 
-    p = sub.add_parser("list", help="list the shipped scenes")
+    def add(name: str, **kw) -> argparse.ArgumentParser:  # epilogs keep their line breaks
+        return sub.add_parser(name, formatter_class=argparse.RawDescriptionHelpFormatter, **kw)
+
+    p = add("list", help="list the shipped scenes", description="The shipped scenes, one per line: name and description.",
+                       epilog=_epilog("stereo-servo list --paths"))
+    p.add_argument("--paths", action="store_true", help="print each shipped scene file's path instead")
     p.set_defaults(func=_cmd_list)
+
+    p = add("show", help="print a shipped scene's TOML (comments included)",
+                       description="Print a shipped scene's TOML file as installed, comments included, so that it "
+                       "can be copied, edited and run by path.",
+                       epilog=_epilog("stereo-servo show circle > my_scene.toml && stereo-servo run my_scene.toml"))
+    p.add_argument("name", help="a shipped scene's name (see `stereo-servo list`)")
+    p.set_defaults(func=_cmd_show)
 
     def scene_args(p: argparse.ArgumentParser, default: str | None = None) -> None:
         if default is None:
@@ -152,29 +191,43 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("scene", nargs="?", default=default, help=f"scene (default: {default})")
         p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene key, e.g. controller.k=10")
 
-    p = sub.add_parser("keys", help="every key a scene can set (its contour and controller kind): "
-                       "key, type, default, meaning, tab-separated")
+    p = add("keys", help="every key a scene can set (its contour and controller kind): "
+                       "key, type, default, meaning, tab-separated",
+                       description="Every key the scene can set, for its contour kind and controller kind, one per "
+                       "line: key<TAB>type<TAB>default<TAB>description.",
+                       epilog=_epilog("stereo-servo keys circle --set controller.kind=chang_paper | grep ^controller"))
     scene_args(p, default="circle")
     p.set_defaults(func=_cmd_keys)
 
-    p = sub.add_parser("export", help="write the assembled MJCF of a scene")
+    p = add("export", help="write the assembled MJCF of a scene",
+                       description="Write the scene's assembled MuJoCo model (robot, cameras, contour tube) as MJCF.",
+                       epilog=_epilog("stereo-servo export circle -o world.xml"))
     scene_args(p)
     p.add_argument("-o", "--output", default="world.xml", help="output .xml (default: world.xml)")
     p.set_defaults(func=_cmd_export)
 
-    p = sub.add_parser("render", help="render both camera images of a scene as PNG")
+    p = add("render", help="render both camera images of a scene as PNG",
+                       description="Render both cameras' t = 0 images of the scene as PNG files.",
+                       epilog=_epilog("stereo-servo render helix -o renders/"))
     scene_args(p)
     p.add_argument("-o", "--output", default="renders", help="output directory (default: renders)")
     p.set_defaults(func=_cmd_render)
 
-    p = sub.add_parser("run", help="run one closed-loop episode")
+    p = add("run", help="run one closed-loop episode",
+                       description="Run one closed-loop episode (rendered images, vision, controller, IK, MuJoCo) and "
+                       "write video.mp4, figure.png, metrics.json and log.npz.",
+                       epilog=_epilog("stereo-servo run circle --set model_error.left.rotation_deg=10 -o runs/c10",
+                                      "exit status: 0 completed (or reached, for a held target), 1 any other end "
+                                      "(printed, and in metrics.json), 2 bad input"))
     scene_args(p)
     p.add_argument("-o", "--output", help="output directory (default: runs/SCENE)")
     p.add_argument("--seed", type=int, help="random seed (pixel noise)")
     p.add_argument("--no-video", action="store_true", help="do not encode video.mp4")
     p.set_defaults(func=_cmd_run)
 
-    p = sub.add_parser("bench", help="per-step cost against the rendering floor")
+    p = add("bench", help="per-step cost against the rendering floor",
+                       description="Time the control step's phases against the rendering floor and write the JSON.",
+                       epilog=_epilog("stereo-servo bench circle -o bench.json"))
     p.add_argument("scene", nargs="?", default="circle")
     p.add_argument("-o", "--output", default="bench.json")
     p.add_argument("--frames", type=int, default=200, help="frames per timing (default: 200)")
@@ -182,7 +235,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a scene key for every timed episode (e.g. rig.resolution=[640,480])")
     p.set_defaults(func=_cmd_bench)
 
-    p = sub.add_parser("sweep", help="many episodes on Dask (LocalCluster or a scheduler): one results table")
+    p = add("sweep", help="many episodes on Dask (LocalCluster or a scheduler): one results table",
+                       description="Run the episodes of a sweep spec on Dask and collect one results table "
+                       "(results.parquet, results.csv) with its figures.",
+                       epilog=_epilog("stereo-servo sweep ladder.toml -o sweeps/ladder --plant",
+                                      "exit status: 0 every episode gave a result, 1 some rows are `error`, "
+                                      "2 bad input, 130 interrupted"))
     p.add_argument("spec", help="sweep spec (TOML: scenes, seeds, [grid], [random], [set]; see the README)")
     p.add_argument("-o", "--output", required=True, metavar="DIR", help="results directory")
     p.add_argument("--workers", type=int, help="LocalCluster worker processes, one thread each (default: CPU count)")
@@ -191,7 +249,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plant", action="store_true", help="the kinematic plant (ideal measurements, no rendering)")
     p.set_defaults(func=_cmd_sweep)
 
-    p = sub.add_parser("sweep-plot", help="redraw a sweep's figures from DIR/results.parquet")
+    p = add("sweep-plot", help="redraw a sweep's figures from DIR/results.parquet",
+                       description="Redraw a sweep's figures from its results table.",
+                       epilog=_epilog("stereo-servo sweep-plot sweeps/ladder"))
     p.add_argument("dir", metavar="DIR", help="a sweep's results directory")
     p.add_argument("-o", "--output", help="figure directory (default: DIR/figures)")
     p.set_defaults(func=_cmd_sweep_plot)
@@ -205,6 +265,11 @@ def main(argv: list[str] | None = None) -> int:
     except StereoServoError as exc:
         print(f"stereo-servo: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `stereo-servo show circle | head`: the reader left, not an error
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # no second error at exit
+        return 0
     except OSError as exc:  # a file that cannot be written (export, bench): one line, no traceback
         print(f"stereo-servo: error: {exc}", file=sys.stderr)
         return 2

@@ -444,26 +444,37 @@ def _check_view(path: str, scene: Scene, margin_px: float) -> None:
 
 
 def load_scene(
-    source: str | Path,
+    source: "str | Path | Mapping[str, Any]",
     overrides: dict[str, Any] | list[str] | None = None,
     *,
     check_reach: bool = True,
 ) -> Scene:
-    """Load and validate a scene file (a path, or the name of a shipped scene).
+    """Load and validate a scene: a file, a shipped scene's name, or the tables themselves.
 
     Args:
-        source: path to a ``.toml`` file, or a shipped scene's name (see :func:`list_scenes`).
+        source: path to a ``.toml`` file, a shipped scene's name (see :func:`list_scenes`), or
+            a dict of the file's tables (``tomllib.load`` of a scene file, say); errors in a
+            dict name ``<dict>`` as the file.
         overrides: ``{"controller.k": 10}`` or ``["controller.k=10", ...]`` applied on top.
         check_reach: solve IK for the start and along the contour (load-time reach check).
+
+    Raises:
+        SceneError: naming the file (or ``<dict>``), the key and what is allowed.
     """
-    p = resolve_scene_path(source)
-    spath = str(p)
-    raw = _read_toml(p)
+    if isinstance(source, Mapping):
+        raw, spath, stem = copy.deepcopy(dict(source)), "<dict>", "scene"
+    elif isinstance(source, (str, Path)):
+        p = resolve_scene_path(source)
+        spath, stem = str(p), p.stem
+        raw = _read_toml(p)
+    else:
+        raise _err("<source>", None, f"a scene is a file path, a shipped scene's name or a dict of its tables, "
+                   f"got {type(source).__name__}")
     if overrides:
         if isinstance(overrides, list):
             overrides = dict(parse_override(o) for o in overrides)
         raw = _apply_overrides(raw, overrides)
-    return scene_from_dict(raw, spath, name_default=p.stem, check_reach=check_reach)
+    return scene_from_dict(raw, spath, name_default=stem, check_reach=check_reach)
 
 
 def _check_controller(path: str, raw: dict) -> dict:

@@ -104,3 +104,25 @@ def test_overrides_are_validated_like_file_keys():
     assert s.settings["controller"]["k"] == 10.0 and s.settings["episode"]["duration_s"] == 3.0
     with pytest.raises(SceneError, match=r"controller\.kk.*did you mean 'k'"):
         load_scene("line", ["controller.kk=10"])
+
+
+def test_load_scene_takes_the_tables_as_a_dict():
+    """``ss.load_scene(dict)``: the same scene as the file; a bad key names ``<dict>``; a
+    source of another type is a SceneError saying what a source may be (it was a TypeError)."""
+    import tomllib
+
+    import numpy as np
+
+    raw = tomllib.loads((SCENES_DIR / "circle.toml").read_text())
+    a, b = load_scene(raw, check_reach=False), load_scene("circle", check_reach=False)
+    assert a.name == "scene" and load_scene({**raw, "name": "mine"}, check_reach=False).name == "mine"
+    assert {**a.settings, "name": "circle"} == b.settings
+    assert np.allclose(a.contour.dense(1e-3), b.contour.dense(1e-3))
+    assert raw["contour"]["kind"] == "circle"  # the caller's dict is not changed by overrides
+    load_scene(raw, {"contour.radius_m": 0.05}, check_reach=False)
+    assert raw["contour"]["radius_m"] == 0.07
+    with pytest.raises(SceneError, match=r"<dict>: controller.k: expected a finite number") as info:
+        load_scene(raw, ["controller.k=abc"], check_reach=False)
+    assert info.value.key == "controller.k"
+    with pytest.raises(SceneError, match="a file path, a shipped scene's name or a dict"):
+        load_scene(42)
