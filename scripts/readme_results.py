@@ -1,7 +1,7 @@
-"""Fill the README's result tables from the recorded benchmark JSON files.
+"""Fill the result tables of the README and of the docs/ pages from the recorded benchmark JSON files.
 
     python scripts/readme_results.py            # print the tables
-    python scripts/readme_results.py --write    # replace them between the README markers
+    python scripts/readme_results.py --write    # replace them between their markers
 
 Sources: docs/bench/paper.json (scripts/reproduce_paper.py), docs/bench/accuracy.json and
 accuracy_adaptive.json (scripts/accuracy_table.py), docs/bench/tangency.json and
@@ -27,7 +27,7 @@ import numpy as np
 from stereo_servo.robot import REPO_ROOT
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from scene_reference import replace_block  # noqa: E402  (one README-block writer for both scripts)
+from scene_reference import replace_block, stale_blocks, write_blocks  # noqa: E402,F401  (one block writer for both scripts)
 
 BENCH = REPO_ROOT / "docs" / "bench"
 
@@ -378,21 +378,61 @@ def ablation_table(name: str = "ablation.json") -> str:
 BLOCKS["ablation-table"] = ablation_table
 
 
+
+def headline_table() -> str:
+    """The README's short table: the shipped scenes (resolution study, 1280×960 windows), the
+    plant family (tangency.json), the one-image targets (targets.json) and, once recorded, the
+    paper's law against ``chang`` on the ablation's plant family (ablation.json)."""
+    rows = ["| what | where | result |", "|---|---|---|"]
+    res = json.loads((BENCH / "resolution.json").read_text())["configs"]["roi_1280"]["results"]
+    p95 = [m["following_error_mm"]["p95"] for m in res.values()]
+    speed = [m["mean_speed_mm_s"] for m in res.values()]
+    done = sum(m["status"] == "completed" for m in res.values())
+    others = sorted(f"`{n}` {m['status']}" for n, m in res.items() if m["status"] != "completed")
+    rows.append(f"| the {len(res)} shipped scenes | rendered 1280×960, OpenCV vision, dynamic UR5/Panda | "
+                f"{done} `completed`{' (' + ', '.join(others) + ')' if others else ''}; p95 {min(p95):.2f}–{max(p95):.2f} mm "
+                f"at {min(speed):.1f}–{max(speed):.1f} mm/s ([closed loop](docs/results/resolution.md)) |")
+    tan = json.loads((BENCH / "tangency.json").read_text())["summary"]
+    for model, label in (("exact", "exact model"), ("rotated", "both cameras 20° off in G_q")):
+        g = [v for k, v in tan.items() if k.endswith("/" + model)]
+        n, c, f = sum(v["n"] for v in g), sum(v["completed"] for v in g), sum(v["false_completions"] for v in g)
+        ok = sum(round(v["share_p95_le_0.5"] * v["n"]) for v in g)
+        rows.append(f"| {n} random contours (closed, knots, lines, splines) | kinematic plant, {label} | "
+                    f"{c} `completed`, **{f} false**; p95 ≤ 0.5 mm on {ok} ([tangency family](docs/results/tangency.md)) |")
+    t = json.loads((RESULTS / "targets.json").read_text())["summary"]
+    n = sum(v["all"]["n"] for v in t["plant"].values()) + t.get("rendered", {}).get("all", {}).get("n", 0)
+    r = sum(v["all"]["reached"] for v in t["plant"].values()) + t.get("rendered", {}).get("all", {}).get("reached", 0)
+    fr = sum(v["all"]["false_reached"] for v in t["plant"].values()) + t.get("rendered", {}).get("all", {}).get("false_reached", 0)
+    rows.append(f"| {n} set-points chosen in one image, half at tangencies | plant and rendered | "
+                f"{r} `reached`, **{fr} false** (the rest `ambiguous` or `stuck`) ([targets](docs/results/targets.md)) |")
+    abl = RESULTS / "ablation.json"
+    if abl.exists():
+        summ = json.loads(abl.read_text())["summary"]
+        cells = []
+        for name in ("chang_paper", "chang"):
+            g = summ.get(name, {}).get("plant")
+            if g:
+                cells.append(f"`{name}` {g['completed']}/{g['n']} `completed`, **{g['false_completions']} false**")
+        if cells:
+            rows.append(f"| the paper's law alone against `chang` | the ablation's plant family | {'; '.join(cells)} "
+                        f"([method](docs/method.md)) |")
+    return "\n".join(rows)
+
+
+BLOCKS["headline-table"] = headline_table
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true")
     args = ap.parse_args(argv)
-    readme = REPO_ROOT / "README.md"
-    text = readme.read_text()
-    for marker, fn in BLOCKS.items():
-        body = fn()
-        if args.write:
-            text = replace_block(text, marker, body)
-        else:
+    blocks = {marker: fn() for marker, fn in BLOCKS.items()}
+    if not args.write:
+        for body in blocks.values():
             print(body, end="\n\n")
-    if args.write:
-        readme.write_text(text)
-        print(f"updated {readme}")
+        return 0
+    for page in write_blocks(blocks):
+        print(f"updated {page.relative_to(REPO_ROOT)}")
     return 0
 
 

@@ -614,7 +614,7 @@ class _Progress:
 def sweep(
     spec: SweepSpec | dict | str | Path,
     out_dir: str | Path,
-    client=None,
+    client: "distributed.Client | None" = None,
     *,
     workers: int | None = None,
     scheduler: str | None = None,
@@ -638,7 +638,8 @@ def sweep(
         plant: the kinematic plant instead of the closed loop (default: the spec's ``plant``).
         progress: a live bar (or lines without a terminal), the GL check's summary and, on a
             terminal, the dashboard link.
-        batch, flush_s: the table is rewritten after this many new rows or seconds.
+        batch: the table is rewritten after this many new rows ...
+        flush_s: ... or this many seconds.
         figures: draw ``DIR/figures/`` from the table at the end (:func:`plot_sweep`).
         retries: Dask's retries of a task that raised outside the episode (the episode's own
             exceptions are rows already).

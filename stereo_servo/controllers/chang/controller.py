@@ -100,7 +100,7 @@ class ControlStep:
         t: time [s].
         u: commanded tip velocity [m/s], (3,), never NaN.
         e: encoded error y - y_d [px], (4,).
-        yd: selected set-points [u1, v1, u2, v2] [px], (4,).
+        yd: selected set-points ``[u1, v1, u2, v2]`` [px], (4,).
         sd: their arc lengths on each image contour [px], (2,) (wrapped to [0, L_i)).
         status: see :class:`Status`.
         r_model: G_q^-1(y), the model's estimate of the tip [m], (3,).
