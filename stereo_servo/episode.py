@@ -227,8 +227,8 @@ def run_episode(
 
     video_stats = None
     try:
-        if progress:
-            rec.open_progress(n_steps)
+        if progress:  # one record per step and one at t = 0: the bar ends at its total
+            rec.open_progress(n_steps + 1)
         if video:  # composed, rendered (render.video_scale) and encoded in a worker thread
             from .video import VideoPipeline
 
@@ -283,10 +283,10 @@ class _Recorder:
         self.bar = None
         self._status_index = {s: i for i, s in enumerate(Status)}
 
-    def open_progress(self, n_steps: int) -> None:
+    def open_progress(self, n_records: int) -> None:
         from tqdm import tqdm
 
-        self.bar = tqdm(total=n_steps, desc=self.scene.name, unit="step", leave=False, disable=None)  # off without a TTY
+        self.bar = tqdm(total=n_records, desc=self.scene.name, unit="step", leave=False, disable=None)  # off without a TTY
 
     def __call__(self, rec: StepRecord) -> None:
         # The log row and the video frame are one record: Ctrl-C between them left an

@@ -122,3 +122,27 @@ def test_crash_while_writing_results_leaves_the_previous_set_whole(tmp_path, mon
         _short_run(tmp_path, video=False, figure=True)
     assert sorted(os.listdir(tmp_path)) == ["log.npz", "metrics.json"]  # temporaries removed
     assert {n: (tmp_path / n).read_bytes() for n in before} == before
+
+
+@pytest.mark.slow
+def test_the_progress_bar_ends_at_its_total(monkeypatch):
+    """The episode's bar counts its records (t = 0 and one per step): it used to count one past
+    its total. (tqdm is swapped for a subclass that draws into a buffer even without a TTY.)"""
+    import io
+
+    import tqdm as tqdm_module
+
+    from stereo_servo.episode import run_episode
+
+    bars = []
+
+    class Drawn(tqdm_module.tqdm):
+        def __init__(self, *args, **kwargs):
+            kwargs.update(disable=False, file=io.StringIO())
+            super().__init__(*args, **kwargs)
+            bars.append(self)
+
+    monkeypatch.setattr(tqdm_module, "tqdm", Drawn)
+    r = run_episode("line", video=False, figure=False, progress=True, max_steps=5)
+    assert len(bars) == 1
+    assert bars[0].n == bars[0].total == len(r.log["t"]) == 6
