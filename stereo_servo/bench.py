@@ -47,6 +47,7 @@ import platform
 import subprocess
 import sys
 import tempfile
+import logging
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -59,6 +60,8 @@ from . import _gl  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 import numpy as np
 
 from .records import write_json
+
+_log = logging.getLogger(__name__)
 
 __all__ = [
     "run_bench",
@@ -689,12 +692,13 @@ def run_bench(
         scaling_frames: timed frames per point of both scalings (default ``frames // 4``).
         episode_s: the whole episode's simulated length [s] (default: the scene's own, to its
             end), whose mean step is ``episode``.
-        quiet: don't print the table.
+        quiet: don't log the progress lines (logger ``stereo_servo.bench``, level INFO); the
+            table is :func:`format_table` of the result (``stereo-servo bench`` prints it).
     """
     from .roi import roi_size
     from .scene import load_scene
 
-    say = log if log is not None else (lambda s: None if quiet else print(s, file=sys.stderr, flush=True))
+    say = log if log is not None else (lambda s: None if quiet else _log.info(s))
     t_start = time.perf_counter()
     overrides = list(overrides)
     sc = load_scene(scene, overrides)
@@ -800,9 +804,7 @@ def run_bench(
     if output is not None:
         write_json(output, result)
     if not quiet:
-        print(format_table(result))
-        if output is not None:
-            print(f"wrote {output}")
+        _log.info("bench done in %.0f s%s", result["bench_wall_s"], f": wrote {output}" if output is not None else "")
     return result
 
 

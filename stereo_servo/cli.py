@@ -10,6 +10,9 @@
     stereo-servo sweep SPEC.toml -o DIR [--workers N] [--scheduler ADDRESS] [--resume] [--plant]
     stereo-servo sweep-plot DIR                redraw a sweep's figures from its table
 
+The library logs with :mod:`logging` (progress lines, warnings); the command shows them on
+stderr (``-v`` debug too, ``-q`` warnings only) and prints its results on stdout.
+
 Errors in the user's input (a bad scene file, an unknown key, an output directory that cannot
 be created or written) print one clear line and exit with status 2, without a traceback; the
 output directory is checked before an episode starts, so a bad one never costs a run.
@@ -18,6 +21,7 @@ output directory is checked before an episode starts, so a bad one never costs a
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 from pathlib import Path
 
@@ -126,7 +130,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
-    run_bench(args.scene, output=args.output, frames=args.frames, overrides=args.set)
+    from .bench import format_table
+
+    result = run_bench(args.scene, output=args.output, frames=args.frames, overrides=args.set, quiet=args.quiet)
+    print(format_table(result))
+    print(f"wrote {args.output}")
     return 0
 
 
@@ -135,7 +143,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
     try:
         df = sweep(args.spec, args.output, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
-                   plant=True if args.plant else None, progress=True)
+                   plant=True if args.plant else None, progress=True, dashboard=args.dashboard)
     except KeyboardInterrupt:
         print(f"stereo-servo: interrupted; the finished episodes are in {args.output}/results.parquet "
               "(--resume continues)", file=sys.stderr)
@@ -167,6 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     ap = argparse.ArgumentParser(prog="stereo-servo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--version", action="version", version=f"stereo-servo {__version__}")
+    ap.add_argument("-v", "--verbose", action="store_true", help="also log the library's debug messages")
+    ap.add_argument("-q", "--quiet", action="store_true", help="log warnings and errors only (no progress lines)")
     sub = ap.add_subparsers(dest="command", required=True)
 
     def add(name: str, **kw) -> argparse.ArgumentParser:  # epilogs keep their line breaks
@@ -199,11 +209,14 @@ def build_parser() -> argparse.ArgumentParser:
     scene_args(p, default="circle")
     p.set_defaults(func=_cmd_keys)
 
-    p = add("export", help="write the assembled MJCF of a scene",
-                       description="Write the scene's assembled MuJoCo model (robot, cameras, contour tube) as MJCF.",
-                       epilog=_epilog("stereo-servo export circle -o world.xml"))
+    p = add("export", help="write the assembled MJCF of a scene, with its meshes",
+                       description="Write the scene's assembled MuJoCo model (robot, cameras, contour tube) as MJCF, "
+                       "its meshes copied into meshes/ beside it and referenced by a relative path: the directory "
+                       "opens in plain MuJoCo on another machine.",
+                       epilog=_epilog("stereo-servo export circle -o world/ && python -m mujoco.viewer --mjcf=world/world.xml"))
     scene_args(p)
-    p.add_argument("-o", "--output", default="world.xml", help="output .xml (default: world.xml)")
+    p.add_argument("-o", "--output", default="world.xml",
+                   help="a directory (gets world.xml) or the .xml file (default: world.xml); meshes/ goes beside it")
     p.set_defaults(func=_cmd_export)
 
     p = add("render", help="render both camera images of a scene as PNG",
@@ -247,6 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scheduler", metavar="ADDRESS", help="run on this Dask scheduler (e.g. tcp://host:8786) instead")
     p.add_argument("--resume", action="store_true", help="skip the episodes already in DIR/results.parquet")
     p.add_argument("--plant", action="store_true", help="the kinematic plant (ideal measurements, no rendering)")
+    p.add_argument("--dashboard", metavar="HOST:PORT", help="serve the LocalCluster's Dask dashboard there "
+                   "(':0': every interface; default: 127.0.0.1 on a free port, on a terminal only)")
     p.set_defaults(func=_cmd_sweep)
 
     p = add("sweep-plot", help="redraw a sweep's figures from DIR/results.parquet",
@@ -258,8 +273,34 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+class _StderrHandler(logging.StreamHandler):
+    """Writes to ``sys.stderr`` as it is at each message (a redirected or captured stderr too)."""
+
+    @property
+    def stream(self):  # noqa: D401
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value) -> None:
+        pass
+
+
+def _configure_logging(verbose: bool, quiet: bool) -> None:
+    """The library logs (``logging.getLogger("stereo_servo…")``); the command shows its INFO
+    and above on stderr, one line each (``-v``: DEBUG too, ``-q``: WARNING and above)."""
+    logger = logging.getLogger("stereo_servo")
+    logger.setLevel(logging.DEBUG if verbose else logging.WARNING if quiet else logging.INFO)
+    if not any(getattr(h, "_stereo_servo_cli", False) for h in logger.handlers):
+        handler = _StderrHandler()
+        handler.setFormatter(logging.Formatter("stereo-servo: %(message)s"))
+        handler._stereo_servo_cli = True
+        logger.addHandler(handler)
+        logger.propagate = False
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    _configure_logging(args.verbose, args.quiet)
     try:
         return args.func(args)
     except StereoServoError as exc:

@@ -83,7 +83,10 @@ def plot_sweep(source: "str | Path | pd.DataFrame", out_dir: str | Path | None =
                max_levels: int = 10) -> list[Path]:
     """Draw the sweep's figures into ``out_dir`` (default ``DIR/figures``); their paths.
 
-    ``source`` is a sweep directory or its table."""
+    ``source`` is a sweep directory or its table. Needs the ``sweep`` extra (pandas, pyarrow)."""
+    from .sweeps import require_sweep_extra
+
+    require_sweep_extra("stereo-servo sweep-plot")
     import matplotlib
 
     matplotlib.use("Agg", force=False)

@@ -53,11 +53,13 @@ import numpy as np
 
 from .errors import SceneError, StereoServoError
 
+_log = logging.getLogger(__name__)
+
 if TYPE_CHECKING:
     import pandas as pd
 
 __all__ = [
-    "SweepSpec", "SpecError", "SweepEpisode", "load_sweep_spec", "prepare", "run_task", "sweep", "read_results",
+    "SweepSpec", "SpecError", "MissingExtraError", "require_sweep_extra", "SweepEpisode", "load_sweep_spec", "prepare", "run_task", "sweep", "read_results",
     "local_client", "gl_info", "ID_COLUMNS", "METRIC_COLUMNS", "INFO_COLUMNS",
 ]
 
@@ -76,6 +78,36 @@ _RANDOM_RESERVED = ("samples", "seed")
 _PLANT_IGNORES = ("render.", "vision.", "episode.physics_dt_s", "episode.tip_lost_timeout_s",
                   "episode.stop_at_completion")
 WORKER_DIED = "worker died"
+
+
+#: The ``sweep`` extra: the modules a sweep needs beyond the core package (import name →
+#: distribution).
+SWEEP_MODULES = {"dask": "dask[distributed,diagnostics]", "distributed": "distributed", "bokeh": "bokeh",
+                 "pandas": "pandas", "pyarrow": "pyarrow"}
+
+
+class MissingExtraError(StereoServoError):
+    """An optional dependency group (a pip extra) is not installed; the message says what to
+    install."""
+
+
+def require_sweep_extra(what: str = "a sweep") -> None:
+    """Raise :class:`MissingExtraError` naming every missing module and the pip command, unless
+    the ``sweep`` extra is installed."""
+    import importlib.util
+
+    missing = []
+    for name in SWEEP_MODULES:
+        try:
+            found = importlib.util.find_spec(name) is not None
+        except (ImportError, ValueError, AttributeError):  # None in sys.modules (blocked), or broken
+            found = False
+        if not found:
+            missing.append(name)
+    if missing:
+        raise MissingExtraError(f"{what} needs the sweep extra, and {', '.join(missing)} "
+                                f"{'is' if len(missing) == 1 else 'are'} not installed: "
+                                "pip install 'stereo_servo[sweep]' (from a checkout: pip install -e '.[sweep]')")
 
 
 class SpecError(SceneError):
@@ -305,7 +337,7 @@ def prepare(spec: SweepSpec | dict | str | Path, *, plant: bool | None = None) -
     if plant:
         ignored = [k for k in [*spec.set, *spec.swept_keys] if k.startswith(_PLANT_IGNORES)]
         if ignored:
-            print(f"stereo-servo sweep: note: the kinematic plant ignores {', '.join(ignored)}", file=sys.stderr)
+            _log.warning("the kinematic plant ignores %s", ", ".join(ignored))
 
     episodes: list[SweepEpisode] = []
     grid_keys = list(spec.grid)
@@ -527,7 +559,7 @@ def _spec_toml(spec: SweepSpec) -> str:
 
 # ---------------------------------------------------------------------------------------
 # The client side
-def local_client(workers: int | None = None, *, dashboard: bool = False, env: dict[str, str] | None = None):
+def local_client(workers: int | None = None, *, dashboard: bool | str = False, env: dict[str, str] | None = None):
     """A :class:`distributed.Client` on a new LocalCluster: ``workers`` processes (default:
     the CPU count) with one thread each, ``MUJOCO_GL`` set in their environment, and a task
     that kills a worker retried once (``allowed-failures = 1``: a second death is an error).
@@ -537,8 +569,10 @@ def local_client(workers: int | None = None, *, dashboard: bool = False, env: di
     dashboard's Profile page only (the other pages work without it), and it cost the episodes
     (small Python and numpy calls) about a tenth of their time (7–22% in four comparisons on
     a busy host). A client of your own, passed to :func:`sweep`, keeps whatever profiling you
-    configure. ``dashboard``: serve Dask's dashboard on a free port (``client.dashboard_link``);
-    off, the scheduler's plain HTTP routes take a free local port, never Dask's 8787."""
+    configure. ``dashboard``: serve Dask's dashboard (``client.dashboard_link``): ``True`` on
+    a free port of 127.0.0.1 (this machine only), or at the ``"HOST:PORT"`` given (``":0"``:
+    every interface, a free port); off, the scheduler's plain HTTP routes take a free local
+    port, never Dask's 8787."""
     import dask
     import distributed  # noqa: F401  (loads its config defaults before they are overridden)
     from distributed import Client, LocalCluster
@@ -556,13 +590,13 @@ def local_client(workers: int | None = None, *, dashboard: bool = False, env: di
         # metrics), by default on port 8787: a free local port instead, so a sweep never takes
         # 8787 from a Dask cluster of the user's, nor clashes with a second sweep.
         cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=":0" if dashboard else "127.0.0.1:0",
+                               dashboard_address=dashboard if isinstance(dashboard, str) else "127.0.0.1:0",
                                scheduler_kwargs={"dashboard": bool(dashboard)}, env=wenv,
                                silence_logs=logging.ERROR)
         return Client(cluster)
 
 
-def _check_workers(client, out=sys.stderr) -> dict[str, Any]:
+def _check_workers(client, report: bool = True) -> dict[str, Any]:
     """Run :func:`gl_info` on every worker: rendering works there, and which GL renderer."""
     try:
         infos = client.run(gl_info)
@@ -572,10 +606,11 @@ def _check_workers(client, out=sys.stderr) -> dict[str, Any]:
                                "Install libegl1 and libgl1-mesa-dri, or run with --plant") from exc
     for addr, info in infos.items():
         if info["software"] and info["gpu_present"]:
-            print(f"stereo-servo sweep: warning: worker {addr} renders in software ({info['gl_renderer']}) although "
-                  f"a GPU is present: MUJOCO_GL={info['MUJOCO_GL']} fell back to the CPU", file=out)
+            _log.warning("worker %s renders in software (%s) although a GPU is present: MUJOCO_GL=%s fell back "
+                         "to the CPU", addr, info["gl_renderer"], info["MUJOCO_GL"])
     renderers = sorted({str(i["gl_renderer"]) for i in infos.values()})
-    print(f"stereo-servo sweep: {len(infos)} workers render with {', '.join(renderers)}", file=out)
+    if report:
+        _log.info("%d workers render with %s", len(infos), ", ".join(renderers))
     return infos
 
 
@@ -603,8 +638,7 @@ class _Progress:
         if self.enabled and self.bar is None and self.done:
             el = time.perf_counter() - self.t0
             left = el / self.done * (self.total - self.done)
-            print(f"sweep: {self.done}/{self.total} episodes done, {self.failed} failed, ~{left:.0f} s left",
-                  file=sys.stderr, flush=True)
+            _log.info("sweep: %d/%d episodes done, %d failed, ~%.0f s left", self.done, self.total, self.failed, left)
 
     def close(self) -> None:
         if self.bar is not None:
@@ -625,8 +659,12 @@ def sweep(
     batch: int = 20,
     flush_s: float = 10.0,
     retries: int = 1,
+    dashboard: str | None = None,
 ) -> "pd.DataFrame":
     """Run a sweep and return its table (one row per episode, the columns of ``results.parquet``).
+
+    Needs the ``sweep`` extra (``pip install 'stereo_servo[sweep]'``): without it a
+    :class:`MissingExtraError` says what to install.
 
     Args:
         spec: a spec file, a dict of the same shape, or a :class:`SweepSpec`.
@@ -643,11 +681,14 @@ def sweep(
         figures: draw ``DIR/figures/`` from the table at the end (:func:`plot_sweep`).
         retries: Dask's retries of a task that raised outside the episode (the episode's own
             exceptions are rows already).
+        dashboard: where the LocalCluster serves Dask's dashboard, ``"HOST:PORT"`` (``":0"``:
+            every interface). Default: on a terminal, 127.0.0.1 on a free port; otherwise none.
 
     The DataFrame's ``attrs["timing"]`` has the run's elapsed time from the first submission,
     the sums of the tasks' own wall and CPU times and the number of workers (for the throughput
     benchmark); ``attrs["ran"]`` the episode ids run this time.
     """
+    require_sweep_extra("stereo-servo sweep")
     import pandas as pd
 
     spec = load_sweep_spec(spec)
@@ -694,13 +735,13 @@ def sweep(
 
                 client = Client(scheduler)
             else:
-                client = local_client(workers, dashboard=progress and sys.stdout.isatty())
-        if progress and sys.stdout.isatty() and client.dashboard_link:
-            print(f"dashboard: {client.dashboard_link}")
+                client = local_client(workers, dashboard=dashboard or (progress and sys.stdout.isatty()))
+        if progress and (sys.stdout.isatty() or dashboard) and client.dashboard_link:
+            _log.info("dashboard: %s", client.dashboard_link)
         timing["workers"] = len(client.scheduler_info().get("workers", {}))
         client.run(warm_up, is_plant)
         if not is_plant:
-            _check_workers(client, out=sys.stderr if progress else io.StringIO())
+            _check_workers(client, report=progress)
         from distributed import as_completed
 
         by_key = {}

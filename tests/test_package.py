@@ -80,3 +80,41 @@ def test_the_readme_first_scene_runs_to_completion(tmp_path, capsys):
     assert main(["run", str(path), "-o", str(out), "--no-video"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["status"] == "completed" and m["following_error_mm"]["p95"] <= 0.5 and m["coverage"] >= 0.99
+
+
+def test_sweep_without_its_extra_says_what_to_install(monkeypatch, capsys, tmp_path):
+    """dask, distributed, bokeh, pandas and pyarrow are the ``sweep`` extra: without them
+    ``stereo-servo sweep`` and ``sweep-plot`` exit 2 naming what is missing and the pip line
+    (the modules are hidden here by blocking their import)."""
+    import sys
+
+    for name in ("pandas", "pyarrow"):
+        monkeypatch.setitem(sys.modules, name, None)
+    spec = tmp_path / "s.toml"
+    spec.write_text('scenes = ["circle"]\n')
+    for argv in (["sweep", str(spec), "-o", str(tmp_path / "out")], ["sweep-plot", str(tmp_path / "out")]):
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert "needs the sweep extra, and pandas, pyarrow are not installed" in err
+        assert "pip install 'stereo_servo[sweep]'" in err
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_the_library_logs_and_the_cli_shows_it_unless_quiet(capsys):
+    """Library code logs (``logging``), it does not print: the sweep's note that the plant
+    ignores a key reaches stderr through the CLI's handler, and ``-q`` keeps INFO lines out."""
+    import logging
+
+    from stereo_servo.sweeps import prepare
+
+    assert main(["list"]) == 0  # installs the CLI's handler at INFO
+    capsys.readouterr()
+    prepare({"scenes": ["circle"], "set": {"render.samples": 0}}, plant=True)
+    assert "stereo-servo: the kinematic plant ignores render.samples" in capsys.readouterr().err
+    assert main(["-q", "list"]) == 0
+    logging.getLogger("stereo_servo.sweeps").info("an info line")
+    assert "an info line" not in capsys.readouterr().err
+    assert main(["-v", "list"]) == 0
+    logging.getLogger("stereo_servo.sweeps").debug("a debug line")
+    assert "stereo-servo: a debug line" in capsys.readouterr().err
+    assert main(["list"]) == 0  # back to INFO for the tests after this one

@@ -249,3 +249,19 @@ def test_a_plant_sweep_over_controller_kind_runs_each_kind():
         speeds[kind] = m["mean_speed_mm_s"]
     assert speeds["pbvs"] == pytest.approx(15.0, abs=0.5)  # pbvs follows at exactly follow_speed_mm_s
     assert not np.isclose(speeds["chang"], speeds["pbvs"], atol=0.05)
+
+
+def test_the_dashboard_listens_on_this_machine_only_unless_a_host_is_named():
+    """Dask's dashboard of a sweep's LocalCluster binds 127.0.0.1 by default (it bound every
+    interface with ``dashboard_address=":0"``); a host the user names is used, ``":0"`` too."""
+    for dashboard, bound in ((True, {"127.0.0.1"}), (":0", {"0.0.0.0", "::"})):
+        c = sw.local_client(1, dashboard=dashboard)
+        try:
+            server = c.cluster.scheduler.http_server  # tornado's HTTPServer: its listening sockets
+            hosts = {sock.getsockname()[0] for sock in server._sockets.values()}
+            assert hosts and hosts <= bound, (dashboard, hosts)
+            assert c.dashboard_link.startswith("http://")
+        finally:
+            cluster = c.cluster
+            c.close()
+            cluster.close()
