@@ -419,10 +419,44 @@ def _contour_of_kind(path: str, c: dict) -> Contour:
         raise _err(path, "contour", f"cannot build the {kind} from these values: {exc}") from None
 
 
+#: An image of the contour shorter than this cannot be followed: the tip's own disk (22 px at
+#: the shipped 1280×960) would cover it (a short contour, or a line seen end-on).
+MIN_IMAGE_LENGTH_PX = 20.0
+#: The image folds onto itself (the contour seen edge-on, a helix along its axis) when more
+#: than this share of it lies within the tube's image width of another part of the curve: the
+#: segmentation sees one tube there and the nearest points are ambiguous. A crossing (the
+#: knot's) brings only a few tube widths of each strand that close.
+MAX_FOLDED_FRACTION = 0.25
+
+
+def _image_degeneracy(uv: np.ndarray, closed: bool, width_px: float) -> tuple[float, float]:
+    """(length [px], folded fraction) of a contour's image sampled densely (~1 px apart): the
+    share of its samples within ``width_px`` of a sample more than 4 widths away along it."""
+    from scipy.spatial import cKDTree
+
+    seg = np.linalg.norm(np.diff(np.vstack([uv, uv[:1]]) if closed else uv, axis=0), axis=1)
+    length = float(seg.sum())
+    if length < MIN_IMAGE_LENGTH_PX:
+        return length, 0.0
+    s = np.concatenate([[0.0], np.cumsum(seg)])[: len(uv)]
+    tree = cKDTree(uv)
+    window = 4.0 * width_px + 2.0
+    folded = 0
+    for i, near in enumerate(tree.query_ball_point(uv, r=width_px)):
+        ds = np.abs(s[near] - s[i])
+        if closed:
+            ds = np.minimum(ds, length - ds)
+        folded += bool(np.any(ds > window))
+    return length, folded / len(uv)
+
+
 def _check_view(path: str, scene: Scene, margin_px: float) -> None:
-    """Every contour point (and the start) inside both true cameras with a margin."""
+    """Every contour point (and the start) inside both true cameras with a margin, and the
+    contour's image in each camera one that can be segmented and followed: long enough, and
+    not folded onto itself."""
     pts = scene.contour.dense(2e-3)
     W, H = scene.resolution
+    _check_image_shape(path, scene)
     for cam in scene.rig.cameras:
         z = cam.depth(pts)
         if np.any(z <= 0.05):
@@ -441,6 +475,28 @@ def _check_view(path: str, scene: Scene, margin_px: float) -> None:
                 f"near {np.round(pts[i], 3).tolist()} m ({100 * s:.0f}% along the curve); "
                 f"image {W}×{H}, projected at ({uv[i, 0]:.1f}, {uv[i, 1]:.1f}) px",
             )
+
+
+def _check_image_shape(path: str, scene: Scene) -> None:
+    closed = bool(getattr(scene.contour, "closed", False))
+    tube_m = float(scene.settings["contour"]["tube_radius_m"])
+    for cam in scene.rig.cameras:
+        z = cam.depth(scene.contour.dense(2e-3))
+        if np.any(z <= 0.05):
+            return  # behind the camera: _check_view's message says so
+        width_px = 2.0 * tube_m * cam.fx / float(np.median(z))
+        spacing_m = float(np.median(z)) / cam.fx  # ~1 px apart in the image
+        pts = scene.contour.dense(max(spacing_m, 1e-5))
+        length, folded = _image_degeneracy(cam.project(pts), closed, max(width_px, 1.0))
+        if length < MIN_IMAGE_LENGTH_PX:
+            raise _err(path, "contour", f"its image in camera '{cam.name}' is {length:.1f} px long, under "
+                       f"{MIN_IMAGE_LENGTH_PX:g} px (a point: too small to segment and follow, or a line seen "
+                       "end-on); make the contour larger or turn it across that camera's view")
+        if folded > MAX_FOLDED_FRACTION:
+            raise _err(path, "contour", f"its image in camera '{cam.name}' folds onto itself: {100 * folded:.0f}% "
+                       f"of it lies within the tube's image width ({width_px:.1f} px) of another part of the curve "
+                       f"(at most {100 * MAX_FOLDED_FRACTION:.0f}%), the contour seen nearly edge-on; tilt its plane "
+                       "(contour.normal) towards that camera, or move the camera (rig.camera)")
 
 
 def load_scene(

@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from .camera import MUJOCO_FROM_OPENCV, CameraSpec
+from .errors import ModelError
 from .robots import RobotSpec, get_robot
 from .scene import Scene
 
@@ -236,13 +237,37 @@ def build_world(scene: Scene) -> World:
 
 
 def export_xml(scene: Scene, path: str | Path) -> Path:
-    """Write the assembled MJCF so it opens in MuJoCo's own viewer.
+    """Write the assembled MJCF with its meshes beside it, so that the directory opens in plain
+    MuJoCo on any machine (``python -m mujoco.viewer --mjcf=DIR/world.xml``).
 
-    The mesh directory is written as an absolute path to the installed package so the file
-    is self-contained on this machine."""
+    ``path`` is a directory (an existing one, or one named with a trailing ``/``), which gets
+    ``world.xml``, or the ``.xml`` file itself. The robot's meshes are copied into
+    ``meshes/`` beside the file and the MJCF's ``meshdir`` is that relative path; nothing in
+    the file points at this machine's installation. Returns the file written."""
+    import shutil
+
     spec = build_spec(scene)
-    spec.compile()
+    spec.compile()  # the world is valid with the installed meshes before it is written
     out = Path(path)
+    if str(path).endswith(("/", "\\")) or out.is_dir() or out.suffix.lower() != ".xml":
+        out = out / "world.xml"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(spec.to_xml())
+    src = Path(spec.meshdir)
+    dst = out.parent / "meshes"
+    dst.mkdir(exist_ok=True)
+    for mesh in spec.meshes:
+        if mesh.file:
+            target = dst / mesh.file
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(src / mesh.file, target)
+    spec.meshdir = str(dst.resolve())  # to_xml compiles: against the copies, then made relative
+    import xml.etree.ElementTree as ET
+
+    root = ET.fromstring(spec.to_xml())
+    compilers = root.findall("compiler")
+    if len(compilers) != 1 or compilers[0].get("meshdir") != spec.meshdir:
+        raise ModelError(f"export: the MJCF holds {len(compilers)} <compiler> elements, expected one with meshdir")
+    compilers[0].set("meshdir", "meshes")
+    ET.indent(root)
+    out.write_text(ET.tostring(root, encoding="unicode") + "\n")
     return out

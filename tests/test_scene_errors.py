@@ -126,3 +126,53 @@ def test_load_scene_takes_the_tables_as_a_dict():
     assert info.value.key == "controller.k"
     with pytest.raises(SceneError, match="a file path, a shipped scene's name or a dict"):
         load_scene(42)
+
+
+@pytest.mark.parametrize("normal", ["[0,0,1]", "[0,0.05,1]"])
+def test_a_contour_seen_edge_on_is_refused_at_load_naming_the_camera(normal, capsys):
+    """A circle whose plane holds (nearly) both cameras' centres images as a segment traced
+    twice: it loaded, then the episode ended ``error`` blaming the arm. Now a SceneError (exit
+    2) names the camera, the folded share and what to change."""
+    from stereo_servo.cli import main
+
+    with pytest.raises(SceneError, match=r"image in camera 'left' folds onto itself: \d+% .*contour\.normal") as info:
+        load_scene("circle", [f"contour.normal={normal}"], check_reach=False)
+    assert info.value.key == "contour"
+    assert main(["keys", "circle", "--set", f"contour.normal={normal}"]) == 2
+    assert "folds onto itself" in capsys.readouterr().err
+    load_scene("circle", ["contour.normal=[0,0.2,1]"], check_reach=False)  # 11° off edge-on: fine
+
+
+def test_a_contour_too_small_to_segment_is_refused_at_load():
+    with pytest.raises(SceneError, match=r"image in camera 'left' is \d+\.\d px long, under 20 px") as info:
+        load_scene("circle", ["contour.radius_m=0.001"], check_reach=False)
+    assert info.value.key == "contour"
+
+
+@pytest.mark.slow
+def test_export_is_portable_its_meshes_beside_it_by_relative_path(tmp_path):
+    """``stereo-servo export SCENE -o DIR/`` writes world.xml and meshes/; nothing in the file
+    points at this machine (it named the site-packages mesh directory); moved elsewhere, the
+    directory opens in plain MuJoCo and compiles to the same model."""
+    import shutil
+
+    import mujoco
+    import numpy as np
+
+    from stereo_servo.cli import main
+
+    assert main(["export", "circle", "-o", str(tmp_path / "w") + "/"]) == 0
+    xml = (tmp_path / "w" / "world.xml").read_text()
+    assert 'meshdir="meshes"' in xml and "site-packages" not in xml and str(tmp_path) not in xml
+    moved = tmp_path / "elsewhere" / "copy"
+    shutil.move(str(tmp_path / "w"), moved)
+    model = mujoco.MjModel.from_xml_path(str(moved / "world.xml"))
+    from stereo_servo.world import build_spec
+
+    spec = build_spec(load_scene("circle", check_reach=False))
+    spec.compile()
+    here = mujoco.MjModel.from_xml_string(spec.to_xml())  # the same MJCF, meshes from the installation
+    assert (model.ncam, model.nmesh, model.nbody, model.nu) == (here.ncam, here.nmesh, here.nbody, here.nu)
+    assert np.array_equal(model.mesh_vert, here.mesh_vert)  # the same meshes, read from the copies
+    assert main(["export", "circle", "-o", str(tmp_path / "one.xml")]) == 0  # a file name: meshes/ beside it
+    assert mujoco.MjModel.from_xml_path(str(tmp_path / "one.xml")).nmesh == model.nmesh
