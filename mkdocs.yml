@@ -65,5 +65,4 @@ validation:
   unrecognized_links: warn
   anchors: warn
 exclude_docs: |
-  bench/
   *.json

@@ -1,7 +1,7 @@
 """The closed-loop accuracy benchmark: every shipped line/circle/helix scene, exact calibration
 and 20°-inwards cameras, rendered images at the scenes' resolution (1280×960 as shipped), OpenCV segmentation, the dynamic UR5.
 
-    python scripts/accuracy_table.py                      # table + docs/bench/accuracy.json
+    python scripts/accuracy_table.py                      # table + docs/results/accuracy.json
     python scripts/accuracy_table.py --scenes circle --set controller.k=10
 
 Prints a Markdown table (the README's) of time to contact, following error p95/max after
@@ -16,6 +16,7 @@ import sys
 import time
 from pathlib import Path
 
+from stereo_servo.provenance import provenance  # noqa: E402
 from stereo_servo.bench import machine_info
 from stereo_servo.episode import run_episode
 from stereo_servo.records import to_jsonable
@@ -41,8 +42,10 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", nargs="+", default=SCENES)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
-    ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "bench" / "accuracy.json")
+    ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "results" / "accuracy.json")
     args = ap.parse_args(argv)
+    # the tree as it is when the run starts (a recorded result's provenance)
+    prov = provenance("python scripts/accuracy_table.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)))
     lines = ["| contour | calibration | status | contact [s] | p95 [mm] | max [mm] | speed [mm/s] | coverage | wall [s] |",
              "|---|---|---|---|---|---|---|---|---|"]
     print("\n".join(lines), flush=True)
@@ -56,6 +59,7 @@ def main(argv: list[str] | None = None) -> int:
         print(lines[-1], flush=True)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(to_jsonable({
+        "provenance": prov,
         "command": "python scripts/accuracy_table.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "machine": machine_info(),
         "overrides": args.set, "results": results, "table": "\n".join(lines), "total_wall_s": time.time() - t0,

@@ -14,7 +14,7 @@ waiting for the next task, the client writing rows); the cluster's start-up is r
 over the elapsed time) tell Dask's overhead from a CPU shared with other processes: on a busy
 2-core machine two workers get less than two cores, whatever the scheduler does.
 
-    python scripts/bench_sweep.py                    # writes docs/bench/sweep.json
+    python scripts/bench_sweep.py                    # writes docs/results/sweep.json
     python scripts/bench_sweep.py --quick -o /tmp/sweep.json
 """
 
@@ -97,7 +97,7 @@ def _paragraph(d: dict) -> str:
     p, c = d["plant"], d["closed_loop"]
     p1, p2, c1, c2, c3 = p["workers_1"], p["workers_2"], c["workers_1"], c["workers_2"], c["workers_2_lp1"]
     return (
-        f"Throughput (`python scripts/bench_sweep.py`, recorded in `docs/bench/sweep.json`; this 2-core machine "
+        f"Throughput (`python scripts/bench_sweep.py`, recorded in `docs/results/sweep.json`; this 2-core machine "
         f"was shared with other jobs, 1-min load {d['load_1min_start']} → {d['load_1min_end']}): **plant**, 16 whole "
         f"episodes (circle and circle_rotated × 8 left-camera rotation errors; {p1['task_s_mean']:.2f} s each on 1 "
         f"worker), {p1['episodes_per_min']:.0f} episodes/min on 1 "
@@ -130,9 +130,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--plant-s", type=float, default=0.0, help="plant episode length [s] (default: the scene's)")
     ap.add_argument("--closed-s", type=float, default=2.0, help="closed-loop episode length [s] (default 2)")
     ap.add_argument("--quick", action="store_true", help="fewer episodes (a smoke run)")
-    ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "bench" / "sweep.json")
+    ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "results" / "sweep.json")
     ap.add_argument("--readme", type=Path, metavar="JSON", help="print the README's paragraph from a recorded JSON")
     args = ap.parse_args(argv)
+    from stereo_servo.provenance import provenance
+
+    # the tree as it is when the run starts (a recorded result's provenance)
+    prov = provenance("python scripts/bench_sweep.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)))
     if args.readme:
         print(readme_paragraph(json.loads(args.readme.read_text())))
         return 0
@@ -167,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
           f"({closed['speedup_2_vs_1']}×), LP_NUM_THREADS=1: {closed['workers_2_lp1']['episodes_per_min']} "
           f"({closed['speedup_2_lp1_vs_1']}×)")
     args.output.parent.mkdir(parents=True, exist_ok=True)
-    args.output.write_text(json.dumps(out, indent=2) + "\n")
+    args.output.write_text(json.dumps({"provenance": prov, **out}, indent=2) + "\n")
     print(f"wrote {args.output}")
     return 0
 

@@ -24,7 +24,7 @@ duration: :data:`RENDERED`. The figures per case are :func:`stereo_servo.metrics
 :func:`stereo_servo.metrics.false_completion`; a case without contact has ``None`` for the
 error and speed figures.
 
-    python scripts/compare_controllers.py                 # docs/bench/comparison.json + figures
+    python scripts/compare_controllers.py                 # docs/results/comparison.json + figures
     python scripts/compare_controllers.py --no-rendered   # the plant ladder only
     python scripts/compare_controllers.py --scenes line --controllers chang pbvs -o /tmp/c.json
 """
@@ -371,11 +371,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controllers", nargs="+", default=list(CONTROLLERS))
     ap.add_argument("--no-rendered", action="store_true", help="skip the closed-loop subset")
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "bench" / "comparison.json")
+    ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "results" / "comparison.json")
     ap.add_argument("--figures", type=Path, default=ROOT / "docs" / "figures")
     ap.add_argument("--paths-case", nargs=3, default=["circle", "rotation", "20"], metavar=("SCENE", "TYPE", "LEVEL"))
     ap.add_argument("--replot", action="store_true", help="only redraw the figures from the JSON at -o")
     args = ap.parse_args(argv)
+    from stereo_servo.provenance import provenance
+
+    # the tree as it is when the run starts (a recorded result's provenance)
+    prov = provenance("python scripts/compare_controllers.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)))
     if args.replot:
         d = json.loads(args.output.read_text())
         figure_error_vs_calibration(d["rows"], {et: v["levels"] for et, v in d["ladder"].items()}, d["controllers"],
@@ -409,7 +413,7 @@ def main(argv: list[str] | None = None) -> int:
     sc, et, lv = args.paths_case
     figure_paths(sc, et, float(lv), args.controllers, args.figures / "comparison_paths.png")
     cmd = " ".join(["python scripts/compare_controllers.py", *(sys.argv[1:] if argv is None else argv)])
-    out = {"command": cmd, "machine": machine,
+    out = {"provenance": prov, "command": cmd, "machine": machine,
            "ladder": {et: {"levels": lv, "unit": UNITS[et], "description": DESCRIPTION[et]} for et, lv in LADDER.items()},
            "scenes": list(args.scenes), "controllers": list(args.controllers),
            "plant_duration_factor": PLANT_DURATION_FACTOR, "rendered": {**RENDERED, "duration_factor": RENDERED_DURATION_FACTOR},

@@ -43,7 +43,7 @@ the calls interleaved step by step in a random order so that the machine's load 
 caches) fall on all alike.
 
     pip install .[ik-compare]
-    python scripts/ik_compare.py                       # docs/bench/ik.json + Markdown tables
+    python scripts/ik_compare.py                       # docs/results/ik.json + Markdown tables
     python scripts/ik_compare.py --arms ur5 --backends daqp --out /tmp/ik.json
 
 The metric functions (:func:`run_case`, :func:`case_metrics`, ...) need neither pink nor
@@ -572,8 +572,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
     ap.add_argument("--backends", nargs="+", default=list(BACKENDS),
                     help="qpsolvers backends for pink (the first is the table's)")
-    ap.add_argument("--out", default=str(REPO_ROOT / "docs" / "bench" / "ik.json"))
+    ap.add_argument("--out", default=str(REPO_ROOT / "docs" / "results" / "ik.json"))
     args = ap.parse_args(argv)
+    from stereo_servo.provenance import provenance
+
+    # the tree as it is when the run starts (a recorded result's provenance)
+    prov = provenance("python scripts/ik_compare.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)))
 
     import logging
     import warnings
@@ -634,7 +638,7 @@ def main(argv: list[str] | None = None) -> int:
         },
         "results": results,
     }
-    write_json(args.out, report)
+    write_json(args.out, {"provenance": prov, **report})
     main_solvers = ["ours", solvers[1], solvers[-1]]
     for mode in args.modes:
         print(f"\nsummary, mode `{mode}`\n")

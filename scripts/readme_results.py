@@ -3,15 +3,15 @@
     python scripts/readme_results.py            # print the tables
     python scripts/readme_results.py --write    # replace them between their markers
 
-Sources: docs/bench/paper.json (scripts/reproduce_paper.py), docs/bench/accuracy.json and
-accuracy_adaptive.json (scripts/accuracy_table.py), docs/bench/tangency.json and
+Sources: docs/results/paper.json (scripts/reproduce_paper.py), docs/results/accuracy.json and
+accuracy_adaptive.json (scripts/accuracy_table.py), docs/results/tangency.json and
 tangency_adaptive.json (scripts/tangency_family.py), tangency_rendered.json and
 tangency_rendered_adaptive.json (scripts/tangency_rendered.py), the same three without the learnt epipolar
 geometry (tangency_gq.json, tangency_rendered_gq.json, accuracy_gq.json: their scripts with
-`--set` learn_epipolar=false, the scene key controller.learning.enabled = false), docs/bench/rigs.json
-(scripts/rig_family.py), docs/bench/comparison.json
-(scripts/compare_controllers.py), docs/bench/circle.json (stereo-servo bench) and
-docs/bench/vision.md (scripts/bench_vision.py --accuracy), docs/results/targets.json
+`--set` learn_epipolar=false, the scene key controller.learning.enabled = false), docs/results/rigs.json
+(scripts/rig_family.py), docs/results/comparison.json
+(scripts/compare_controllers.py), docs/results/circle.json (stereo-servo bench) and
+docs/results/vision.txt (scripts/bench_vision.py --accuracy), docs/results/targets.json
 (scripts/target_family.py; it carries its provenance, and the table refuses a file without).
 """
 
@@ -29,7 +29,18 @@ from stereo_servo.robot import REPO_ROOT
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from scene_reference import replace_block, stale_blocks, write_blocks  # noqa: E402,F401  (one block writer for both scripts)
 
-BENCH = REPO_ROOT / "docs" / "bench"
+BENCH = REPO_ROOT / "docs" / "results"
+
+
+def _load(name: str) -> dict:
+    """A recorded result, ``docs/results/<name>``; refused (ValueError naming the file) without
+    its provenance block."""
+    from stereo_servo.provenance import check_provenance
+
+    path = BENCH / name
+    d = json.loads(path.read_text())
+    check_provenance(d, str(path.relative_to(REPO_ROOT)))
+    return d
 
 
 def _f(v, fmt: str) -> str:
@@ -39,7 +50,7 @@ def _f(v, fmt: str) -> str:
 def paper_table() -> str:
     rows = ["| scene | status | contact [s] | approach [mm/s] | p95 [mm] | max [mm] | speed [mm/s] | coverage |",
             "|---|---|---|---|---|---|---|---|"]
-    for s in json.loads((BENCH / "paper.json").read_text())["results"]:
+    for s in _load("paper.json")["results"]:
         rows.append(f"| {s['scene']} | {s['status']} | {_f(s.get('contact_s'), '.2f')} | {_f(s.get('approach_mm_s'), '.1f')} | "
                     f"{_f(s.get('p95_mm'), '.3f')} | {_f(s.get('max_mm'), '.3f')} | {_f(s.get('speed_mm_s'), '.1f')} | "
                     f"{_f(100 * s['coverage'] if s.get('coverage') is not None else None, '.1f')}% |")
@@ -47,13 +58,13 @@ def paper_table() -> str:
 
 
 def accuracy_table(name: str = "accuracy.json") -> str:
-    return json.loads((BENCH / name).read_text())["table"]
+    return _load(name)["table"]
 
 
 def tangency_table(name: str = "tangency.json") -> str:
     from stereo_servo.family import summarize
 
-    d = json.loads((BENCH / name).read_text())
+    d = _load(name)
     rows = ["| family | model | n | completed | false completions | other statuses | p95 median [mm] | p95 90th pct [mm] "
             "| p95 ≤ 0.3 / ≤ 0.5 mm | completed: worst p95 [mm] | coverage median | speed median [mm/s] |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
@@ -119,16 +130,16 @@ def _bench_main_rows(b: dict) -> list[str]:
 
 
 def bench_table() -> str:
-    """The shipped scene's bench (docs/bench/circle.json) and, where recorded, the same at
-    640×480 (docs/bench/circle_640.json: issue 11's targets were set against its full frames)."""
-    b = json.loads((BENCH / "circle.json").read_text())
+    """The shipped scene's bench (docs/results/circle.json) and, where recorded, the same at
+    640×480 (docs/results/circle_640.json: issue 11's targets were set against its full frames)."""
+    b = _load("circle.json")
     rows = _bench_main_rows(b)
     t = b["targets"]
     small = BENCH / "circle_640.json"
     if small.exists():
         rows += ["", "The same at 640×480 (`stereo-servo bench circle --set rig.resolution=[640,480] -o "
-                 "docs/bench/circle_640.json`), the resolution the targets were set at:", ""]
-        rows += _bench_main_rows(json.loads(small.read_text()))
+                 "docs/results/circle_640.json`), the resolution the targets were set at:", ""]
+        rows += _bench_main_rows(_load(small.name))
     if b.get("roi_scaling"):
         rows += ["", "| `render.roi_px` | two window renders [ms] | step, video off [ms] |", "|---|---|---|"]
         rows += [f"| {z['roi_px']} | {z['roi_render2_ms']:.2f} | {z['step_ms']:.2f} |" for z in b["roi_scaling"]]
@@ -153,7 +164,7 @@ def bench_table() -> str:
 
 
 def vision_table() -> str:
-    return (BENCH / "vision.md").read_text().strip()
+    return (BENCH / "vision.txt").read_text().strip()
 
 
 BLOCKS = {"paper-table": paper_table, "accuracy-table": accuracy_table, "tangency-table": tangency_table, "bench-table": bench_table, "vision-table": vision_table}
@@ -163,7 +174,7 @@ BLOCKS = {"paper-table": paper_table, "accuracy-table": accuracy_table, "tangenc
 def resolution_table() -> str:
     """The resolution study (scripts/resolution_study.py): the same episodes at 640×480 with full
     frames and with windows, and at 1280×960 with windows."""
-    d = json.loads((BENCH / "resolution.json").read_text())
+    d = _load("resolution.json")
     c = d["configs"]
     keys = [k for k in ("full_640", "roi_640", "roi_1280") if k in c]
     names = list(c[keys[0]]["results"])
@@ -210,7 +221,7 @@ def comparison_table() -> str:
     """The controllers side by side (scripts/compare_controllers.py): per error type, the median
     p95 over scenes, completions and false completions per controller and level on the plant;
     then the rendered closed-loop subset."""
-    d = json.loads((BENCH / "comparison.json").read_text())
+    d = _load("comparison.json")
     summ = d["summary"]
     kinds = d["controllers"]
 
@@ -259,7 +270,7 @@ BLOCKS["comparison-table"] = comparison_table
 
 def tangency_rendered_table(name: str = "tangency_rendered.json") -> str:
     """The family's closed-loop subset on rendered images (scripts/tangency_rendered.py)."""
-    d = json.loads((BENCH / name).read_text())
+    d = _load(name)
     rows = ["| model | episodes | completed | false completions | other statuses | p95 median [mm] "
             "| completed: median / worst p95 [mm] | speed median [mm/s] |", "|---|---|---|---|---|---|---|---|"]
     for model, g in d["summary"].items():
@@ -286,9 +297,9 @@ BLOCKS["accuracy-gq-table"] = lambda: accuracy_table("accuracy_gq.json")
 
 
 def rigs_table(name: str = "rigs.json") -> str:
-    """docs/bench/rigs.json (scripts/rig_family.py): one row per rig and model, the families
+    """docs/results/rigs.json (scripts/rig_family.py): one row per rig and model, the families
     side by side (p95 ≤ 0.5 mm share; completed; false completions)."""
-    d = json.loads((BENCH / name).read_text())
+    d = _load(name)
     fams = ("closed", "knot", "line", "spline")
     rows = ["| rig | model | " + " | ".join(f"{f}: ≤ 0.5 mm / completed / n" for f in fams)
             + " | false completions | p95 median, closed [mm] | speed median [mm/s] |",
@@ -384,7 +395,7 @@ def headline_table() -> str:
     plant family (tangency.json), the one-image targets (targets.json) and, once recorded, the
     paper's law against ``chang`` on the ablation's plant family (ablation.json)."""
     rows = ["| what | where | result |", "|---|---|---|"]
-    res = json.loads((BENCH / "resolution.json").read_text())["configs"]["roi_1280"]["results"]
+    res = _load("resolution.json")["configs"]["roi_1280"]["results"]
     p95 = [m["following_error_mm"]["p95"] for m in res.values()]
     speed = [m["mean_speed_mm_s"] for m in res.values()]
     done = sum(m["status"] == "completed" for m in res.values())
@@ -392,14 +403,14 @@ def headline_table() -> str:
     rows.append(f"| the {len(res)} shipped scenes | rendered 1280×960, OpenCV vision, dynamic UR5/Panda | "
                 f"{done} `completed`{' (' + ', '.join(others) + ')' if others else ''}; p95 {min(p95):.2f}–{max(p95):.2f} mm "
                 f"at {min(speed):.1f}–{max(speed):.1f} mm/s ([closed loop](docs/results/resolution.md)) |")
-    tan = json.loads((BENCH / "tangency.json").read_text())["summary"]
+    tan = _load("tangency.json")["summary"]
     for model, label in (("exact", "exact model"), ("rotated", "both cameras 20° off in G_q")):
         g = [v for k, v in tan.items() if k.endswith("/" + model)]
         n, c, f = sum(v["n"] for v in g), sum(v["completed"] for v in g), sum(v["false_completions"] for v in g)
         ok = sum(round(v["share_p95_le_0.5"] * v["n"]) for v in g)
         rows.append(f"| {n} random contours (closed, knots, lines, splines) | kinematic plant, {label} | "
                     f"{c} `completed`, **{f} false**; p95 ≤ 0.5 mm on {ok} ([tangency family](docs/results/tangency.md)) |")
-    t = json.loads((RESULTS / "targets.json").read_text())["summary"]
+    t = _load("targets.json")["summary"]
     n = sum(v["all"]["n"] for v in t["plant"].values()) + t.get("rendered", {}).get("all", {}).get("n", 0)
     r = sum(v["all"]["reached"] for v in t["plant"].values()) + t.get("rendered", {}).get("all", {}).get("reached", 0)
     fr = sum(v["all"]["false_reached"] for v in t["plant"].values()) + t.get("rendered", {}).get("all", {}).get("false_reached", 0)

@@ -58,8 +58,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "figures")
     ap.add_argument("--scenes", nargs="+", default=list(CASES), choices=list(CASES))
-    ap.add_argument("--json", type=Path, default=REPO_ROOT / "docs" / "bench" / "paper.json")
+    ap.add_argument("--json", type=Path, default=REPO_ROOT / "docs" / "results" / "paper.json")
     args = ap.parse_args(argv)
+    from stereo_servo.provenance import provenance
+
+    # the tree as it is when the run starts (a recorded result's provenance)
+    prov = provenance("python scripts/reproduce_paper.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)))
     summaries = []
     print(f"{'scene':<16}{'status':<11}{'contact s':>10}{'approach':>10}{'p95 mm':>8}{'max mm':>8}{'mm/s':>7}{'cover':>7}")
     for name in args.scenes:
@@ -86,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name:<16}{s['status']:<11}{s['contact_s']:>10.2f}{s['approach_mm_s']:>10.1f}{s['p95_mm']:>8.3f}"
                   f"{s['max_mm']:>8.3f}{s['speed_mm_s']:>7.1f}{100 * s['coverage']:>6.1f}%")
     args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps({"command": "python scripts/reproduce_paper.py", "results": summaries}, indent=2) + "\n")
+    args.json.write_text(json.dumps({"provenance": prov, "command": "python scripts/reproduce_paper.py", "results": summaries}, indent=2) + "\n")
     print(f"figures in {args.output}, table in {args.json}")
     return 0
 

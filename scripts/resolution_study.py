@@ -4,7 +4,7 @@
 640×480 with the start tip moved 1 µm, the closed loop's own sensitivity to a change in the
 measurements as small as the ROI path's.
 
-    python scripts/resolution_study.py                    # all three, docs/bench/resolution.json
+    python scripts/resolution_study.py                    # all three, docs/results/resolution.json
     python scripts/resolution_study.py --scenes circle line --configs roi_640 roi_1280
 
 All configurations run in one process, so they run the same code (the controller is imported
@@ -79,8 +79,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=list(CONFIGS))
     ap.add_argument("--merge", action="store_true", help="keep the other configurations already in --output")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="applied to every run")
-    ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "bench" / "resolution.json")
+    ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "results" / "resolution.json")
     args = ap.parse_args(argv)
+    from stereo_servo.provenance import provenance
+
+    # the tree as it is when the run starts (a recorded result's provenance)
+    prov = provenance("python scripts/resolution_study.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)))
     doc = {"command": "python scripts/resolution_study.py " + " ".join(sys.argv[1:] if argv is None else argv),
            "machine": machine_info(), "overrides": args.set, "configs": {}}
     if args.merge and args.output.exists():
@@ -104,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
             print(lines[-1], flush=True)
             doc["agreement_640"] = agreement(doc["configs"])
             doc["total_wall_s"] = time.time() - t0
-            write_json(args.output, doc)
+            write_json(args.output, {"provenance": prov, **doc})
     print(f"wrote {args.output}")
     return 0
 

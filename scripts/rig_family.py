@@ -8,7 +8,7 @@ off to one side, each with the exact model and with a small calibration error on
 What it answers: on a rig the code was never tuned on, how often does the tip follow within
 0.5 mm, and is any traversal falsely called ``completed``?
 
-    python scripts/rig_family.py                   # the recorded JSON (docs/bench/rigs.json)
+    python scripts/rig_family.py                   # the recorded JSON (docs/results/rigs.json)
     python scripts/rig_family.py --closed 5 --quick
 """
 
@@ -36,9 +36,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--spline", type=int, default=8)
     ap.add_argument("--rigs", nargs="+", default=list(OTHER_RIG_NAMES), choices=OTHER_RIG_NAMES)
     ap.add_argument("--seed", type=int, default=7, help="the family's seed (the shipped rigs' benchmark uses 0)")
-    ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "bench" / "rigs.json")
+    ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "results" / "rigs.json")
     ap.add_argument("--quick", action="store_true", help="do not write the JSON")
     args = ap.parse_args(argv)
+    from stereo_servo.provenance import provenance
+
+    # the tree as it is when the run starts (a recorded result's provenance)
+    prov = provenance("python scripts/rig_family.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)))
     cfg = controller_config(load_scene("circle"))
     rows, t0 = [], time.time()
     for name in args.rigs:
@@ -62,7 +66,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         cmd = "python scripts/rig_family.py" + "".join(f" {a}" for a in (argv if argv is not None else sys.argv[1:]))
-        args.output.write_text(json.dumps({"command": cmd, "controller": dataclasses.asdict(cfg), "seed": args.seed,
+        args.output.write_text(json.dumps({"provenance": prov, "command": cmd, "controller": dataclasses.asdict(cfg), "seed": args.seed,
                                            "summary": groups, "episodes": rows}, indent=1) + "\n")
         print(f"written {args.output}")
     return 0

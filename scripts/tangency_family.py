@@ -10,7 +10,7 @@ the scene's (k = 20, v_max = 50 mm/s, ε = 0.01 mm) with ``--set`` overrides of 
     python scripts/tangency_family.py                       # the recorded JSON
     python scripts/tangency_family.py --closed 20 --quick   # a smoke run
     python scripts/tangency_family.py --set pairing=frontier -o /tmp/frontier.json
-    python scripts/tangency_family.py --controller chang_adaptive -o docs/bench/tangency_adaptive.json
+    python scripts/tangency_family.py --controller chang_adaptive -o docs/results/tangency_adaptive.json
 """
 
 from __future__ import annotations
@@ -42,11 +42,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="override a ControllerConfig field (e.g. pairing=frontier); with --controller "
                          "another kind, a key of its [controller] table")
-    ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "bench" / "tangency.json")
+    ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "results" / "tangency.json")
     ap.add_argument("--resolution", type=int, nargs=2, metavar=("W", "H"), default=None,
                     help="the rigs' image size [px] (default: the shipped scenes'); ε and the pixel noise stay in pixels of it")
     ap.add_argument("--quick", action="store_true", help="do not write the JSON")
     args = ap.parse_args(argv)
+    from stereo_servo.provenance import provenance
+
+    # the tree as it is when the run starts (a recorded result's provenance)
+    prov = provenance("python scripts/tangency_family.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)))
     over = [f"rig.resolution=[{args.resolution[0]},{args.resolution[1]}]"] if args.resolution else []
     rigs = {}
     for model, name in (("exact", "circle"), ("rotated", "circle_rotated")):
@@ -91,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick:
         args.output.parent.mkdir(parents=True, exist_ok=True)
         cmd = "python scripts/tangency_family.py" + "".join(f" {a}" for a in (argv if argv is not None else sys.argv[1:]))
-        args.output.write_text(json.dumps({"command": cmd, "controller_kind": args.controller,
+        args.output.write_text(json.dumps({"provenance": prov, "command": cmd, "controller_kind": args.controller,
                                            "controller": dataclasses.asdict(cfg) if kind is None else settings,
                                            "noise_px": args.noise_px, "resolution": list(rigs["exact"][0].cameras[0].resolution), "summary": groups, "episodes": rows}, indent=1) + "\n")
         print(f"written {args.output}")

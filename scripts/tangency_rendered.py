@@ -3,7 +3,7 @@ contours of the plant family (``stereo_servo.family``, circles and ellipses of 3
 up to 60° off the viewing axis) as scenes of the shipped circle rigs (exact: ``circle``; 20°
 rotated: ``circle_rotated``), rendered at the rigs' resolution (1280×960 as shipped; ``--set rig.resolution=[640,480]`` for the old one), OpenCV segmentation, the dynamic UR5.
 
-    python scripts/tangency_rendered.py              # 20 contours × 2 models → docs/bench/tangency_rendered.json
+    python scripts/tangency_rendered.py              # 20 contours × 2 models → docs/results/tangency_rendered.json
     python scripts/tangency_rendered.py -n 4 -o /tmp/t.json
     python scripts/tangency_rendered.py -n 10 --seed 5 -o /tmp/held_out.json   # contours never tuned on
 
@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from stereo_servo.provenance import provenance  # noqa: E402
 from stereo_servo.bench import machine_info
 from stereo_servo.episode import run_episode
 from stereo_servo.errors import StereoServoError
@@ -44,10 +45,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("-n", type=int, default=20, help="contours (each with both models)")
     ap.add_argument("--seed", type=int, default=0,
                     help="the family's seed (the recorded JSON uses 0; another one draws contours never tuned on)")
-    ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "bench" / "tangency_rendered.json")
+    ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "results" / "tangency_rendered.json")
     ap.add_argument("--set", action="append", default=[], metavar="TABLE.KEY=VALUE",
                     help="a scene key for every episode (e.g. controller.pairing.min_conditioning=0.3)")
     args = ap.parse_args(argv)
+    # the tree as it is when the run starts (a recorded result's provenance)
+    prov = provenance("python scripts/tangency_rendered.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)))
     tables: dict[str, dict] = {}
     for item in args.set:
         key, value = parse_override(item)
@@ -99,6 +102,7 @@ def main(argv: list[str] | None = None) -> int:
                           "median_speed_mm_s": float(np.median([r["speed_mm_s"] for r in sub if r["speed_mm_s"] is not None]))}
     args.output.parent.mkdir(parents=True, exist_ok=True)
     args.output.write_text(json.dumps(to_jsonable({
+        "provenance": prov,
         "command": "python scripts/tangency_rendered.py " + " ".join(sys.argv[1:] if argv is None else argv),
         "machine": machine_info(), "summary": summary, "episodes": rows, "skipped": skipped,
         "total_wall_s": time.time() - t0}), indent=2) + "\n")

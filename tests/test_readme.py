@@ -44,7 +44,7 @@ def test_comparison_block_is_the_recorded_comparison():
     page = (REPO_ROOT / "docs" / "results" / "comparison.md").read_text()
     assert "<!-- comparison-table:begin -->" in page and "<!-- comparison-table:end -->" in page
     cc = _script("compare_controllers")
-    d = json.loads((REPO_ROOT / "docs" / "bench" / "comparison.json").read_text())
+    d = json.loads((REPO_ROOT / "docs" / "results" / "comparison.json").read_text())
     ladder = {et: v["levels"] for et, v in d["ladder"].items()}
     assert cc.summarize(d["rows"], ladder, d["controllers"]) == d["summary"]
 
@@ -76,3 +76,19 @@ def test_the_documentation_site_builds_strict(tmp_path):
     api = (tmp_path / "site" / "api" / "index.html").read_text()
     assert 'id="stereo_servo.episode.run_episode"' in api and 'id="stereo_servo.scene.load_scene"' in api
     assert (tmp_path / "site" / "method" / "index.html").exists()
+
+
+def test_every_recorded_result_carries_its_provenance():
+    """Every JSON under docs/results/ says its command, commit, machine, date and packages (the
+    older ones reconstructed from git, and marked so); the generator refuses one without."""
+    from stereo_servo.provenance import check_provenance
+
+    files = sorted((REPO_ROOT / "docs" / "results").glob("*.json"))
+    assert len(files) >= 20
+    for path in files:
+        prov = check_provenance(json.loads(path.read_text()), path.name)
+        assert prov["date"] and (prov["commit"] or prov.get("recorded_in")), path.name
+    mod = _script("readme_results")
+    with pytest.raises(ValueError, match="no 'provenance' block"):
+        check_provenance({"results": []}, "x.json")
+    assert mod._load("paper.json")["provenance"]["command"].startswith("python scripts/reproduce_paper.py")

@@ -397,7 +397,7 @@ def test_adaptive_jacobian_removes_the_rotated_models_following_bias(rigs, confi
     contour (its depth gain too high, the tip 0.1-0.2 px off both image contours at a lead of
     ~2 px) and too fast; the Jacobian learnt online (``chang_adaptive``) follows the same
     contour within 0.3 mm at the exact model's speed. The family-wide rates are benchmarked
-    (docs/bench/tangency_adaptive.json)."""
+    (docs/results/tangency_adaptive.json)."""
     case = [c for c in make_family("closed", 20, rigs) if c.index == 19 and c.model == "rotated"][0]
     fixed = run_case(case, rigs, config, duration_s=45.0)
     learnt = run_case(case, rigs, config, duration_s=45.0, controller="chang_adaptive")
