@@ -28,6 +28,7 @@ nav:
       - Tangency family: results/tangency.md
       - One-image targets: results/targets.md
       - Controllers compared: results/comparison.md
+      - Monte Carlo: results/monte_carlo.md
       - Cost per step: results/cost.md
       - Resolution: results/resolution.md
       - Vision: results/vision.md

@@ -433,6 +433,33 @@ def headline_table() -> str:
 BLOCKS["headline-table"] = headline_table
 
 
+
+def monte_carlo_table(name: str = "monte_carlo.json") -> str:
+    """The Monte Carlo comparison (scripts/monte_carlo.py): per part (plant, rendered) and
+    controller, the median and 90th percentile of p95 (no contact counted as worst), the
+    completion and false-completion rates with their 95% Wilson intervals."""
+    d = _load(name)
+    rows = ["| part | controller | episodes | p95 median / 90th pct [mm] | within 0.5 mm | completed [95% CI] "
+            "| **false completions** [95% CI] | other statuses |", "|---|---|---|---|---|---|---|---|"]
+    for part, summ in d["summary"].items():
+        for k, g in summ.items():
+            lo, hi = g["completion_ci95"]
+            flo, fhi = g["false_completion_ci95"]
+            other = ", ".join(f"{st} {c}" for st, c in g["statuses"].items() if st != "completed") or "—"
+            rows.append(f"| {part} | `{k}` | {g['n']} | {_f(g['p95_mm_median'], '.2f')} / {_f(g['p95_mm_p90'], '.2f')} | "
+                        f"{g['within_0_5mm']} | {g['completed']} = {100 * g['completion_rate']:.0f}% "
+                        f"[{100 * lo:.0f}–{100 * hi:.0f}%] | **{g['false_completions']}** = "
+                        f"{100 * g['false_completion_rate']:.1f}% [{100 * flo:.1f}–{100 * fhi:.1f}%] | {other} |")
+    prov = d["provenance"]
+    rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} "
+             f"({prov['date'][:10]}), {sum(len(v) for v in d['rows'].values())} episodes in "
+             f"{d['total_wall_s'] / 60:.0f} min. '—' in the p95 columns: that share of episodes made no contact."]
+    return "\n".join(rows)
+
+
+BLOCKS["monte-carlo-table"] = monte_carlo_table
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true")

@@ -189,10 +189,12 @@ def simulate_scene(scene, *, duration_s: float | None = None, **kw) -> PlantRun:
     """A scene on the kinematic plant: its true rig measures, its model rig G_q and its
     controller (``controller.kind``, built by the registry) steer, from its start tip, for its
     ``episode.duration_s`` at its control rate (``duration_s`` overrides). Other keywords go to
-    :func:`simulate` (``noise_px``, ``seed``, ``contours``, ...)."""
+    :func:`simulate` (``noise_px``, default the scene's ``episode.plant_noise_px``; ``seed``,
+    ``contours``, ...)."""
     from .controllers import build_controller
 
     ep = scene.config.episode
+    kw.setdefault("noise_px", ep.plant_noise_px)
     return simulate(scene.rig, scene.model_rig, scene.contour, scene.start.tip_m, controller=build_controller(scene),
                     duration_s=ep.duration_s if duration_s is None else duration_s, rate_hz=ep.control_rate_hz, **kw)
 

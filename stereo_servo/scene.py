@@ -148,6 +148,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "unseen_tip": ("str", "hold", "while the tip is unseen in an image: `hold` the arm, or `coast` on the last command (leaves an occluder that moves with the arm behind)"),
         "seed": ("int", 0, "random seed (pixel noise)"),
         "stop_at_completion": ("bool", True, "end the episode when the contour is completed (false: hold until duration_s)"),
+        "plant_noise_px": ("float", 0.0, "on the kinematic plant only (`sweep --plant`, `simulate_scene`): Gaussian noise on each pixel coordinate its ideal sensor measures [px]; the rendered loop's noise comes from its images"),
     },
     "render": {
         "samples": ("int", 4, "multisample anti-aliasing of every frame (4: like a sensor's pixel-area integration, halves the vision's errors; 0: crisp edges, about 2× faster on CPU)"),
@@ -627,6 +628,8 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
                    f"got {settings['rig']['resolution']}")
     if e["tip_lost_timeout_s"] < 0:
         raise _err(path, "episode.tip_lost_timeout_s", "must be ≥ 0")
+    if not 0 <= e["plant_noise_px"] <= 10:
+        raise _err(path, "episode.plant_noise_px", f"must be in [0, 10] px, got {e['plant_noise_px']}")
     if e["physics_dt_s"] > 1.0 / e["control_rate_hz"]:
         raise _err(path, "episode.physics_dt_s", "must not exceed the control period 1/control_rate_hz")
     for key in ("samples", "capture_samples"):

@@ -1,0 +1,61 @@
+"""The Monte Carlo comparison's statistics and its sweep spec (stereo_servo.monte_carlo)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from stereo_servo.monte_carlo import CONTROLLERS, DRAWS, MAGNITUDES, SCENES, spec, summarize, wilson
+
+
+def test_wilson_interval_matches_known_values():
+    """Against the closed form's published values (Newcombe 1998, Table I: 81/263 → 0.2553–0.3662;
+    15/148 → 0.0624–0.1605) and its edge cases."""
+    lo, hi = wilson(81, 263)
+    assert lo == pytest.approx(0.2553, abs=5e-4) and hi == pytest.approx(0.3662, abs=5e-4)
+    lo, hi = wilson(15, 148)
+    assert lo == pytest.approx(0.0624, abs=5e-4) and hi == pytest.approx(0.1605, abs=5e-4)
+    lo, hi = wilson(0, 200)
+    assert lo == pytest.approx(0.0, abs=1e-12) and hi == pytest.approx(0.01884, abs=1e-4)  # "0 of 200" still allows ~1.9%
+    lo, hi = wilson(200, 200)
+    assert hi == 1.0 and lo == pytest.approx(1 - 0.01884, abs=1e-4)
+    assert wilson(0, 0) == (0.0, 1.0)
+
+
+def test_summarize_counts_no_contact_as_worst():
+    rows = [{"status": "completed", "p95_mm": 0.1, "false_completion": False},
+            {"status": "completed", "p95_mm": 0.3, "false_completion": False},
+            {"status": "completed", "p95_mm": 5.0, "false_completion": True},
+            {"status": "error", "p95_mm": None, "false_completion": False}]
+    s = summarize(rows)
+    assert s["n"] == 4 and s["completed"] == 3 and s["false_completions"] == 1 and s["no_contact"] == 1
+    assert s["p95_mm_median"] == 0.3 and s["p95_mm_p90"] is None  # the 90th percentile has no contact
+    assert s["within_0_5mm"] == 2 and s["statuses"] == {"completed": 3, "error": 1}
+    assert s["completion_ci95"] == list(wilson(3, 4)) and s["false_completion_ci95"] == list(wilson(1, 4))
+    assert summarize([]) == {"n": 0}
+
+
+def test_the_spec_perturbs_every_part_of_both_cameras_and_loads_on_the_sweep_engine():
+    """The draws cover rotation, focal length, principal point and position of each camera
+    (and the plant's pixel noise), within the stated magnitudes; the sweep engine accepts
+    the spec for every scene and controller kind (it loads each key's range midpoint)."""
+    from stereo_servo.sweeps import prepare
+
+    for cam in ("left", "right"):
+        for key in ("rotation_deg", "rotation_axis", "focal_pct", "principal_px", "position_mm"):
+            assert f"model_error.{cam}.{key}" in DRAWS
+    assert DRAWS["model_error.left.focal_pct"] == [-MAGNITUDES["focal_pct"][0], MAGNITUDES["focal_pct"][0]]
+    sp = spec(2, controllers=("chang_paper", "pbvs"), scenes=("line", "circle"))
+    eps = prepare(sp)
+    assert len(eps) == 2 * 2 * 2 and all(e.plant for e in eps)
+    rendered = spec(1, rendered=True)
+    assert "episode.plant_noise_px" not in rendered["random"] and rendered["plant"] is False
+    assert set(spec(1)["grid"]["controller.kind"]) == set(CONTROLLERS) and spec(1)["scenes"] == list(SCENES)
+    # the same draws for every controller (a paired comparison)
+    by = {}
+    for e in eps:
+        by.setdefault(e.overrides["controller.kind"], []).append(
+            tuple(e.overrides["model_error.left.rotation_deg"] for _ in [0]))
+    assert by["chang_paper"] == by["pbvs"]
+    assert all(math.isfinite(v[0]) for v in by["pbvs"])
