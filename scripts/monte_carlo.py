@@ -24,7 +24,7 @@ from stereo_servo.monte_carlo import CONTROLLERS, MAGNITUDES, SCENES, ecdf_figur
 from stereo_servo.provenance import provenance  # noqa: E402
 from stereo_servo.records import write_json  # noqa: E402
 from stereo_servo.robot import REPO_ROOT  # noqa: E402
-from stereo_servo.sweeps import sweep  # noqa: E402
+from stereo_servo.sweeps import prepare, sweep  # noqa: E402
 
 
 def _rows(df) -> list[dict]:
@@ -35,7 +35,8 @@ def _rows(df) -> list[dict]:
                     "status": r["status"],
                     "p95_mm": None if p95 is None or (isinstance(p95, float) and math.isnan(p95)) else float(p95),
                     "coverage": r.get("coverage"), "speed_mm_s": r.get("mean_speed_mm_s"),
-                    "false_completion": bool(r.get("false_completion")), "error": r.get("error")})
+                    "false_completion": bool(r.get("false_completion")), "error": r.get("error"),
+                    "wall_s": r.get("wall_s"), "plant_noise_px": r.get("episode.plant_noise_px")})
     return out
 
 
@@ -62,7 +63,10 @@ def main(argv: list[str] | None = None) -> int:
     for part, sp in parts.items():
         t = time.time()
         df = sweep(sp, args.work / part, workers=args.workers, resume=args.resume, progress=True, figures=False)
-        rows = _rows(df)
+        ids = {ep.episode_id for ep in prepare(sp)}  # a resumed directory may hold other draws' rows too
+        rows = [r for r in _rows(df) if r["episode_id"] in ids]
+        if len(rows) != len(ids):
+            raise SystemExit(f"{part}: {len(rows)} rows for {len(ids)} episodes of the spec")
         by = {k: [r for r in rows if r["controller"] == k] for k in sp["grid"]["controller.kind"]}
         doc["rows"][part] = rows
         doc["summary"][part] = {k: summarize(v) for k, v in by.items()}

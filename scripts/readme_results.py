@@ -416,6 +416,13 @@ def headline_table() -> str:
     fr = sum(v["all"]["false_reached"] for v in t["plant"].values()) + t.get("rendered", {}).get("all", {}).get("false_reached", 0)
     rows.append(f"| {n} set-points chosen in one image, half at tangencies | plant and rendered | "
                 f"{r} `reached`, **{fr} false** (the rest `ambiguous` or `stuck`) ([targets](docs/results/targets.md)) |")
+    mc = RESULTS / "monte_carlo.json"
+    if mc.exists():
+        summ = _load("monte_carlo.json")["summary"].get("plant", {})
+        cells = [f"`{k}` {g['completed']} `completed`, **{g['false_completions']} false**" for k, g in summ.items()]
+        n = next(iter(summ.values()))["n"] if summ else 0
+        rows.append(f"| {n} draws of a hand-measured G_q (all its parts at once, and pixel noise) per controller | "
+                    f"kinematic plant | {'; '.join(cells)} ([Monte Carlo](docs/results/monte_carlo.md)) |")
     abl = RESULTS / "ablation.json"
     if abl.exists():
         summ = json.loads(abl.read_text())["summary"]
@@ -452,8 +459,9 @@ def monte_carlo_table(name: str = "monte_carlo.json") -> str:
                         f"{100 * g['false_completion_rate']:.1f}% [{100 * flo:.1f}–{100 * fhi:.1f}%] | {other} |")
     prov = d["provenance"]
     rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} "
-             f"({prov['date'][:10]}), {sum(len(v) for v in d['rows'].values())} episodes in "
-             f"{d['total_wall_s'] / 60:.0f} min. '—' in the p95 columns: that share of episodes made no contact."]
+             f"({prov['date'][:10]}), {sum(len(v) for v in d['rows'].values())} episodes, "
+             f"{sum(r.get('wall_s') or 0.0 for v in d['rows'].values() for r in v) / 60:.0f} min of episode time "
+             "(on 2 worker processes). '—' in the p95 columns: more than that share of the episodes made no contact."]
     return "\n".join(rows)
 
 
