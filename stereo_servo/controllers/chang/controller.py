@@ -199,12 +199,14 @@ class StereoServoController:
         self._noise_px = None if value is None else float(value)
         if getattr(self, "follower", None) is not None:
             self.follower.measurement_noise_px = self._noise_px
+        if getattr(self, "gain_guard", None) is not None:
+            self.gain_guard.noise_px = self._noise_px or 0.0
 
     def reset(self) -> None:
         """Forget the episode: M(0) = G_1(C) × G_2(C), approaching."""
         self.falsifier = Falsifier(self.contours)
         self.stall = Stall()
-        self.gain_guard = DepthGainGuard(self.config.gain_backoff)
+        self.gain_guard = DepthGainGuard(self.config.gain_backoff, noise_px=self._noise_px or 0.0)
         self.loop_gain = LoopGain(self.config.normalise_gain)
         self.integral = CrossTrackIntegral(self.config.integral_gain, INTEGRAL_LIMIT_EPS * self.config.epsilon_px)
         self.follower = self._make_follower(self.geometry, self.falsifier, self.stall)

@@ -270,6 +270,12 @@ MIN_GAIN_FACTOR = 0.05
 #: times the step-to-step noise of the measured tip (0.03-0.05 px a sample and image), well
 #: below the 0.7-1.2 px swings of the overshooting loops measured on the plant.
 DEPTH_PX = 0.3
+#: With a sensor that states its noise σ [px], a reversal must also exceed this many σ: two
+#: samples' difference has spread σ√2, and a swing beyond 2σ√2 on two steps running happens to
+#: pure noise about once a minute at 30 Hz. Without it a 0.25 px sensor's noise reversed the
+#: depth error every few steps and the guard held k at a tenth: the tip crawled at 2 mm/s
+#: (the Monte Carlo's stalled `timeout`s).
+DEPTH_NOISE_SIGMAS = 2.0 * math.sqrt(2.0)
 
 
 @dataclass
@@ -290,12 +296,14 @@ class DepthGainGuard:
     contour's depth turns back now and then, an overshoot turns it back every step. The depth
     error is e's component along J_q d (d: J_q's weakest right-singular vector, the image motion
     of a depth step), in pixels. When it changes sign on two consecutive steps, each time
-    swinging by more than ``DEPTH_PX`` (above the measurement noise), the gain factor is multiplied by
+    swinging by more than ``DEPTH_PX`` and ``DEPTH_NOISE_SIGMAS`` times the sensor's stated noise
+    (``noise_px``: above the measurement noise), the gain factor is multiplied by
     ``backoff``; it grows back by e per ``GAIN_RECOVERY_S``, up to 1. With an exact model the
     depth error never alternates and the law is the paper's. ``backoff = 1`` turns it off.
     """
 
     backoff: float = 0.5
+    noise_px: float = 0.0  # the sensor's stated 1σ noise [px] (0: not stated)
     factor: float = 1.0
     backoffs: int = 0  # how many times it backed off
     _dir: np.ndarray | None = None  # last step's depth direction in the images (its sense kept)
@@ -318,7 +326,8 @@ class DepthGainGuard:
             m = -m  # keep one sense from step to step
         self._dir = m
         c = float(e @ m)
-        flipped = self._c is not None and c * self._c < 0.0 and abs(c - self._c) > DEPTH_PX
+        swing = max(DEPTH_PX, DEPTH_NOISE_SIGMAS * self.noise_px)
+        flipped = self._c is not None and c * self._c < 0.0 and abs(c - self._c) > swing
         self._c = c
         if flipped and self._flipped:
             self.factor = max(self.factor * self.backoff, MIN_GAIN_FACTOR)
