@@ -264,6 +264,25 @@ def test_depth_gain_guard_backs_off_on_alternation_only():
         g.observe(0.4 * DEPTH_PX * (-1) ** k * m + 1.5 * side, J, k * dt)
     assert g.backoffs == 0
 
+    # A sensor that states its noise σ: gaussian depth errors of σ = 0.25 px reverse by more
+    # than DEPTH_PX most steps (two samples differ by σ√2); stated, they are not overshoots,
+    # while the overshooting loop's 1.6 px swings still are.
+    rng = np.random.default_rng(0)
+    noise = rng.normal(0.0, 0.25, 300)
+    blind, told = DepthGainGuard(0.5), DepthGainGuard(0.5, noise_px=0.25)
+    fb, ft = [], []
+    for k, c in enumerate(noise):
+        blind.observe(c * m + 1.5 * side, J, k * dt)
+        told.observe(c * m + 1.5 * side, J, k * dt)
+        fb.append(blind.factor)
+        ft.append(told.factor)
+    assert blind.backoffs > 20 and np.mean(fb) < 0.3, (blind.backoffs, np.mean(fb))
+    assert told.backoffs <= 8 and np.mean(ft) > 0.85, (told.backoffs, np.mean(ft))  # now and then, recovered
+    told = DepthGainGuard(0.5, noise_px=0.25)
+    for k in range(6):
+        told.observe(0.8 * (-1) ** k * m + 1.5 * side, J, k * dt)
+    assert told.backoffs == 4
+
     off = DepthGainGuard(1.0)
     for k in range(6):
         assert not off.observe(0.7 * (-1) ** k * m, J, k * dt)
@@ -520,3 +539,19 @@ def test_the_measured_loop_gain_brings_a_rotated_models_following_speed_back():
     assert rot_off[0] > 1.3 * exact_off[0]  # the rotated model follows too fast
     assert rot_on[0] == pytest.approx(exact_off[0], rel=0.1)  # measured gain: the exact model's speed
     assert rot_on[1] < 1.1 * rot_off[1] + 0.01  # as accurately
+
+
+@pytest.mark.slow
+def test_a_noisy_sensor_that_states_its_noise_does_not_stall_the_follower():
+    """The Monte Carlo's stall: the shipped line on the plant with 0.25 px of pixel noise (the
+    ideal sensor states it). The guard read the noise as overshoots and held k at a tenth: the
+    tip crawled at 2 mm/s and covered half the line in 60 s. It completes now, on C."""
+    from stereo_servo.metrics import following_stats
+    from stereo_servo.plant import simulate_scene
+    from stereo_servo.scene import load_scene
+
+    sc = load_scene("line", ["episode.plant_noise_px=0.25", "episode.duration_s=60"], check_reach=False)
+    run = simulate_scene(sc, seed=3)
+    st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
+    assert run.final_status.value == "completed" and st["coverage"] >= 0.99
+    assert st["speed_mm_s"] > 10.0 and st["p95_mm"] < 1.0, st
