@@ -154,13 +154,15 @@ def test_bad_specs_name_the_entry(spec, match):
 def test_random_draws_are_in_range_and_stable():
     spec = {"scenes": ["circle"], "seeds": [0, 1],
             "random": {"samples": 4, "seed": 3, "controller.k": [10.0, 30.0],
-                       "contour.normal": [[-0.1, 0.1], [-0.1, 0.1], [0.9, 1.0]]}}
+                       # about the shipped circle's normal [1, 0, 0.3] (a normal near z puts the
+                       # cameras' centres in the circle's plane: edge-on, refused at load)
+                       "contour.normal": [[0.9, 1.0], [-0.1, 0.1], [0.2, 0.4]]}}
     eps = sw.prepare(spec)
     assert len(eps) == 8 and [e.episode_id for e in eps] == [e.episode_id for e in sw.prepare(spec)]
     for e in eps:
         assert 10.0 <= e.swept["controller.k"] <= 30.0
         n = e.swept["contour.normal"]
-        assert len(n) == 3 and -0.1 <= n[0] <= 0.1 and 0.9 <= n[2] <= 1.0
+        assert len(n) == 3 and 0.9 <= n[0] <= 1.0 and -0.1 <= n[1] <= 0.1 and 0.2 <= n[2] <= 0.4
     assert len({e.episode_id for e in eps}) == 8
 
 
