@@ -56,10 +56,8 @@ def test_sigint_to_the_process_group_ends_interrupted_with_valid_outputs(tmp_pat
 
     out = tmp_path / "run"
     # its own session, so the signal goes to its whole process group, as from a terminal or `timeout`
-    # held on the contour to 120 s, so the loop cannot end on its own while the video, which
-    # lags behind it on a loaded machine, gets its first frames (it once completed first)
-    p = _run_cli(["circle", "--set", "episode.duration_s=120", "--set", "episode.stop_at_completion=false"], out,
-                 env_extra={"STEREO_SERVO_NO_VIDEO": "0"}, start_new_session=True)
+    p = _run_cli(["circle", "--set", "episode.duration_s=30"], out, env_extra={"STEREO_SERVO_NO_VIDEO": "0"},
+                 start_new_session=True)
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline and p.poll() is None:  # until the video has frames: the loop runs
         tmp = [f for f in out.glob(".video.mp4.tmp-*") if f.stat().st_size > 2000] if out.is_dir() else []
