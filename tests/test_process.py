@@ -59,13 +59,15 @@ def test_sigint_to_the_process_group_ends_interrupted_with_valid_outputs(tmp_pat
     p = _run_cli(["circle", "--set", "episode.duration_s=30"], out, env_extra={"STEREO_SERVO_NO_VIDEO": "0"},
                  start_new_session=True)
     deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and p.poll() is None:  # until the video has frames: the loop runs
-        tmp = [f for f in out.glob(".video.mp4.tmp-*") if f.stat().st_size > 2000] if out.is_dir() else []
-        if tmp:
+    # until the encoder has opened its file (its first frame came: the loop runs), then 2 s more.
+    # Waiting for 2 kB of it raced the loop: a mostly still view compresses so well that, on a
+    # loaded machine, the 30-s circle completed before the file held 2 kB (exit 0).
+    while time.monotonic() < deadline and p.poll() is None:
+        if out.is_dir() and any(out.glob(".video.mp4.tmp-*")):
             break
-        time.sleep(0.2)
+        time.sleep(0.1)
     assert p.poll() is None, p.communicate()
-    time.sleep(1.0)
+    time.sleep(2.0)
     os.killpg(p.pid, signal.SIGINT)
     stdout, stderr = p.communicate(timeout=120)
     assert p.returncode == 1, stderr
