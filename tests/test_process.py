@@ -20,10 +20,22 @@ pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not sl
 WALL_KEYS = ("wall_s", "realtime_factor", "timing_ms")
 
 
+def _as_from_a_terminal() -> None:
+    """In the child before exec: SIGINT at its default and unblocked, as a shell starts a
+    command. An ignored SIGINT is inherited across exec (and Python then keeps ignoring it):
+    a test process that had it ignored (something earlier in the same pytest worker) made the
+    CLI run through the signal and exit 0."""
+    import signal
+
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _run_cli(args, out, *, env_extra=None, **popen):
     env = {**os.environ, "MUJOCO_GL": "egl", "STEREO_SERVO_NO_VIDEO": "1", **(env_extra or {})}
     cmd = [sys.executable, "-m", "stereo_servo.cli", "run", *args, "-o", str(out)]
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **popen)
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_as_from_a_terminal, **popen)
 
 
 def _without_wall_times(m: dict) -> dict:
