@@ -26,7 +26,7 @@ import argparse
 import os
 import sys
 import time
-from contextlib import contextmanager
+from dataclasses import replace
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -34,51 +34,56 @@ os.environ.setdefault("STEREO_SERVO_NO_VIDEO", "1")
 
 import numpy as np
 
-from stereo_servo import episode as episode_mod
+from stereo_servo.controllers import build_controller
+from stereo_servo.episode import run
+from stereo_servo.stages import build_stages
 from stereo_servo.records import write_json
 from stereo_servo.scene import load_scene
 from stereo_servo.tip import TipTracker
 
-update_window_unpatched = TipTracker.update_window  # what ``recording`` restores
+class SpyController:
+    """The episode's controller, recording its t = 0 contour images, every measurement it is
+    stepped with and every command it answers (into ``rec``)."""
+
+    def __init__(self, inner, rec: dict) -> None:
+        self.inner, self.rec = inner, rec
+
+    @property
+    def measurement_noise_px(self):
+        return getattr(self.inner, "measurement_noise_px", None)
+
+    @measurement_noise_px.setter
+    def measurement_noise_px(self, value) -> None:
+        if hasattr(self.inner, "measurement_noise_px"):
+            self.inner.measurement_noise_px = value
+
+    def start(self, contours):
+        self.rec["contours"] = contours
+        self.rec["noise_px"] = self.measurement_noise_px
+        return self.inner.start(contours)
+
+    def step(self, y, t):
+        self.rec["steps"].append((np.array(y, float), float(t)))
+        out = self.inner.step(y, t)
+        self.rec["u"].append(np.array(out.u, float))
+        return out
+
+    def __getattr__(self, name):  # the verdict's figures (metrics) are the inner controller's
+        return getattr(self.inner, name)
 
 
-@contextmanager
-def recording(rec: dict):
-    """Record the trackers' windows and the controller's inputs and outputs of the episodes
-    run inside the block (patched on their classes and in the episode module, restored after)."""
-    update_window = TipTracker.update_window
-    build_controller = episode_mod.build_controller
+def recording_stages(scene, rec: dict):
+    """The scene's stages with the controller wrapped in a :class:`SpyController` and each
+    tracker's window measurements recorded (with the tracker's state before each)."""
+    stages = build_stages(scene)
+    for tracker in stages.sensor.trackers:
+        def spy_window(image, origin, resolution, _tr=tracker, _update=tracker.update_window):
+            last = None if _tr.last_center_px is None else _tr.last_center_px.copy()
+            rec["windows"].append((image.copy(), tuple(origin), tuple(resolution), last, _tr.last_radius_px, _tr.camera))
+            return _update(image, origin, resolution)
 
-    def spy_window(self, image, origin, resolution):
-        last = None if self.last_center_px is None else self.last_center_px.copy()
-        rec["windows"].append((image.copy(), tuple(origin), tuple(resolution), last, self.last_radius_px, self.camera))
-        return update_window(self, image, origin, resolution)
-
-    def spy_controller(scene):
-        c = build_controller(scene)
-        start, step = c.start, c.step
-
-        def start_(contours):
-            rec["contours"] = contours
-            rec["noise_px"] = getattr(c, "measurement_noise_px", None)
-            return start(contours)
-
-        def step_(y, t):
-            rec["steps"].append((np.array(y, float), float(t)))
-            out = step(y, t)
-            rec["u"].append(np.array(out.u, float))
-            return out
-
-        c.start, c.step = start_, step_
-        return c
-
-    TipTracker.update_window = spy_window
-    episode_mod.build_controller = spy_controller
-    try:
-        yield rec
-    finally:
-        TipTracker.update_window = update_window
-        episode_mod.build_controller = build_controller
+        tracker.update_window = spy_window
+    return replace(stages, controller=SpyController(stages.controller, rec))
 
 
 def replay_tips(windows) -> float:
@@ -94,7 +99,7 @@ def replay_tips(windows) -> float:
 def replay_controller(scene, rec: dict) -> tuple[np.ndarray, np.ndarray]:
     """One pass of a fresh controller over the recorded measurements: per-step times [s] and
     its commands."""
-    c = episode_mod.build_controller(scene)
+    c = build_controller(scene)
     if hasattr(c, "measurement_noise_px"):
         c.measurement_noise_px = rec["noise_px"]
     c.start(rec["contours"])
@@ -118,8 +123,7 @@ def main(argv: list[str] | None = None) -> int:
 
     scene = load_scene(args.scene, args.set)
     rec: dict = {"windows": [], "steps": [], "u": []}
-    with recording(rec):
-        res = episode_mod.run_episode(scene, out_dir=None, video=False, figure=False, max_steps=args.steps)
+    res = run(recording_stages(scene, rec), out_dir=None, video=False, figure=False, max_steps=args.steps)
     if res.status == "error":
         print(f"the recorded episode failed: {res.metrics.get('error')}", file=sys.stderr)
         return 1

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Create .venv and install stereo_servo (editable, with the test, docs and sweep extras) into it.
+# Create .venv and install stereo_servo (editable, with the test, docs, sweep and viewer extras) into it.
 # Safe to run again: reinstalls only when pyproject.toml changed. Sourced by demo.sh/test.sh.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
@@ -10,7 +10,7 @@ fi
 STAMP="$ROOT/.venv/.stereo_servo_installed"
 if [ ! -f "$STAMP" ] || [ "$ROOT/pyproject.toml" -nt "$STAMP" ]; then
   "$ROOT/.venv/bin/python" -m pip install --quiet --upgrade pip
-  "$ROOT/.venv/bin/python" -m pip install --quiet -e "$ROOT[test,docs,sweep]"
+  "$ROOT/.venv/bin/python" -m pip install --quiet -e "$ROOT[test,docs,sweep,viewer]"
   touch "$STAMP"
 fi
 # Headless EGL rendering needs Mesa's EGL and DRI (llvmpipe) drivers, Debian packages.

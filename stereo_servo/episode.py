@@ -17,13 +17,10 @@ A failing episode ends with an explicit status and keeps everything it logged.
 
 from __future__ import annotations
 
-import signal
-import threading
 import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping
+from typing import Any, Callable
 
 from . import _gl  # noqa: F401  (sets MUJOCO_GL before mujoco is imported)
 
@@ -31,17 +28,15 @@ import numpy as np
 
 from .controllers.chang.config import ControllerConfig
 from .status import Status
-from .controllers import build_controller
 from .errors import StereoServoError
-from .loop import PHASES, LoopEnd, PhaseTimer, StepRecord, run_loop
+from .loop import PHASES, LoopEnd, PhaseTimer, run_loop
 from .metrics import episode_metrics
-from .plants import ArmPlant
 from .records import OutputDir, VideoWriter, video_disabled, write_json
 from .scene import Scene, load_scene
 from .sensors import RenderedSensor
-from .world import build_world
+from .stages import Stages, build_stages, episode_steps
 
-__all__ = ["EpisodeResult", "run_episode", "EPISODE_STATUSES", "PHASES", "controller_config"]
+__all__ = ["EpisodeResult", "run_episode", "run", "finish", "EPISODE_STATUSES", "PHASES", "controller_config"]
 
 #: Every way an episode can end.
 EPISODE_STATUSES = (
@@ -57,16 +52,6 @@ EPISODE_STATUSES = (
     "interrupted",  # Ctrl-C
     "error",  # any other exception (its message is in metrics["error"])
 )
-
-
-def _overlay_step(cmd):
-    """What the video's overlay reads of a command, copied (the frame is drawn later)."""
-    from types import SimpleNamespace
-
-    info = cmd.info
-    yd = info.get("yd")
-    return SimpleNamespace(yd=np.array(yd if yd is not None else np.full(4, np.nan), float),
-                           falsified=info.get("falsified", ((), ())), status=cmd.status)
 
 
 def _weak_tip_verdict(scene: Scene, log: dict[str, np.ndarray], status: str, metrics: dict[str, Any]) -> str:
@@ -90,11 +75,6 @@ def _weak_tip_verdict(scene: Scene, log: dict[str, np.ndarray], status: str, met
         metrics["false_completion"] = False
         return "ambiguous"
     return status
-
-
-def _arcs(detail) -> np.ndarray:
-    """Per image, the outline arc [deg] the tip's centre rests on (360: whole disk; NaN: unseen)."""
-    return np.array([o.arc_deg if getattr(o, "arc_deg", None) is not None else np.nan for o in detail])
 
 
 def controller_config(scene: Scene) -> ControllerConfig:
@@ -130,45 +110,6 @@ class EpisodeResult:
         return Video(str(self.files["video"]), embed=True, width=width, html_attributes="controls loop")
 
 
-class _Log:
-    """Per-control-step arrays, preallocated for the whole episode."""
-
-    #: Shapes of one row; ``"n"`` is the arm's number of joints.
-    FIELDS = {
-        "t": (), "q": ("n",), "dq": ("n",), "q_cmd": ("n",), "tip": (3,), "y": (4,), "visible": (2,),
-        "yd": (4,), "e": (4,), "u": (3,), "distance": (), "status": (), "confidence": (), "tip_arc_deg": (2,),
-    }
-
-    def __init__(self, capacity: int, n_joints: int) -> None:
-        self.n = 0
-        self._extra: dict[str, np.ndarray] = {}
-        self._a = {
-            k: np.full((capacity, *(n_joints if d == "n" else d for d in shape)),
-                       np.nan if k not in ("visible", "status") else 0,
-                       dtype=bool if k == "visible" else (np.int16 if k == "status" else float))
-            for k, shape in self.FIELDS.items()
-        }
-
-    def append(self, info: Mapping[str, Any] | None = None, **row: Any) -> None:
-        for k, v in row.items():
-            self._a[k][self.n] = v
-        # A controller's other scalar info (chang_adaptive's updates, say) as ``info_<key>``
-        # columns, NaN on the steps without it.
-        for k, v in (info or {}).items():
-            if k in self.FIELDS or isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                continue
-            col = self._extra.get(k)
-            if col is None:
-                col = self._extra[k] = np.full(len(self._a["t"]), np.nan)
-            col[self.n] = float(v)
-        self.n += 1
-
-    def arrays(self) -> dict[str, np.ndarray]:
-        out = {k: v[: self.n].copy() for k, v in self._a.items()}
-        out.update({f"info_{k}": v[: self.n].copy() for k, v in self._extra.items()})
-        return out
-
-
 def run_episode(
     scene: Scene | str | Path,
     *,
@@ -181,7 +122,7 @@ def run_episode(
     timer: PhaseTimer | None = None,
     stop_on: Callable[[Status], bool] | None = None,
 ) -> EpisodeResult:
-    """Run one closed-loop episode.
+    """Run one closed-loop episode: :func:`run` of :func:`~stereo_servo.stages.build_stages`.
 
     Args:
         scene: a :class:`Scene` or a scene path/name (then ``overrides`` apply).
@@ -203,22 +144,39 @@ def run_episode(
     elif overrides:
         raise StereoServoError("overrides apply to a scene path or name; load_scene(path, overrides) first")
     out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        OutputDir(out).check()  # before the world is built
+    return run(build_stages(scene), out_dir=out_dir, video=video, figure=figure, progress=progress,
+               max_steps=max_steps, timer=timer, stop_on=stop_on)
+
+
+def run(
+    stages: Stages,
+    *,
+    out_dir: str | Path | None = None,
+    video: bool = True,
+    figure: bool = True,
+    progress: bool = False,
+    max_steps: int | None = None,
+    timer: PhaseTimer | None = None,
+    stop_on: Callable[[Status], bool] | None = None,
+) -> EpisodeResult:
+    """Run the episode of ``stages`` (:func:`~stereo_servo.stages.build_stages`, used once)
+    and write its results; the arguments are :func:`run_episode`'s."""
+    scene, world, plant, sensor, controller, rec = (stages.scene, stages.world, stages.plant, stages.sensor,
+                                                    stages.controller, stages.recorder)
+    out = Path(out_dir) if out_dir is not None else None
     outdir = OutputDir(out).check() if out is not None else None  # before any simulation
     video = bool(video and out is not None and not video_disabled())
     ep = scene.config.episode
     rate = ep.control_rate_hz
     dt_c = 1.0 / rate
-    n_steps = int(np.floor(ep.duration_s * rate + 1e-9))
+    n_steps = episode_steps(scene)
     if max_steps is not None:
         n_steps = min(n_steps, max_steps)
 
     wall0 = time.perf_counter()
-    world = build_world(scene)
-    plant = ArmPlant.for_scene(scene, world)
-    controller = build_controller(scene)
-    sensor = RenderedSensor(scene, world, np.random.default_rng(ep.seed))
     timer = timer if timer is not None else PhaseTimer(n_steps + 1)
-    rec = _Recorder(scene, plant, sensor, _Log(n_steps + 1, plant.ik.arm.model.nq))
 
     def stop_when(outcome: Status) -> bool:  # held on the contour once completed, if asked to
         if outcome is Status.COMPLETED and not ep.stop_at_completion:
@@ -245,76 +203,25 @@ def run_episode(
     finally:
         sensor.close()
         video_stats = rec.close()
+    return finish(stages, end, timer, time.perf_counter() - wall0, video_stats=video_stats, outdir=outdir,
+                  figure=figure)
 
+
+def finish(stages: Stages, end: LoopEnd, timer: PhaseTimer | None, wall_s: float, *, video_stats=None,
+           outdir: OutputDir | None = None, figure: bool = False) -> EpisodeResult:
+    """The result of a run of ``stages`` that ended ``end``: the log, the metrics (one
+    function for every caller), the verdict on the tip's evidence, and the files in ``outdir``."""
+    scene, rec = stages.scene, stages.recorder
     arrays = rec.log.arrays()
-    arrays["step_time_s"] = timer.times[: len(arrays["t"])]
-    metrics = _metrics(scene, arrays, end, time.perf_counter() - wall0, plant.substeps, video_stats, sensor, controller)
+    n = len(arrays["t"])
+    arrays["step_time_s"] = timer.times[:n] if timer is not None else np.full((n, len(PHASES)), np.nan)
+    metrics = _metrics(scene, arrays, end, wall_s, stages.plant.substeps, video_stats, stages.sensor,
+                       stages.controller)
     status = _weak_tip_verdict(scene, arrays, end.status, metrics)
     result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)
     if outdir is not None:
         _write_results(outdir, result, rec.writer, figure)
     return result
-
-
-@contextmanager
-def _sigint_deferred():
-    """Hold a SIGINT that arrives inside the block and raise its KeyboardInterrupt on leaving
-    it (main thread with a Python-level handler only; elsewhere the block runs as is)."""
-    prev = signal.getsignal(signal.SIGINT) if threading.current_thread() is threading.main_thread() else None
-    if not callable(prev):
-        yield
-        return
-    got: list[int] = []
-    signal.signal(signal.SIGINT, lambda signum, frame: got.append(signum))
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, prev)
-    if got:
-        raise KeyboardInterrupt
-
-
-class _Recorder:
-    """The episode's ``on_step`` hook: the log row, the video frame and the progress bar."""
-
-    def __init__(self, scene: Scene, plant: ArmPlant, sensor: RenderedSensor, log: _Log) -> None:
-        self.scene, self.plant, self.sensor, self.log = scene, plant, sensor, log
-        self.writer = None
-        self.bar = None
-        self._status_index = {s: i for i, s in enumerate(Status)}
-
-    def open_progress(self, n_records: int) -> None:
-        from tqdm import tqdm
-
-        self.bar = tqdm(total=n_records, desc=self.scene.name, unit="step", leave=False, disable=None)  # off without a TTY
-
-    def __call__(self, rec: StepRecord) -> None:
-        # The log row and the video frame are one record: Ctrl-C between them left an
-        # interrupted episode with one row more than frames (88 frames for 89 steps).
-        with _sigint_deferred():
-            self._record(rec)
-
-    def _record(self, rec: StepRecord) -> None:
-        m, cmd, plant = rec.measurement, rec.command, self.plant
-        dist = float(self.scene.contour.distance(rec.tip))
-        info = cmd.info if cmd is not None else {}
-        self.log.append(t=rec.t, q=plant.q, dq=plant.dq, q_cmd=plant.q_cmd, tip=rec.tip, y=m.y, visible=m.visible,
-                        yd=info.get("yd", np.nan), e=info.get("e", np.nan), u=rec.u, distance=dist,
-                        status=self._status_index[cmd.status] if cmd is not None else -1,
-                        confidence=info.get("confidence", np.nan), tip_arc_deg=_arcs(m.detail), info=info)
-        if self.writer is not None:  # the worker renders the views from q unless they are whole frames here
-            whole = self.sensor.whole_frames and self.writer.scale == 1.0
-            self.writer.submit(plant.world.data.qpos, m.detail, _overlay_step(cmd) if cmd is not None else None,
-                               rec.contours, rec.t, dist, images=rec.frames if whole else None)
-        if self.bar is not None:
-            self.bar.update(1)
-            self.bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cmd.status.value if cmd else "tip not seen"))
-
-    def close(self):
-        """Close the bar and the video (its statistics, or None without video)."""
-        if self.bar is not None:
-            self.bar.close()
-        return self.writer.close() if self.writer is not None else None
 
 
 def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: float, n_sub: int, video_stats,

@@ -47,6 +47,7 @@ __all__ = [
     "StepRecord",
     "LoopEnd",
     "PhaseTimer",
+    "StepLoop",
     "run_loop",
 ]
 
@@ -189,6 +190,138 @@ def _default_stop(status: Status) -> bool:
     return status.ends_episode
 
 
+class StepLoop:
+    """The loop as a state machine, one step at a time: :meth:`observe` (acquire, at k = 0 the
+    contours, measure), then :meth:`act` with the step's command (the plant's command, the
+    record, the end conditions, the motion). :func:`run_loop` drives it with a
+    :class:`Controller`; the Gymnasium environment (:mod:`stereo_servo.gym_env`) with a policy's
+    actions. Either way the stages see the same calls in the same order.
+
+    The arguments are :func:`run_loop`'s. Exceptions of the stages propagate (the driver turns
+    them into ``error`` or ``interrupted``); :attr:`n_done` and :attr:`last_command` say how far
+    the run got.
+    """
+
+    def __init__(self, sensor: Sensor, plant: Plant, *, steps: int, dt: float,
+                 on_step: Callable[[StepRecord], None] | None = None,
+                 stop_when: Callable[[Status], bool] = _default_stop, tip_lost_timeout_s: float = math.inf,
+                 unseen: str = "hold", timer: PhaseTimer | None = None) -> None:
+        if unseen not in ("hold", "coast"):
+            raise ValueError(f"unseen must be 'hold' or 'coast', got {unseen!r}")
+        self.sensor, self.plant = sensor, plant
+        self.steps, self.dt = int(steps), float(dt)
+        self.on_step, self.stop_when = on_step, stop_when
+        self.tip_lost_timeout_s, self.unseen, self.timer = tip_lost_timeout_s, unseen, timer
+        self.k = 0
+        self.contours: tuple[Polyline, Polyline] | None = None
+        self.n_done = 0
+        self.last_command: Command | None = None
+        self.end: LoopEnd | None = None
+        self._status = "timeout"
+        self._lost_since: float | None = None
+        self._last_u: np.ndarray | None = None  # the last command while seen (coasting)
+        self._current: tuple[Any, Measurement, np.ndarray] | None = None
+
+    def _lap(self, phase: int) -> None:
+        if self.timer is not None:
+            self.timer.lap(phase)
+
+    @property
+    def t(self) -> float:
+        """This step's time [s] (t = k·dt)."""
+        return self.k * self.dt
+
+    def observe(self) -> Measurement:
+        """Step k's frames and measurement (at k = 0 first the contour images,
+        :attr:`contours`). Call :meth:`act` next."""
+        if self.end is not None:
+            raise StereoServoError(f"the loop ended ({self.end.status}) at step {self.n_done}")
+        if self._current is not None:
+            raise StereoServoError(f"step {self.k} was observed already; act on it first")
+        if self.timer is not None:
+            self.timer.begin()
+        frames = self.sensor.acquire()
+        self._lap(0)
+        if self.k == 0:  # t = 0: the contour images (M(0)) before the tip moves
+            self.contours = self.sensor.capture(frames)
+        m = self.sensor.measure(frames)
+        self._lap(1)
+        self._current = (frames, m, np.array(self.plant.tip_position, dtype=float))
+        return m
+
+    @property
+    def frames(self) -> Any:
+        """The frames of the step observed last."""
+        return self._current[0] if self._current is not None else None
+
+    def act(self, command: Command | None) -> LoopEnd | None:
+        """Step k with ``command`` (ignored, None, while the tip is unseen in an image: the
+        plant holds or coasts): command the plant, record the step, check the end conditions,
+        and unless the run ends, move the plant on by dt. Returns the :class:`LoopEnd` when
+        this step ended the run, else None."""
+        if self._current is None:
+            raise StereoServoError(f"step {self.k} was not observed; call observe() first")
+        frames, m, tip = self._current
+        self._current = None
+        k, t = self.k, self.t
+        if m.seen and command is not None:
+            self._lost_since = None
+            u = np.asarray(command.u, dtype=float)
+            if u.shape != (3,) or not np.all(np.isfinite(u)):
+                raise StereoServoError(f"controller returned a non-finite or malformed command u = {u} at t = {t:.3f} s")
+            self._last_u = u
+        else:
+            command = None
+            self._lost_since = t if self._lost_since is None else self._lost_since
+            u = self._last_u if (self.unseen == "coast" and self._last_u is not None) else None
+        self.last_command = command
+        self._lap(2)
+        ik_error: IKError | None = None
+        if u is not None:
+            try:
+                self.plant.command(u)
+            except IKError as exc:
+                ik_error = exc
+                self.plant.hold()
+        else:
+            self.plant.hold()
+        self._lap(3)
+        if self.on_step is not None:
+            self.on_step(StepRecord(k=k, t=t, frames=frames, measurement=m, command=command, tip=tip,
+                                    contours=self.contours,
+                                    u=np.zeros(3) if u is None or ik_error is not None else np.array(u, float)))
+        self.n_done = k + 1
+        self._lap(4)
+
+        if ik_error is not None:
+            return self._finish("ik_failure", error=str(ik_error))
+        if command is not None:
+            if self.stop_when(command.status):
+                return self._finish(command.status.value)
+            if command.status.terminal:  # held on the contour: the run keeps the outcome's name
+                self._status = command.status.value
+        if self._lost_since is not None and t - self._lost_since >= self.tip_lost_timeout_s:
+            return self._finish("tip_lost")
+        if k == self.steps:
+            return self._finish(self._status)
+        self.plant.advance(self.dt)
+        self._lap(5)
+        if self.timer is not None:
+            self.timer.commit(k)
+        self.k += 1
+        return None
+
+    def _finish(self, status: str, **kw: Any) -> LoopEnd:
+        self.end = LoopEnd(status, self.n_done, self.last_command, **kw)
+        return self.end
+
+    def fail(self, status: str, exc: BaseException | None = None) -> LoopEnd:
+        """End the run ``status`` (``interrupted``, ``error``) after an exception of a stage."""
+        if exc is None:
+            return self._finish(status)
+        return self._finish(status, error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
+
+
 def run_loop(
     sensor: Sensor,
     controller: Controller,
@@ -216,80 +349,22 @@ def run_loop(
         timer: records the phases' times (a :class:`PhaseTimer` of ``steps + 1`` rows).
         catch: turn exceptions into ``error`` (with the message and traceback) instead of raising.
     """
-    if unseen not in ("hold", "coast"):
-        raise ValueError(f"unseen must be 'hold' or 'coast', got {unseen!r}")
-    status = "timeout"
-    lost_since: float | None = None
-    cmd: Command | None = None
-    last_u: np.ndarray | None = None  # the last command while seen (coasting)
-    contours = None
-    n_done = 0
-    lap = timer.lap if timer is not None else (lambda phase: None)
+    loop = StepLoop(sensor, plant, steps=steps, dt=dt, on_step=on_step, stop_when=stop_when,
+                    tip_lost_timeout_s=tip_lost_timeout_s, unseen=unseen, timer=timer)
     try:
-        for k in range(steps + 1):
-            t = k * dt
-            if timer is not None:
-                timer.begin()
-            frames = sensor.acquire()
-            lap(0)
-            if k == 0:  # t = 0: the contour images (M(0)) before the tip moves
-                contours = sensor.capture(frames)
+        while True:
+            m = loop.observe()
+            if loop.k == 0:
                 if hasattr(controller, "measurement_noise_px"):
                     controller.measurement_noise_px = getattr(sensor, "measurement_noise_px", None)
-                controller.start(contours)
-            m = sensor.measure(frames)
-            lap(1)
-            tip = np.array(plant.tip_position, dtype=float)
-            if m.seen:
-                lost_since = None
-                cmd = controller.step(m.y, t)
-                u = np.asarray(cmd.u, dtype=float)
-                if u.shape != (3,) or not np.all(np.isfinite(u)):
-                    raise StereoServoError(f"controller returned a non-finite or malformed command u = {u} at t = {t:.3f} s")
-                last_u = u
-            else:
-                cmd = None
-                lost_since = t if lost_since is None else lost_since
-                u = last_u if (unseen == "coast" and last_u is not None) else None
-            lap(2)
-            ik_error: IKError | None = None
-            if u is not None:
-                try:
-                    plant.command(u)
-                except IKError as exc:
-                    ik_error = exc
-                    plant.hold()
-            else:
-                plant.hold()
-            lap(3)
-            if on_step is not None:
-                on_step(StepRecord(k=k, t=t, frames=frames, measurement=m, command=cmd, tip=tip, contours=contours,
-                                   u=np.zeros(3) if u is None or ik_error is not None else np.array(u, float)))
-            n_done = k + 1
-            lap(4)
-
-            if ik_error is not None:
-                return LoopEnd("ik_failure", n_done, cmd, error=str(ik_error))
-            if cmd is not None:
-                if stop_when(cmd.status):
-                    status = cmd.status.value
-                    break
-                if cmd.status.terminal:  # held on the contour: the run keeps the outcome's name
-                    status = cmd.status.value
-            if lost_since is not None and t - lost_since >= tip_lost_timeout_s:
-                status = "tip_lost"
-                break
-            if k == steps:
-                break
-            plant.advance(dt)
-            lap(5)
-            if timer is not None:
-                timer.commit(k)
+                controller.start(loop.contours)
+            cmd = controller.step(m.y, loop.t) if m.seen else None
+            end = loop.act(cmd)
+            if end is not None:
+                return end
     except KeyboardInterrupt:
-        return LoopEnd("interrupted", n_done, cmd)
+        return loop.fail("interrupted")
     except Exception as exc:  # noqa: BLE001 - the run ends "error" and the caller keeps its log
         if not catch:
             raise
-        return LoopEnd("error", n_done, cmd, error=f"{type(exc).__name__}: {exc}",
-                       traceback=traceback.format_exc())
-    return LoopEnd(status, n_done, cmd)
+        return loop.fail("error", exc)

@@ -35,7 +35,7 @@ from .errors import StereoServoError
 from .records import VideoWriter
 from .render import sized_renderer
 
-__all__ = ["VideoPipeline", "video_shape"]
+__all__ = ["VideoPipeline", "ViewRenderer", "video_shape"]
 
 _STOP = object()
 
@@ -44,6 +44,41 @@ def video_shape(resolution: tuple[int, int], scale: float) -> tuple[int, int]:
     """(width, height) [px] of one camera's view in the video at ``scale`` (even, ≥ 16)."""
     W, H = resolution
     return max(16, 2 * int(round(W * scale / 2))), max(16, 2 * int(round(H * scale / 2)))
+
+
+class ViewRenderer:
+    """Both cameras' whole views at ``scale`` × their resolution, rendered from joint positions
+    on a copy of the world's model (the control path's renderer may read only windows), without
+    anti-aliasing. Its GL context belongs to the thread that renders first; :meth:`close` it
+    there. The video's worker, the Gymnasium environment's pixel observations and the Rerun
+    recording use it."""
+
+    def __init__(self, world, scale: float) -> None:
+        self.scene = world.scene
+        self.size = video_shape(self.scene.resolution, scale)
+        self._model = copy.deepcopy(world.model)  # the full cameras, whatever the control path does
+        self._model.vis.quality.offsamples = 0  # no MSAA (2-4× cheaper on CPU)
+        self._data = mujoco.MjData(self._model)
+        self._cameras = tuple(c.name for c in self.scene.rig.cameras)
+        self._renderer = None
+
+    def render(self, qpos: np.ndarray) -> list[np.ndarray]:
+        """The views (height, width, 3) uint8 of the arm at ``qpos``, one per camera."""
+        if self._renderer is None:
+            self._renderer = sized_renderer(self._model, *self.size)
+        self._data.qpos[:] = qpos
+        mujoco.mj_kinematics(self._model, self._data)
+        mujoco.mj_camlight(self._model, self._data)
+        views = []
+        for name in self._cameras:
+            self._renderer.update_scene(self._data, camera=name)
+            views.append(self._renderer.render())
+        return views
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
 
 
 @dataclass(frozen=True)
@@ -79,10 +114,7 @@ class VideoPipeline:
         self._writer = VideoWriter(path, self.composer.shape, fps=fps, temp_path=temp_path)
         self.temp_path = self._writer.temp_path
         self.path = self._writer.path
-        self._model = copy.deepcopy(world.model)  # the full cameras, whatever the control path does
-        self._model.vis.quality.offsamples = 0  # a video needs no sub-pixel edges: no MSAA (2-4× cheaper on CPU)
-        self._data = mujoco.MjData(self._model)
-        self._cameras = tuple(c.name for c in self.scene.rig.cameras)
+        self._views = ViewRenderer(world, self.scale)  # rendered in the worker thread
         self._q: queue.Queue = queue.Queue(maxsize=max(1, int(queue_size)))
         self._error: BaseException | None = None
         self.submitted = 0
@@ -129,7 +161,6 @@ class VideoPipeline:
             raise StereoServoError("the video worker has stopped")
 
     def _run(self) -> None:
-        renderer = None
         try:
             while True:
                 item = self._q.get()
@@ -137,15 +168,7 @@ class VideoPipeline:
                     return
                 views = item.images
                 if views is None:
-                    if renderer is None:  # its GL context belongs to this thread
-                        renderer = sized_renderer(self._model, *self.view_size)
-                    self._data.qpos[:] = item.qpos
-                    mujoco.mj_kinematics(self._model, self._data)
-                    mujoco.mj_camlight(self._model, self._data)
-                    views = []
-                    for name in self._cameras:
-                        renderer.update_scene(self._data, camera=name)
-                        views.append(renderer.render())
+                    views = self._views.render(item.qpos)
                     self.rendered += 1
                 self._writer.add(self.composer.frame(views, item.tips, item.step, item.contours, item.t,
                                                      item.distance_m))
@@ -157,8 +180,7 @@ class VideoPipeline:
                 except queue.Empty:
                     break
         finally:
-            if renderer is not None:
-                renderer.close()
+            self._views.close()
 
     def close(self) -> dict[str, Any]:
         """Encode what is queued, finish the file and return :meth:`stats`."""

@@ -169,4 +169,4 @@ def test_the_replay_bench_reproduces_the_episodes_commands(tmp_path):
     assert d["episode"]["steps"] == 21 and d["in_loop_vs_alone"]["control"] > 0
     from stereo_servo.tip import TipTracker
 
-    assert TipTracker.update_window is mod.update_window_unpatched  # the recording undid its patches
+    assert "update_window" not in vars(TipTracker()) and TipTracker.update_window.__module__ == "stereo_servo.tip"  # no patch outlives the stages it spied on

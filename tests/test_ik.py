@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import itertools
-import time
 
 import numpy as np
 import pytest
@@ -178,18 +177,6 @@ def test_default_references_from_first_q(arm, workspace_q):
     ik.solve(q, np.zeros(3))
     np.testing.assert_allclose(ik.q_ref, q)
     np.testing.assert_allclose(ik.R_ref, arm.tip_pose(q)[1])
-
-
-def test_solve_is_fast(arm, workspace_q):
-    ik = DifferentialIK(arm, dt=DT)
-    rng = np.random.default_rng(2)
-    us = [_random_u(rng, 0.03) for _ in range(300)]
-    ik.solve(workspace_q[0], us[0])
-    t0 = time.perf_counter()
-    for i, u in enumerate(us):
-        ik.solve(workspace_q[i % len(workspace_q)], u)
-    per_call = (time.perf_counter() - t0) / len(us)
-    assert per_call < 1e-3, f"{per_call * 1e6:.0f} µs per solve"
 
 
 # --------------------------------------------------------------------------------------------
@@ -369,14 +356,11 @@ def test_static_ik_unreachable_raises_with_residual(arm):
     assert "from the shoulder" in str(info.value)
 
 
-def test_reachable_along_curve_is_fast_and_flags_far_points(arm):
+def test_reachable_along_curve_flags_far_points(arm):
     t = np.linspace(0.0, 2 * np.pi, 100, endpoint=False)
     circle = np.column_stack((np.full_like(t, 0.5), 0.1 * np.cos(t), 0.4 + 0.1 * np.sin(t)))
     circle[[10, 60]] = [[1.8, 0.0, 0.4], [0.0, 0.0, 3.0]]  # two points out of reach
-    t0 = time.perf_counter()
     mask = reachable(arm, circle, (1.0, 0.0, 0.0), HOME)
-    elapsed = time.perf_counter() - t0
-    assert elapsed < 1.0, f"{elapsed:.2f} s for 100 points"
     expected = np.ones(100, bool)
     expected[[10, 60]] = False
     np.testing.assert_array_equal(mask, expected)

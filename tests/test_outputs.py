@@ -21,7 +21,7 @@ def test_output_dir_that_cannot_be_created_is_refused_before_the_episode(tmp_pat
     def no_episode(*a, **k):
         raise AssertionError("the episode must not start")
 
-    monkeypatch.setattr(episode, "build_world", no_episode)
+    monkeypatch.setattr(episode, "build_stages", no_episode)
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory")
     rc = main(["run", "circle", "-o", str(blocker / "sub"), "--no-video"])
