@@ -5,7 +5,7 @@
     stereo-servo keys [SCENE] [--set ...]      every key the scene can set: key, type, default, meaning
     stereo-servo export SCENE -o world.xml     the assembled MJCF (opens in MuJoCo's viewer)
     stereo-servo render SCENE -o DIR           both camera images as PNG
-    stereo-servo run SCENE [-o DIR] [--set key=value ...] [--seed N] [--no-video]
+    stereo-servo run SCENE [-o DIR] [--set key=value ...] [--seed N] [--no-video] [--rerun PATH.rrd] [--rerun-spawn]
     stereo-servo bench [SCENE] [-o bench.json] [--set key=value ...]
     stereo-servo sweep SPEC.toml -o DIR [--workers N] [--scheduler ADDRESS] [--resume] [--plant]
     stereo-servo sweep-plot DIR                redraw a sweep's figures from its table
@@ -107,7 +107,9 @@ def _cmd_run(args: argparse.Namespace) -> int:
         overrides.append(f"episode.seed={args.seed}")
     scene = load_scene(args.scene, overrides)
     out = Path(args.output) if args.output else Path("runs") / scene.name
-    result = run_episode(scene, out_dir=out, video=not args.no_video, progress=True)
+    rerun = _rerun_target(args)
+    result = run_episode(scene, out_dir=out, video=not args.no_video, progress=True, rerun=rerun,
+                         rerun_spawn=args.rerun_spawn)
     m = result.metrics
     print(f"status: {m['status']}")
     if m.get("error"):
@@ -124,7 +126,35 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for key in ("video", "figure", "metrics", "log"):
         if result.files.get(key):
             print(f"{key:>8}: {result.files[key]}")
+    if rerun is not None:
+        print(f"   rerun: {rerun}  (open it with: rerun {rerun})")
     return 0 if m["status"] in ("completed", "reached") else 1
+
+
+def _rerun_target(args: argparse.Namespace) -> Path | None:
+    """``--rerun PATH.rrd`` checked before the episode: the extra installed, a ``.rrd`` name,
+    its directory creatable and writable; ``--rerun-spawn`` only where a viewer can open."""
+    import os
+
+    from .records import OutputDir
+    from .rerun_recording import require_viewer_extra
+
+    if args.rerun is None and not args.rerun_spawn:
+        return None
+    require_viewer_extra()
+    if args.rerun_spawn and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise StereoServoError("--rerun-spawn needs a display to open Rerun's viewer and this session has none "
+                               "(no DISPLAY or WAYLAND_DISPLAY); write the recording with --rerun PATH.rrd and open "
+                               "it where there is one (rerun PATH.rrd)")
+    if args.rerun is None:
+        return None
+    path = Path(args.rerun)
+    if path.suffix != ".rrd":
+        raise StereoServoError(f"--rerun {path}: the recording's file name must end in .rrd")
+    if path.is_dir():
+        raise StereoServoError(f"--rerun {path}: is a directory; give the recording's file, e.g. {path / 'episode.rrd'}")
+    OutputDir(path.parent if str(path.parent) else Path(".")).check()
+    return path
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
@@ -236,6 +266,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("-o", "--output", help="output directory (default: runs/SCENE)")
     p.add_argument("--seed", type=int, help="random seed (pixel noise)")
     p.add_argument("--no-video", action="store_true", help="do not encode video.mp4")
+    p.add_argument("--rerun", metavar="PATH.rrd",
+                   help="also write a Rerun recording: both images with overlays, the 3-D scene, the scalars, one row "
+                   "per step (the viewer extra; open it with: rerun PATH.rrd)")
+    p.add_argument("--rerun-spawn", action="store_true",
+                   help="stream the recording to a Rerun viewer started for it (needs a display)")
     p.set_defaults(func=_cmd_run)
 
     p = add("bench", help="per-step cost against the rendering floor",

@@ -121,6 +121,8 @@ def run_episode(
     max_steps: int | None = None,
     timer: PhaseTimer | None = None,
     stop_on: Callable[[Status], bool] | None = None,
+    rerun: str | Path | None = None,
+    rerun_spawn: bool = False,
 ) -> EpisodeResult:
     """Run one closed-loop episode: :func:`run` of :func:`~stereo_servo.stages.build_stages`.
 
@@ -138,6 +140,9 @@ def run_episode(
             whose per-step times are the log's ``step_time_s``).
         stop_on: which controller outcomes end the episode (default:
             :attr:`Status.ends_episode`; the benchmark's ``lambda s: False`` runs to ``duration_s``).
+        rerun: write a Rerun recording of the episode to this ``.rrd`` file
+            (:mod:`stereo_servo.rerun_recording`; the ``viewer`` extra).
+        rerun_spawn: also stream the recording to a Rerun viewer started for it.
     """
     if not isinstance(scene, Scene):
         scene = load_scene(scene, overrides)
@@ -147,7 +152,7 @@ def run_episode(
     if out is not None:
         OutputDir(out).check()  # before the world is built
     return run(build_stages(scene), out_dir=out_dir, video=video, figure=figure, progress=progress,
-               max_steps=max_steps, timer=timer, stop_on=stop_on)
+               max_steps=max_steps, timer=timer, stop_on=stop_on, rerun=rerun, rerun_spawn=rerun_spawn)
 
 
 def run(
@@ -160,6 +165,8 @@ def run(
     max_steps: int | None = None,
     timer: PhaseTimer | None = None,
     stop_on: Callable[[Status], bool] | None = None,
+    rerun: str | Path | None = None,
+    rerun_spawn: bool = False,
 ) -> EpisodeResult:
     """Run the episode of ``stages`` (:func:`~stereo_servo.stages.build_stages`, used once)
     and write its results; the arguments are :func:`run_episode`'s."""
@@ -168,6 +175,10 @@ def run(
     out = Path(out_dir) if out_dir is not None else None
     outdir = OutputDir(out).check() if out is not None else None  # before any simulation
     video = bool(video and out is not None and not video_disabled())
+    if rerun is not None or rerun_spawn:
+        from .rerun_recording import require_viewer_extra
+
+        require_viewer_extra()  # before any simulation
     ep = scene.config.episode
     rate = ep.control_rate_hz
     dt_c = 1.0 / rate
@@ -187,6 +198,11 @@ def run(
     try:
         if progress:  # one record per step and one at t = 0: the bar ends at its total
             rec.open_progress(n_steps + 1)
+        if rerun is not None or rerun_spawn:
+            from .rerun_recording import RerunRecording
+
+            rec.rerun = RerunRecording(world, rerun, scale=scene.config.render.video_scale, spawn=rerun_spawn,
+                                       controller=controller)
         if video:  # composed, rendered (render.video_scale) and encoded in a worker thread
             from .video import VideoPipeline
 

@@ -15,6 +15,7 @@ __all__ = [
     "IKError",
     "OutputError",
     "PhysicsError",
+    "MissingExtraError",
 ]
 
 
@@ -56,6 +57,11 @@ class IKError(StereoServoError):
 
 class OutputError(StereoServoError):
     """The output directory cannot be created or written (checked before an episode starts)."""
+
+
+class MissingExtraError(StereoServoError):
+    """An optional dependency group (a pip extra) is not installed; the message says what to
+    install."""
 
 
 class PhysicsError(StereoServoError):

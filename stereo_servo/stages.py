@@ -145,6 +145,7 @@ class Recorder:
     def __init__(self, scene: Scene, plant: ArmPlant, sensor: RenderedSensor, log: EpisodeLog) -> None:
         self.scene, self.plant, self.sensor, self.log = scene, plant, sensor, log
         self.writer = None
+        self.rerun = None  # a RerunRecording (stereo_servo.rerun_recording), or None
         self.bar = None
         self._status_index = {s: i for i, s in enumerate(Status)}
 
@@ -171,14 +172,18 @@ class Recorder:
             whole = self.sensor.whole_frames and self.writer.scale == 1.0
             self.writer.submit(plant.world.data.qpos, m.detail, _overlay_step(cmd) if cmd is not None else None,
                                rec.contours, rec.t, dist, images=rec.frames if whole else None)
+        if self.rerun is not None:
+            self.rerun.step(rec, plant.world.data.qpos, dist)
         if self.bar is not None:
             self.bar.update(1)
             self.bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cmd.status.value if cmd else "tip not seen"))
 
     def close(self):
-        """Close the bar and the video (its statistics, or None without video)."""
+        """Close the bar, the Rerun recording and the video (its statistics, or None without video)."""
         if self.bar is not None:
             self.bar.close()
+        if self.rerun is not None:
+            self.rerun.close()
         return self.writer.close() if self.writer is not None else None
 
 

@@ -51,7 +51,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .errors import SceneError, StereoServoError
+from .errors import MissingExtraError, SceneError, StereoServoError
 
 _log = logging.getLogger(__name__)
 
@@ -84,11 +84,6 @@ WORKER_DIED = "worker died"
 #: distribution).
 SWEEP_MODULES = {"dask": "dask[distributed,diagnostics]", "distributed": "distributed", "bokeh": "bokeh",
                  "pandas": "pandas", "pyarrow": "pyarrow"}
-
-
-class MissingExtraError(StereoServoError):
-    """An optional dependency group (a pip extra) is not installed; the message says what to
-    install."""
 
 
 def require_sweep_extra(what: str = "a sweep") -> None:
