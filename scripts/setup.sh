@@ -21,4 +21,13 @@ if ! ldconfig -p 2>/dev/null | grep -q "libEGL.so.1" || ! ls /usr/lib/*/dri/swra
     echo "warning: install libegl1 and libgl1-mesa-dri (Debian) for headless rendering" >&2
   fi
 fi
+# The viewer's test opens MuJoCo's window on a virtual X display: Debian's xvfb (Mesa's GLX is
+# libglx-mesa0, which libgl1-mesa-dri brings).
+if ! command -v Xvfb >/dev/null; then
+  if command -v apt-get >/dev/null && [ "$(id -u)" = 0 ]; then
+    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq xvfb >/dev/null
+  else
+    echo "warning: install xvfb (Debian) for the viewer's windowed test" >&2
+  fi
+fi
 export MUJOCO_GL="${MUJOCO_GL:-egl}"

@@ -6,6 +6,7 @@
     stereo-servo export SCENE -o world.xml     the assembled MJCF (opens in MuJoCo's viewer)
     stereo-servo render SCENE -o DIR           both camera images as PNG
     stereo-servo run SCENE [-o DIR] [--set key=value ...] [--seed N] [--no-video] [--rerun PATH.rrd] [--rerun-spawn]
+    stereo-servo view SCENE [--set ...] [-o DIR] [--screenshot PNG]   the episode in MuJoCo's viewer
     stereo-servo bench [SCENE] [-o bench.json] [--set key=value ...]
     stereo-servo sweep SPEC.toml -o DIR [--workers N] [--scheduler ADDRESS] [--resume] [--plant]
     stereo-servo sweep-plot DIR                redraw a sweep's figures from its table
@@ -128,6 +129,27 @@ def _cmd_run(args: argparse.Namespace) -> int:
             print(f"{key:>8}: {result.files[key]}")
     if rerun is not None:
         print(f"   rerun: {rerun}  (open it with: rerun {rerun})")
+    return 0 if m["status"] in ("completed", "reached") else 1
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from .scene import load_scene
+    from .viewer import view_episode
+
+    scene = load_scene(args.scene, list(args.set or []))
+    result = view_episode(scene, out_dir=args.output, realtime=not args.no_realtime, screenshot=args.screenshot,
+                          keep_open_s=args.keep_open)
+    m = result.metrics
+    print(f"status: {m['status']}")
+    if m.get("error"):
+        print(f"   error: {m['error']}")
+    fe = m.get("following_error_mm") or {}
+    if fe:
+        print(f"following error p95 {fe['p95']:.3f} mm; mean speed {m.get('mean_speed_mm_s', float('nan')):.1f} mm/s; "
+              f"coverage {100 * m.get('coverage', 0):.1f}%")
+    print(f"steps behind the simulation clock: {m['viewer']['behind_steps']} of {m['steps']}")
+    if args.screenshot:
+        print(f"screenshot: {args.screenshot}")
     return 0 if m["status"] in ("completed", "reached") else 1
 
 
@@ -272,6 +294,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rerun-spawn", action="store_true",
                    help="stream the recording to a Rerun viewer started for it (needs a display)")
     p.set_defaults(func=_cmd_run)
+
+    p = add("view", help="run an episode in MuJoCo's viewer",
+            description="Run one episode as `run` does, watched in MuJoCo's passive viewer in step with the "
+            "simulation clock (writes no video). Needs a display; without one it exits 2: use `run --rerun` or the "
+            "video instead.",
+            epilog=_epilog("stereo-servo view circle --set model_error.left.rotation_deg=10",
+                           "exit status: 0 completed (or reached), 1 any other end, 2 bad input or no display"))
+    scene_args(p)
+    p.add_argument("-o", "--output", help="also write metrics.json, log.npz and figure.png here")
+    p.add_argument("--no-realtime", action="store_true", help="run as fast as it can, not held to the simulation clock")
+    p.add_argument("--screenshot", metavar="PNG", help="save a picture of the display at the end (X11)")
+    p.add_argument("--keep-open", type=float, default=0.0, metavar="S",
+                   help="keep the window open S seconds after the end (default 0)")
+    p.set_defaults(func=_cmd_view)
 
     p = add("bench", help="per-step cost against the rendering floor",
                        description="Time the control step's phases against the rendering floor and write the JSON.",

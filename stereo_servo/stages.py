@@ -146,6 +146,7 @@ class Recorder:
         self.scene, self.plant, self.sensor, self.log = scene, plant, sensor, log
         self.writer = None
         self.rerun = None  # a RerunRecording (stereo_servo.rerun_recording), or None
+        self.watchers: list = []  # more per-step hooks, called with the StepRecord after it is logged (a viewer)
         self.bar = None
         self._status_index = {s: i for i, s in enumerate(Status)}
 
@@ -174,6 +175,8 @@ class Recorder:
                                rec.contours, rec.t, dist, images=rec.frames if whole else None)
         if self.rerun is not None:
             self.rerun.step(rec, plant.world.data.qpos, dist)
+        for watch in self.watchers:
+            watch(rec)
         if self.bar is not None:
             self.bar.update(1)
             self.bar.set_postfix(dist_mm=f"{dist * 1e3:.2f}", status=(cmd.status.value if cmd else "tip not seen"))
