@@ -20,6 +20,7 @@ nav:
       - Command line and Python API: guide/cli.md
       - Scenes and their keys: guide/scenes.md
       - Sweeps: guide/sweeps.md
+      - Watching and driving: guide/watch.md
       - Extending and layout: guide/extending.md
   - Results:
       - results/index.md

@@ -20,6 +20,9 @@ ERRORS = ("StereoServoError", "SceneError", "ModelError", "VisionError", "Contro
 GROUPS = [
     ("Scenes and episodes", ("load_scene", "list_scenes", "Scene", "run_episode", "EpisodeResult", "EPISODE_STATUSES",
                              "episode_metrics", "paper_figure", "read_video", "Status")),
+    ("An episode's stages", ("build_stages", "Stages", "run", "StepLoop")),
+    ("Watching and driving (the viewer extra)", ("view_episode", "RerunRecording", "StereoServoEnv", "ControllerPolicy",
+                                                 "ChangPolicy")),
     ("Controllers and the kinematic plant", ("ControllerConfig", "StereoServoController", "ControlStep",
                                              "ChangPaperController", "simulate", "image_contours")),
     ("Cameras, contours and image curves", ("CameraSpec", "StereoRig", "look_at_rotation", "rotation_about", "Contour",

@@ -51,6 +51,11 @@ _LAZY = {
     # episodes
     "run_episode": "episode", "EpisodeResult": "episode", "EPISODE_STATUSES": "episode",
     "episode_metrics": "metrics", "paper_figure": "figures", "read_video": "records",
+    # an episode's stages, and the loop that runs them
+    "build_stages": "stages", "Stages": "stages", "run": "episode", "StepLoop": "loop",
+    # watching and driving (the viewer extra: rerun-sdk, gymnasium)
+    "view_episode": "viewer", "RerunRecording": "rerun_recording", "StereoServoEnv": "gym_env",
+    "ControllerPolicy": "policies", "ChangPolicy": "policies",
     # sweeps on Dask
     "sweep": "sweeps", "SweepSpec": "sweeps", "load_sweep_spec": "sweeps", "plot_sweep": "sweep_figures",
 }

@@ -21,10 +21,14 @@ read it back with ``rerun.chunk.RrdReader``. Needs the ``viewer`` extra.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .errors import MissingExtraError
+
+if TYPE_CHECKING:
+    from .world import World
 
 __all__ = ["RerunRecording", "ENTITIES", "require_viewer_extra"]
 
@@ -61,8 +65,8 @@ class RerunRecording:
         controller: the episode's controller (its measured loop gain ρ, where it has one).
     """
 
-    def __init__(self, world, path: str | Path | None, *, scale: float, spawn: bool = False,
-                 controller=None) -> None:
+    def __init__(self, world: "World", path: str | Path | None, *, scale: float, spawn: bool = False,
+                 controller: Any = None) -> None:
         rr = require_viewer_extra()
         from .video import ViewRenderer
 

@@ -18,7 +18,12 @@ import os
 import time
 from pathlib import Path
 
+from typing import TYPE_CHECKING
+
 from .errors import StereoServoError
+
+if TYPE_CHECKING:
+    from .scene import Scene
 
 __all__ = ["NoDisplayError", "has_display", "view_episode"]
 
@@ -55,7 +60,7 @@ class _Pacer:
             self.behind_steps += 1
 
 
-def view_episode(scene, *, out_dir: str | Path | None = None, realtime: bool = True,
+def view_episode(scene: "Scene", *, out_dir: str | Path | None = None, realtime: bool = True,
                  screenshot: str | Path | None = None, keep_open_s: float = 0.0):
     """Run the scene's episode in MuJoCo's passive viewer and return its
     :class:`~stereo_servo.episode.EpisodeResult` (``metrics["viewer"]`` says how many steps ran
