@@ -82,6 +82,8 @@ class CameraSpec:
         sensor_size: (width, height) of the sensor [m].
         resolution: (width, height) of the image [px].
         principal_offset: principal point offset from the image centre [px], (du, dv).
+        distortion: OpenCV's lens distortion [k1, k2, p1, p2, k3] (:mod:`stereo_servo.lens`);
+            zeros: a pinhole.
     """
 
     name: str
@@ -91,8 +93,13 @@ class CameraSpec:
     sensor_size: tuple[float, float]
     resolution: tuple[int, int]
     principal_offset: tuple[float, float] = (0.0, 0.0)
+    distortion: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
+        d = tuple(float(v) for v in np.asarray(self.distortion, float).reshape(-1))
+        if len(d) != 5 or not all(np.isfinite(d)):
+            raise ModelError(f"camera '{self.name}': distortion must be 5 finite numbers [k1, k2, p1, p2, k3]")
+        object.__setattr__(self, "distortion", d)
         object.__setattr__(self, "position", np.asarray(self.position, dtype=float).reshape(3))
         R = np.asarray(self.rotation, dtype=float).reshape(3, 3)
         if not np.allclose(R.T @ R, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0:
@@ -143,14 +150,47 @@ class CameraSpec:
         p = np.asarray(points, dtype=float)
         return (p - self.position) @ self.rotation
 
+    @property
+    def has_distortion(self) -> bool:
+        return any(self.distortion)
+
+    @property
+    def pinhole(self) -> "CameraSpec":
+        """This camera without its lens distortion."""
+        return replace(self, distortion=(0.0, 0.0, 0.0, 0.0, 0.0)) if self.has_distortion else self
+
     def project(self, points: np.ndarray) -> np.ndarray:
-        """World points (..., 3) → pixels (..., 2). Points behind the camera give NaN-free
-        but meaningless values; check :meth:`depth` where that matters."""
+        """World points (..., 3) → pixels (..., 2), through the lens distortion. Points behind
+        the camera give NaN-free but meaningless values; check :meth:`depth` where that matters."""
         pc = self.to_camera(points)
         z = pc[..., 2]
-        u = self.fx * pc[..., 0] / z + self.cx
-        v = self.fy * pc[..., 1] / z + self.cy
-        return np.stack([u, v], axis=-1)
+        if not self.has_distortion:
+            return np.stack([self.fx * pc[..., 0] / z + self.cx, self.fy * pc[..., 1] / z + self.cy], axis=-1)
+        from .lens import distort_normalized
+
+        x, y = distort_normalized(pc[..., 0] / z, pc[..., 1] / z, self.distortion)
+        return np.stack([self.fx * x + self.cx, self.fy * y + self.cy], axis=-1)
+
+    def project_pinhole_pixel(self, pixels: np.ndarray) -> np.ndarray:
+        """Pinhole pixels (..., 2) → the distorted pixels of the same rays (the inverse of
+        :meth:`undistort`)."""
+        p = np.asarray(pixels, dtype=float)
+        if not self.has_distortion:
+            return p.copy()
+        from .lens import distort_normalized
+
+        x, y = distort_normalized((p[..., 0] - self.cx) / self.fx, (p[..., 1] - self.cy) / self.fy, self.distortion)
+        return np.stack([self.fx * x + self.cx, self.fy * y + self.cy], axis=-1)
+
+    def undistort(self, pixels: np.ndarray) -> np.ndarray:
+        """Distorted pixels (..., 2) → the pinhole pixels of the same rays (a pinhole: as they are)."""
+        p = np.asarray(pixels, dtype=float)
+        if not self.has_distortion:
+            return p.copy()
+        from .lens import undistort_normalized
+
+        x, y = undistort_normalized((p[..., 0] - self.cx) / self.fx, (p[..., 1] - self.cy) / self.fy, self.distortion)
+        return np.stack([self.fx * x + self.cx, self.fy * y + self.cy], axis=-1)
 
     def depth(self, points: np.ndarray) -> np.ndarray:
         """Depth along the optical axis [m] of world points (..., 3)."""
@@ -162,15 +202,21 @@ class CameraSpec:
         x, y, z = pc
         if z <= 0:
             raise ModelError(f"camera '{self.name}': point is not in front of the camera (depth {z:.4g} m)")
-        Jc = np.array(
-            [[self.fx / z, 0.0, -self.fx * x / z**2], [0.0, self.fy / z, -self.fy * y / z**2]]
-        )
-        return Jc @ self.rotation.T
+        if not self.has_distortion:
+            Jc = np.array(
+                [[self.fx / z, 0.0, -self.fx * x / z**2], [0.0, self.fy / z, -self.fy * y / z**2]]
+            )
+            return Jc @ self.rotation.T
+        from .lens import distortion_jacobian
+
+        Jn = np.array([[1.0 / z, 0.0, -x / z**2], [0.0, 1.0 / z, -y / z**2]])  # ∂(x/z, y/z)/∂p_cam
+        Jn = distortion_jacobian(x / z, y / z, self.distortion) @ Jn
+        return np.diag([self.fx, self.fy]) @ Jn @ self.rotation.T
 
     def ray(self, pixel: np.ndarray) -> np.ndarray:
         """Unit direction in world of the back-projected ray through ``pixel`` (u, v), (3,); or
         through each of ``pixel`` (n, 2) pixels, (n, 3)."""
-        p = np.asarray(pixel, dtype=float)
+        p = self.undistort(np.asarray(pixel, dtype=float))
         if p.ndim == 2:
             d = np.stack([(p[:, 0] - self.cx) / self.fx, (p[:, 1] - self.cy) / self.fy, np.ones(len(p))], axis=1)
             d = d @ self.rotation.T
@@ -202,13 +248,14 @@ class CameraSpec:
         position_m: np.ndarray = (0.0, 0.0, 0.0),
         focal_pct: float = 0.0,
         principal_px: tuple[float, float] = (0.0, 0.0),
+        pinhole: bool = False,
     ) -> "CameraSpec":
         """A copy with calibration errors applied.
 
         ``rotation_axis`` is expressed in this camera's own frame (i, j, k); the default, the
         camera's j (image-down) axis, turns the camera left/right. ``position_m`` is a world
         offset [m]; ``focal_pct`` scales the focal length; ``principal_px`` shifts the
-        principal point.
+        principal point; ``pinhole`` drops the lens distortion (a model that ignores it).
         """
         R_err = rotation_about(self.rotation @ np.asarray(rotation_axis, float), np.radians(rotation_deg))
         return replace(
@@ -220,6 +267,7 @@ class CameraSpec:
                 self.principal_offset[0] + principal_px[0],
                 self.principal_offset[1] + principal_px[1],
             ),
+            distortion=(0.0,) * 5 if pinhole else self.distortion,
         )
 
 

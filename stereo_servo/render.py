@@ -36,7 +36,8 @@ __all__ = ["StereoRenderer", "Window", "parallel_supported", "resolve_parallel",
            "window_intrinsics"]
 
 #: A window (region of interest) of a camera image: (x0, y0, width, height) [px], the
-#: top-left pixel and the size, inside the image.
+#: top-left pixel and the size; inside the image, except the pinhole source region a lens's
+#: window is rendered from (:mod:`stereo_servo.lens`), which may reach beyond it.
 Window = tuple[int, int, int, int]
 
 
@@ -260,6 +261,10 @@ class StereoRenderer:
         if segmentation:
             self._renderer.enable_segmentation_rendering()
         self.cameras = tuple(c.name for c in world.scene.rig.cameras)
+        from .lens import Lens
+
+        # per camera, its lens (None: a pinhole): an image is the remap of its source region's render
+        self.lenses = {c.name: Lens.of(c) for c in world.scene.rig.cameras}
         self.resolution = (W, H)
         self.parallel = bool(parallel)
         self._windows = _Windows(world, self.samples, self._segmentation, self.resolution)  # this thread's
@@ -282,8 +287,9 @@ class StereoRenderer:
         try:
             if self.parallel:
                 for name, win in zip(self.cameras, windows):
-                    if not self._is_full(win):
-                        self._inflight[name] = (tuple(win), self._thread(name).submit(tuple(win)))
+                    src = self._source(name, win)
+                    if not self._is_full(src):
+                        self._inflight[name] = (tuple(src), self._thread(name).submit(tuple(src)))
             return tuple(self.render_camera(name, win) for name, win in zip(self.cameras, windows))  # type: ignore[return-value]
         finally:
             for name in list(self._inflight):  # not collected (an error on the way): drop its image
@@ -292,7 +298,23 @@ class StereoRenderer:
 
     def render_camera(self, name: str, window: Window | None = None) -> np.ndarray:
         """One camera's full frame, or only its ``window`` (x0, y0, w, h) [px]: an (h, w, 3)
-        image equal to the full frame's ``[y0:y0+h, x0:x0+w]`` (see the module's doc)."""
+        image equal to the full frame's ``[y0:y0+h, x0:x0+w]`` (see the module's doc). A camera
+        with a lens renders the pinhole source region and remaps it (:mod:`stereo_servo.lens`)."""
+        lens = self.lenses.get(name)
+        if lens is None:
+            return self._render_pinhole(name, window)
+        full = self._is_full(window)
+        src = self._source(name, window)
+        return lens.remap(self._render_pinhole(name, src), src, None if full else tuple(window))
+
+    def _source(self, name: str, window: Window | None) -> Window | None:
+        """The pinhole window camera ``name`` renders for its ``window`` (itself for a pinhole)."""
+        lens = self.lenses.get(name)
+        if lens is None:
+            return window
+        return lens.source(None if self._is_full(window) else tuple(window))
+
+    def _render_pinhole(self, name: str, window: Window | None) -> np.ndarray:
         if self._is_full(window):
             self._renderer.update_scene(self.world.data, camera=name)
             return self._renderer.render().copy()
@@ -308,8 +330,8 @@ class StereoRenderer:
         return self._windows.render(name, window)
 
     def _is_full(self, window: Window | None) -> bool:
-        """``window`` asks for the whole frame (None, or the image's own size)."""
-        return window is None or tuple(window[2:]) == self.resolution
+        """``window`` asks for the whole frame (None, or the image itself)."""
+        return window is None or (tuple(window[:2]) == (0, 0) and tuple(window[2:]) == self.resolution)
 
     def _thread(self, name: str) -> _CameraThread:
         th = self._threads.get(name)

@@ -36,7 +36,7 @@ __all__ = ["Scene", "StartPose", "load_scene", "list_scenes", "resolve_scene_pat
 
 # ---------------------------------------------------------------------------------------
 # Schema: key → (type, default, description). ``REQUIRED`` marks keys without a default.
-# Types: "float", "int", "str", "bool", "vec3", "vec2", "ivec2", "vec3list", "table".
+# Types: "float", "int", "str", "bool", "vec3", "vec2", "vec5", "ivec2", "vec3list", "table".
 # ---------------------------------------------------------------------------------------
 # REQUIRED is the contour module's marker (imported above), shared with the contour classes'
 # own ``scene_keys``.
@@ -55,6 +55,8 @@ _CAMERA_KEYS: dict[str, tuple[str, Any, str]] = {
     ),
     "focal_length_mm": ("float", None, "per-camera focal length [mm] (default: rig's)"),
     "sensor_size_mm": ("vec2", None, "per-camera sensor (width, height) [mm] (default: rig's)"),
+    "distortion": ("vec5", [0.0, 0.0, 0.0, 0.0, 0.0],
+                   "the lens's distortion, OpenCV's [k1, k2, p1, p2, k3] (zeros: a pinhole); the render is remapped"),
 }
 
 _MODEL_ERROR_KEYS: dict[str, tuple[str, Any, str]] = {
@@ -63,6 +65,7 @@ _MODEL_ERROR_KEYS: dict[str, tuple[str, Any, str]] = {
     "position_mm": ("vec3", [0.0, 0.0, 0.0], "position error of the model camera, world frame [mm]"),
     "focal_pct": ("float", 0.0, "focal-length error [%]"),
     "principal_px": ("vec2", [0.0, 0.0], "principal-point error [px]"),
+    "pinhole": ("bool", False, "the model camera is the pinhole of the true one: G_q ignores the lens's distortion"),
 }
 
 class _ContourKeys(Mapping):
@@ -208,8 +211,8 @@ def _coerce(path: str, key: str, typ: str, value: Any) -> Any:
         if not isinstance(value, bool):
             raise bad("true or false")
         return value
-    if typ in ("vec3", "vec2", "ivec2", "vecn"):
-        n = {"vec3": 3, "vec2": 2, "ivec2": 2, "vecn": None}[typ]
+    if typ in ("vec3", "vec2", "vec5", "ivec2", "vecn"):
+        n = {"vec3": 3, "vec2": 2, "vec5": 5, "ivec2": 2, "vecn": None}[typ]
         ok = isinstance(value, list) and all(number(v) for v in value)
         if not ok or (n is not None and len(value) != n):
             raise bad(f"a list of {n if n else 'some'} numbers")
@@ -284,15 +287,29 @@ def parse_override(text: str) -> tuple[str, Any]:
 
 
 def _apply_overrides(raw: dict, overrides: dict[str, Any]) -> dict:
-    """Set dotted keys in a copy of the raw table; validation then checks them like file keys."""
+    """Set dotted keys in a copy of the raw table; validation then checks them like file keys.
+    An array of tables is entered by an entry's ``name``: ``rig.camera.left.distortion``."""
     raw = copy.deepcopy(raw)
     for dotted, value in overrides.items():
         *tables, leaf = dotted.split(".")
         node = raw
+        entering: str | None = None  # the array of tables the previous name led into
         for t in tables:
+            if isinstance(node, list):
+                named = [e for e in node if isinstance(e, dict) and e.get("name") == t]
+                if not named:
+                    names = [e.get("name") for e in node if isinstance(e, dict)]
+                    raise _err("<overrides>", dotted, f"'{entering}' has no entry named '{t}'; allowed: "
+                               f"{', '.join(map(str, names))}")
+                node = named[0]
+                continue
             node = node.setdefault(t, {})
-            if not isinstance(node, dict):
+            entering = t
+            if not isinstance(node, (dict, list)) or (isinstance(node, list) and not all(isinstance(e, dict) for e in node)):
                 raise _err("<overrides>", dotted, f"'{t}' is not a table")
+        if isinstance(node, list):
+            raise _err("<overrides>", dotted, f"'{entering}' is an array of tables: name an entry, e.g. "
+                       f"{dotted.rsplit('.', 1)[0]}.<name>.{leaf}")
         node[leaf] = value
     return raw
 
@@ -368,14 +385,23 @@ def _make_camera(path: str, idx: int, cam: dict, rig: dict) -> CameraSpec:
         raise _err(path, f"{prefix}.focal_length_mm", f"must be > 0, got {f_mm}")
     if min(sensor) <= 0:
         raise _err(path, f"{prefix}.sensor_size_mm", f"must be > 0, got {sensor}")
-    return CameraSpec(
+    spec = CameraSpec(
         name=cam["name"],
         position=pos,
         rotation=R,
         focal_length=f_mm * 1e-3,
         sensor_size=(sensor[0] * 1e-3, sensor[1] * 1e-3),
         resolution=tuple(rig["resolution"]),
+        distortion=tuple(cam["distortion"]),
     )
+    if spec.has_distortion:
+        from .lens import fold_reason
+
+        why = fold_reason(spec.distortion, spec.K, spec.resolution)
+        if why is not None:
+            raise _err(path, f"{prefix}.distortion", f"camera '{spec.name}': {why}; allowed: coefficients whose map "
+                       "stays one-to-one over the frame (for k1 alone, k1 ≥ -4/(27 r²), r the corner radius)")
+    return spec
 
 
 def _check_target_offset(path: str, settings: dict, camera: CameraSpec, contour: Contour) -> None:
@@ -699,6 +725,7 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
                 position_m=np.array(me["position_mm"]) * 1e-3,
                 focal_pct=me["focal_pct"],
                 principal_px=tuple(me["principal_px"]),
+                pinhole=me["pinhole"],
             )
         )
     try:

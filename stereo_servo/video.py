@@ -61,16 +61,30 @@ class ViewRenderer:
         self._data = mujoco.MjData(self._model)
         self._cameras = tuple(c.name for c in self.scene.rig.cameras)
         self._renderer = None
+        from types import SimpleNamespace
+
+        from .lens import Lens
+        from .render import _Windows
+
+        # a camera with a lens: its view is the remap of its pinhole source region, rendered as a
+        # window (the intrinsics of the view's own size)
+        self._lenses = {c.name: Lens.of(c, self.size) for c in self.scene.rig.cameras}
+        self._windows = _Windows(SimpleNamespace(model=self._model, data=self._data), 0, False, self.size)
 
     def render(self, qpos: np.ndarray) -> list[np.ndarray]:
         """The views (height, width, 3) uint8 of the arm at ``qpos``, one per camera."""
-        if self._renderer is None:
-            self._renderer = sized_renderer(self._model, *self.size)
         self._data.qpos[:] = qpos
         mujoco.mj_kinematics(self._model, self._data)
         mujoco.mj_camlight(self._model, self._data)
         views = []
         for name in self._cameras:
+            lens = self._lenses[name]
+            if lens is not None:
+                src = lens.source()
+                views.append(lens.remap(self._windows.render(name, src), src))
+                continue
+            if self._renderer is None:
+                self._renderer = sized_renderer(self._model, *self.size)
             self._renderer.update_scene(self._data, camera=name)
             views.append(self._renderer.render())
         return views
@@ -79,6 +93,7 @@ class ViewRenderer:
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+        self._windows.close()
 
 
 @dataclass(frozen=True)

@@ -14,6 +14,7 @@ contour reconstructed under G_q) and ``ibvs_stereo`` (point-pair stereo IBVS on 
 
 from __future__ import annotations
 
+import numpy as np
 from typing import Any
 
 from ..errors import StereoServoError
@@ -84,9 +85,21 @@ def default_settings(kind: str, **values: Any) -> dict[str, Any]:
 
 
 def build_controller(scene) -> Any:
-    """The scene's controller (``controller.kind``), built on its model rig G_q, not started."""
+    """The scene's controller (``controller.kind``), built on its model rig G_q, not started.
+    A G_q with lens distortion: the controller is built on its pinhole and fed undistorted
+    images (:class:`~stereo_servo.controllers.lens_frame.Undistorting`)."""
     c = scene.settings["controller"]
-    return get_controller_kind(c["kind"]).build(scene.model_rig, c, scene.epsilon_px)
+    rig = scene.model_rig
+    if not any(cam.has_distortion for cam in rig.cameras):
+        return get_controller_kind(c["kind"]).build(rig, c, scene.epsilon_px)
+    from ..camera import StereoRig
+    from .lens_frame import Undistorting
+
+    if c.get("target_camera"):  # the target pixel is picked in the measured image: the pinhole's
+        cam = rig.cameras[[x.name for x in rig.cameras].index(c["target_camera"])]
+        c = {**c, "target_px": [float(v) for v in cam.undistort(np.asarray(c["target_px"], float))]}
+    pinhole = StereoRig(tuple(cam.pinhole for cam in rig.cameras))
+    return Undistorting(get_controller_kind(c["kind"]).build(pinhole, c, scene.epsilon_px), rig)
 
 
 # --- built-in kinds (one line each) -----------------------------------------------------------
