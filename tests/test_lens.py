@@ -160,7 +160,7 @@ def test_the_tip_measured_through_the_lens_lies_on_its_analytic_projection(k1):
 @pytest.mark.parametrize("pinhole, p95_mm", [(True, 0.65), (False, 0.5)])
 def test_the_shipped_distorted_circle_follows_rendered(pinhole, p95_mm):
     """``circle_distorted`` (k1 = -0.2 on both cameras), rendered: with its pinhole G_q it
-    completes at p95 0.58 mm (measured); a G_q that knows the lens brings it to 0.30 mm."""
+    completes at p95 0.55 mm (measured); a G_q that knows the lens brings it to 0.37 mm."""
     from stereo_servo import run_episode
 
     r = run_episode("circle_distorted", overrides=[f"model_error.left.pinhole={str(pinhole).lower()}",
