@@ -59,6 +59,13 @@ _CAMERA_KEYS: dict[str, tuple[str, Any, str]] = {
                    "the lens's distortion, OpenCV's [k1, k2, p1, p2, k3] (zeros: a pinhole); the render is remapped"),
 }
 
+#: ``[render.sensor_noise]``: the camera's sensor (stereo_servo.sensors.add_sensor_noise).
+_SENSOR_NOISE_KEYS: dict[str, tuple[str, Any, str]] = {
+    "full_well_e": ("float", 0.0, "electrons at a pixel's full scale (the render's 255); shot noise is their Poisson noise (0: no sensor noise) [e-]"),
+    "read_noise_e": ("float", 0.0, "read noise, Gaussian, per pixel and frame [e- rms]"),
+    "bits": ("int", 8, "the ADC's bits: the signal is quantised to 2^bits levels (then shown as 8-bit)"),
+}
+
 _MODEL_ERROR_KEYS: dict[str, tuple[str, Any, str]] = {
     "rotation_deg": ("float", 0.0, "rotation error of the model camera [deg]"),
     "rotation_axis": ("vec3", [0.0, 1.0, 0.0], "axis of the rotation error, in the true camera's frame (i, j, k)"),
@@ -605,10 +612,13 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
             raise _err(path, table, "expected a table")
         sub = dict(sub)
         cams = sub.pop("camera", None) if table == "rig" else None
+        noise = sub.pop("sensor_noise", {}) if table == "render" else None
         if table == "controller":
             settings[table] = _check_controller(path, sub)
             continue
         settings[table] = _check_table(path, table, sub, SCHEMA[table])
+        if table == "render":
+            settings[table]["sensor_noise"] = _check_table(path, "render.sensor_noise", noise, _SENSOR_NOISE_KEYS)
         if table == "rig":
             if not isinstance(cams, list) or len(cams) != 2 or not all(isinstance(c, dict) for c in cams):
                 raise _err(path, "rig.camera", "expected exactly two [[rig.camera]] tables")
@@ -662,6 +672,13 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         if settings["render"][key] not in (0, 1, 2, 4, 8, 16):
             raise _err(path, f"render.{key}", f"must be one of 0, 1, 2, 4, 8, 16, got {settings['render'][key]}")
     rr = settings["render"]
+    sn = rr["sensor_noise"]
+    if sn["full_well_e"] < 0 or (0 < sn["full_well_e"] < 10):
+        raise _err(path, "render.sensor_noise.full_well_e", f"must be 0 (no sensor noise) or ≥ 10 e-, got {sn['full_well_e']}")
+    if sn["read_noise_e"] < 0:
+        raise _err(path, "render.sensor_noise.read_noise_e", f"must be ≥ 0, got {sn['read_noise_e']}")
+    if not 1 <= sn["bits"] <= 16:
+        raise _err(path, "render.sensor_noise.bits", f"must be in [1, 16], got {sn['bits']}")
     if rr["roi_px"] != 0 and not 16 <= rr["roi_px"] <= min(settings["rig"]["resolution"]):
         raise _err(path, "render.roi_px", f"must be 0 (automatic) or in [16, {min(settings['rig']['resolution'])}] "
                    f"(the image's shorter side), got {rr['roi_px']}")
@@ -779,7 +796,9 @@ def _typed(settings: dict[str, Any]) -> SceneSettings:
         controller=_typed_controller(settings["controller"]),
         vision=freeze_table("VisionSettings", SCHEMA["vision"], settings["vision"]),
         episode=freeze_table("EpisodeSettings", SCHEMA["episode"], settings["episode"]),
-        render=freeze_table("RenderSettings", SCHEMA["render"], settings["render"]),
+        render=freeze_table("RenderSettings", {**SCHEMA["render"], "sensor_noise": ("table", None, "the sensor")},
+                            {**settings["render"], "sensor_noise": freeze_table(
+                                "SensorNoiseSettings", _SENSOR_NOISE_KEYS, settings["render"]["sensor_noise"])}),
         contour=freeze_table(f"ContourSettings_{kind}", {**_contour_common(), **_CONTOUR_KEYS[kind]}, settings["contour"]),
         model_error={n: freeze_table("ModelErrorSettings", _MODEL_ERROR_KEYS, me)
                      for n, me in settings["model_error"].items()},
@@ -892,6 +911,7 @@ def scene_keys(scene: "Scene") -> list[tuple[str, str, Any, str]]:
         add(f"controller.{layer}.", keys)
     for table in ("vision", "episode", "render"):
         add(f"{table}.", SCHEMA[table])
+    add("render.sensor_noise.", _SENSOR_NOISE_KEYS)
     return out
 
 
@@ -935,4 +955,5 @@ def reference_table() -> str:
             add(f"controller.({kind}) {layer}.", keys)
     for table in ("vision", "episode", "render"):
         add(f"{table}.", SCHEMA[table])
+    add("render.sensor_noise.", _SENSOR_NOISE_KEYS)
     return "\n".join(rows)

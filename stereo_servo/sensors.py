@@ -45,7 +45,7 @@ class _PendingBridge:
     next_step: int
 
 
-__all__ = ["RenderedSensor", "IdealSensor", "add_pixel_noise", "arm_clear", "check_captured"]
+__all__ = ["RenderedSensor", "IdealSensor", "add_pixel_noise", "add_sensor_noise", "arm_clear", "check_captured"]
 
 
 def add_pixel_noise(images, sigma: float, rng: np.random.Generator):
@@ -53,6 +53,26 @@ def add_pixel_noise(images, sigma: float, rng: np.random.Generator):
     if sigma <= 0:
         return images
     return tuple(np.clip(img + rng.normal(0.0, sigma, img.shape), 0, 255).astype(np.uint8) for img in images)
+
+
+def add_sensor_noise(images, full_well_e: float, read_noise_e: float, bits: int, rng: np.random.Generator):
+    """A sensor's noise on 8-bit renders (``render.sensor_noise``): a grey level g is the
+    signal g/255 · ``full_well_e`` electrons; shot noise (Poisson, drawn as its Gaussian limit:
+    above 10 e- the difference is below a grey level's worth of the noise) and Gaussian read
+    noise are added, the ADC quantises to 2^``bits`` levels, and the result is shown as 8-bit.
+    ``full_well_e`` = 0: the images as they are. Seeded by ``rng``."""
+    if full_well_e <= 0:
+        return images
+    levels = float(2 ** int(bits) - 1)
+    out = []
+    for img in images:
+        e = img.astype(np.float32) * np.float32(full_well_e / 255.0)
+        e += np.sqrt(e) * rng.standard_normal(e.shape, dtype=np.float32)
+        if read_noise_e > 0:
+            e += np.float32(read_noise_e) * rng.standard_normal(e.shape, dtype=np.float32)
+        dn = np.clip(np.rint(e * np.float32(levels / full_well_e)), 0.0, levels)
+        out.append(np.clip(np.rint(dn * np.float32(255.0 / levels)), 0, 255).astype(np.uint8))
+    return tuple(out) if isinstance(images, tuple) else out
 
 
 @contextmanager
@@ -129,7 +149,13 @@ class RenderedSensor:
         self.renderer = StereoRenderer(world, samples=rset.samples, parallel=resolve_parallel(rset.parallel, world.model))
         self.readout = RoiReadout(self.renderer, self.trackers,
                                   roi_size(scene.settings, scene.resolution) if rset.roi else None,
-                                  noise=lambda images: add_pixel_noise(images, self._sigma, self._rng))
+                                  noise=self._noise)
+
+    def _noise(self, images):
+        """The sensor's noise (``render.sensor_noise``), then the pixel noise (``vision.noise_sigma``)."""
+        sn = self._rset.sensor_noise
+        images = add_sensor_noise(images, sn.full_well_e, sn.read_noise_e, sn.bits, self._rng)
+        return add_pixel_noise(images, self._sigma, self._rng)
 
     def acquire(self) -> tuple[np.ndarray, ...]:
         return self.readout.render()
@@ -145,7 +171,7 @@ class RenderedSensor:
         survey = scene.config.vision.capture == "survey"
         if survey or rset.capture_samples != rset.samples:
             with arm_clear(self.world, survey), StereoRenderer(self.world, samples=rset.capture_samples) as cap:
-                still = add_pixel_noise(cap.render(), self._sigma, self._rng)
+                still = self._noise(cap.render())
         contours = capture_contours({c.name: img for c, img in zip(scene.rig.cameras, still)},
                                     DEFAULT_VISION_CONFIG, closed_hint=scene.contour.closed)
         polylines = []
