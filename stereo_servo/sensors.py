@@ -127,8 +127,11 @@ class RenderedSensor:
         rng: the pixel-noise generator (``vision.noise_sigma``).
     """
 
-    def __init__(self, scene, world, rng: np.random.Generator) -> None:
+    def __init__(self, scene, world, rng: np.random.Generator, renderer_class=None) -> None:
         from .render import StereoRenderer, resolve_parallel
+
+        #: the renderer class (a subclass of StereoRenderer edits what the cameras read out)
+        self.renderer_class = StereoRenderer if renderer_class is None else renderer_class
         from .roi import RoiReadout, roi_size
         from .vision import DEFAULT_VISION_CONFIG, TipTracker
 
@@ -146,7 +149,8 @@ class RenderedSensor:
         self._look_every = max(int(round(BRIDGE_LOOK_PERIOD_S * rate)), 1)  # [steps]
         self._dt = 1.0 / rate
         self.trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
-        self.renderer = StereoRenderer(world, samples=rset.samples, parallel=resolve_parallel(rset.parallel, world.model))
+        self.renderer = self.renderer_class(world, samples=rset.samples,
+                                            parallel=resolve_parallel(rset.parallel, world.model))
         self.readout = RoiReadout(self.renderer, self.trackers,
                                   roi_size(scene.settings, scene.resolution) if rset.roi else None,
                                   noise=self._noise)
@@ -163,14 +167,13 @@ class RenderedSensor:
     def capture(self, frames) -> tuple[Polyline, Polyline]:
         """The contours from this first frame, or (``vision.capture = "survey"``, or other
         ``render.capture_samples``) from a frame rendered for the capture."""
-        from .render import StereoRenderer
         from .vision import DEFAULT_VISION_CONFIG, capture_contours
 
         scene, rset = self.scene, self._rset
         still = frames
         survey = scene.config.vision.capture == "survey"
         if survey or rset.capture_samples != rset.samples:
-            with arm_clear(self.world, survey), StereoRenderer(self.world, samples=rset.capture_samples) as cap:
+            with arm_clear(self.world, survey), self.renderer_class(self.world, samples=rset.capture_samples) as cap:
                 still = self._noise(cap.render())
         contours = capture_contours({c.name: img for c, img in zip(scene.rig.cameras, still)},
                                     DEFAULT_VISION_CONFIG, closed_hint=scene.contour.closed)

@@ -55,14 +55,18 @@ def episode_steps(scene: Scene) -> int:
     return int(np.floor(ep.duration_s * ep.control_rate_hz + 1e-9))
 
 
-def build_stages(scene: Scene, *, controller: Controller | None = None, seed: int | None = None) -> Stages:
+def build_stages(scene: Scene, *, controller: Controller | None = None, seed: int | None = None,
+                 renderer_class: type | None = None) -> Stages:
     """The scene's stages: its world, the rendered sensor (seeded by ``seed``, default the
-    scene's ``episode.seed``), its ``controller.kind`` (or ``controller``), the arm and a
-    recorder with a log for the whole ``episode.duration_s``."""
+    scene's ``episode.seed``; its cameras rendered by ``renderer_class``, default
+    :class:`~stereo_servo.render.StereoRenderer`, or a subclass that edits what they read out,
+    a fault injected), its ``controller.kind`` (or ``controller``), the arm and a recorder with
+    a log for the whole ``episode.duration_s``."""
     world = build_world(scene)
     plant = ArmPlant.for_scene(scene, world)
     ctrl = build_controller(scene) if controller is None else controller
-    sensor = RenderedSensor(scene, world, np.random.default_rng(scene.config.episode.seed if seed is None else seed))
+    sensor = RenderedSensor(scene, world, np.random.default_rng(scene.config.episode.seed if seed is None else seed),
+                            renderer_class=renderer_class)
     recorder = Recorder(scene, plant, sensor, EpisodeLog(episode_steps(scene) + 1, plant.ik.arm.model.nq))
     return Stages(scene=scene, world=world, sensor=sensor, controller=ctrl, plant=plant, recorder=recorder)
 

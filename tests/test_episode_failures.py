@@ -9,16 +9,19 @@ import pytest
 
 import stereo_servo.episode as episode_mod
 from stereo_servo.cli import main as cli_main
-import stereo_servo.render as render_mod
+from stereo_servo.episode import run
 from stereo_servo.render import StereoRenderer
+from stereo_servo.scene import load_scene
+from stereo_servo.stages import build_stages
 
 pytestmark = pytest.mark.slow  # full episodes (the fast tier: pytest -m "not slow")
 
 
-def patched_renderer(monkeypatch, edit):
-    """Make the episode's renderer pass every image it reads out through ``edit(k, images)``
-    at step k: full frames, the windows of the ROI readout (render.roi) and its fall-back full
-    frames alike (``images`` is a pair; the camera's own slot is kept)."""
+def edited_run(name, edit, overrides=(), **run_kw):
+    """The episode of scene ``name`` with a renderer that passes every image it reads out
+    through ``edit(k, images)`` at step k: full frames, the windows of the ROI readout
+    (render.roi) and its fall-back full frames alike (``images`` is a pair; the camera's own
+    slot is kept). The episode's own stages, given that renderer (nothing is patched)."""
 
     class Edited(StereoRenderer):
         def __init__(self, *a, **kw):
@@ -37,7 +40,8 @@ def patched_renderer(monkeypatch, edit):
             img = super().render_camera(name, window)
             return edit(self.k, (img.copy(), img.copy()))[self.cameras.index(name)]
 
-    monkeypatch.setattr(render_mod, "StereoRenderer", Edited)  # the rendered sensor builds it at the start
+    scene = load_scene(name, list(overrides))
+    return run(build_stages(scene, renderer_class=Edited), **run_kw)
 
 
 def paint_out(img, channel_hi, others_lo):
@@ -62,7 +66,7 @@ def hide_tip(img):
     return img
 
 
-def test_tip_hidden_for_too_long_ends_tip_lost_with_the_arm_stopped(monkeypatch, tmp_path):
+def test_tip_hidden_for_too_long_ends_tip_lost_with_the_arm_stopped(tmp_path):
     hide_from = 15  # frames: the tip vanishes from the left image at t = 0.5 s
 
     def edit(k, images):
@@ -70,8 +74,7 @@ def test_tip_hidden_for_too_long_ends_tip_lost_with_the_arm_stopped(monkeypatch,
             images = (hide_tip(images[0]), images[1])
         return images
 
-    patched_renderer(monkeypatch, edit)
-    r = episode_mod.run_episode("line", overrides=["episode.tip_lost_timeout_s=0.3"], out_dir=tmp_path, video=False)
+    r = edited_run("line", edit, ["episode.tip_lost_timeout_s=0.3"], out_dir=tmp_path, video=False)
     assert r.status == "tip_lost"
     t = r.log["t"]
     assert t[-1] == pytest.approx(hide_from / 30 + 0.3, abs=1 / 30 + 1e-9)
@@ -84,14 +87,13 @@ def test_tip_hidden_for_too_long_ends_tip_lost_with_the_arm_stopped(monkeypatch,
     assert (tmp_path / "log.npz").is_file()
 
 
-def test_tip_back_in_time_resumes(monkeypatch):
+def test_tip_back_in_time_resumes():
     def edit(k, images):
         if 15 <= k < 20:  # hidden for 5 frames = 0.17 s < 0.5 s timeout
             images = (hide_tip(images[0]), images[1])
         return images
 
-    patched_renderer(monkeypatch, edit)
-    r = episode_mod.run_episode("line", overrides=["episode.duration_s=1.5"], video=False)
+    r = edited_run("line", edit, ["episode.duration_s=1.5"], video=False)
     assert r.status == "timeout"  # ran its full (short) length instead of ending tip_lost
     vis = r.log["visible"]
     assert not vis[15:20, 0].any() and vis[15:20, 1].all()  # hidden in the left image only …
@@ -112,8 +114,7 @@ def test_ctrl_c_ends_interrupted_and_keeps_the_log(monkeypatch, tmp_path):
             raise KeyboardInterrupt
         return images
 
-    patched_renderer(monkeypatch, edit)
-    r = episode_mod.run_episode("circle", out_dir=tmp_path, video=True)
+    r = edited_run("circle", edit, out_dir=tmp_path, video=True)
     assert r.status == "interrupted"
     assert r.metrics["steps"] == 12
     from stereo_servo.records import read_video
@@ -123,9 +124,8 @@ def test_ctrl_c_ends_interrupted_and_keeps_the_log(monkeypatch, tmp_path):
     assert len(np.load(tmp_path / "log.npz")["t"]) == 12
 
 
-def test_no_contour_at_t0_is_an_error_naming_the_camera(monkeypatch, tmp_path):
-    patched_renderer(monkeypatch, lambda k, images: (images[0], paint_out(images[1], 1, 120)))
-    r = episode_mod.run_episode("line", out_dir=tmp_path, video=False)
+def test_no_contour_at_t0_is_an_error_naming_the_camera(tmp_path):
+    r = edited_run("line", lambda k, images: (images[0], paint_out(images[1], 1, 120)), out_dir=tmp_path, video=False)
     assert r.status == "error"
     assert "camera 'right'" in r.metrics["error"] and "no contour" in r.metrics["error"]
     assert json.loads((tmp_path / "metrics.json").read_text())["status"] == "error"
@@ -155,10 +155,10 @@ def test_cli_bad_input_is_one_line_and_exit_2(tmp_path, capsys):
     assert "Traceback" not in err
 
 
-def occluded_near(monkeypatch, centre_m, radius_m):
-    """A fixed occluder in front of the left camera: the tip's disk is painted out of the left
-    image whenever the true tip is within ``radius_m`` of ``centre_m`` (the contour stays
-    visible, so the t = 0 capture is whole)."""
+def occluded_near(centre_m, radius_m):
+    """A renderer with a fixed occluder in front of the left camera: the tip's disk is painted
+    out of the left image whenever the true tip is within ``radius_m`` of ``centre_m`` (the
+    contour stays visible, so the t = 0 capture is whole)."""
 
     class Occluded(StereoRenderer):
         def render_camera(self, name, window=None):
@@ -167,17 +167,16 @@ def occluded_near(monkeypatch, centre_m, radius_m):
                 img = hide_tip(img.copy())
             return img
 
-    monkeypatch.setattr(render_mod, "StereoRenderer", Occluded)
+    return Occluded
 
 
 @pytest.mark.parametrize("policy", ["hold", "coast"])
-def test_an_occluder_on_the_path_ends_held_tips_and_is_coasted_through(monkeypatch, policy):
+def test_an_occluder_on_the_path_ends_held_tips_and_is_coasted_through(policy):
     """Holding leaves the tip behind a fixed occluder until tip_lost; coasting on the last
     command carries it through (0.4 s at ~15 mm/s), the episode resumes and completes."""
     sc = episode_mod.load_scene("line", [f"episode.unseen_tip={policy}"])
     centre = sc.contour.point(0.5 * sc.contour.length)
-    occluded_near(monkeypatch, centre, 3e-3)
-    r = episode_mod.run_episode(sc, video=False, figure=False)
+    r = run(build_stages(sc, renderer_class=occluded_near(centre, 3e-3)), video=False, figure=False)
     hidden = ~r.log["visible"][:, 0]
     assert hidden.any() and r.log["visible"][:, 1].all()  # the left image lost the tip on the way
     if policy == "hold":

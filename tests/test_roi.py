@@ -140,10 +140,8 @@ def test_an_episode_reads_windows_and_starts_like_the_full_frame_one():
 
 
 @pytest.mark.slow
-def test_windows_fall_back_to_a_full_frame_when_the_tip_is_lost(monkeypatch):
+def test_windows_fall_back_to_a_full_frame_when_the_tip_is_lost():
     """The tip hidden in every readout for a few steps: full frames until it is seen again."""
-    import stereo_servo.episode as episode_mod
-
     class Hiding(StereoRenderer):
         step = -1
 
@@ -162,10 +160,11 @@ def test_windows_fall_back_to_a_full_frame_when_the_tip_is_lost(monkeypatch):
                 img[red] = 40
             return img
 
-    import stereo_servo.render as render_mod
+    from stereo_servo.episode import run
+    from stereo_servo.stages import build_stages
 
-    monkeypatch.setattr(render_mod, "StereoRenderer", Hiding)  # the rendered sensor builds it
-    r = episode_mod.run_episode("line", overrides=["episode.duration_s=0.8"], video=False, figure=False)
+    r = run(build_stages(load_scene("line", ["episode.duration_s=0.8"]), renderer_class=Hiding), video=False,
+            figure=False)
     vis = r.log["visible"][:, 0]
     assert not vis[10:13].any() and vis[13:].all() and vis[:10].all()
     s = r.metrics["roi"]
