@@ -159,13 +159,16 @@ class Lens:
         return x0 - (W - w) // 2, y0 - (H - h) // 2, W, H
 
     def remap(self, pinhole: np.ndarray, source: tuple[int, int, int, int],
-              window: tuple[int, int, int, int] | None = None) -> np.ndarray:
+              window: tuple[int, int, int, int] | None = None, *, labels: bool = False) -> np.ndarray:
         """The distorted ``window`` from ``pinhole``, the render of ``source`` (bicubic: the
         tip's centre through k1 = -0.2 lies a median 0.035 px from its analytic projection on
-        the shipped scenes, against 0.059 px bilinear and 0.025 px for the pinhole itself)."""
+        the shipped scenes, against 0.059 px bilinear and 0.025 px for the pinhole itself);
+        ``labels``: a segmentation image, remapped nearest."""
         mx, my = self._maps(window)
+        # labels (a segmentation render: object ids) are looked up, never blended
         return cv2.remap(np.ascontiguousarray(pinhole), mx - np.float32(source[0]), my - np.float32(source[1]),
-                         interpolation=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+                         interpolation=cv2.INTER_NEAREST if labels else cv2.INTER_CUBIC,
+                         borderMode=cv2.BORDER_REPLICATE)
 
     def _maps(self, window):
         if window is None:

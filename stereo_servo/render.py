@@ -305,7 +305,8 @@ class StereoRenderer:
             return self._render_pinhole(name, window)
         full = self._is_full(window)
         src = self._source(name, window)
-        return lens.remap(self._render_pinhole(name, src), src, None if full else tuple(window))
+        return lens.remap(self._render_pinhole(name, src), src, None if full else tuple(window),
+                          labels=self._segmentation)
 
     def _source(self, name: str, window: Window | None) -> Window | None:
         """The pinhole window camera ``name`` renders for its ``window`` (itself for a pinhole)."""

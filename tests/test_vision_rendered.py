@@ -47,9 +47,15 @@ def test_contour_and_masks_on_rendered_scene(name):
     for cam, img, sharp, seg in zip(scene.rig.cameras, images, crisp, segs):
         truth = _geom_mask(seg, world.contour_geoms)
         tip_truth = _geom_mask(seg, world.tip_geom)
-        # Crisp frames: the colour masks are the segmentation, pixel for pixel.
-        assert (colour_mask(sharp, DEFAULT_VISION_CONFIG.contour) == truth).all(), cam.name
-        assert (colour_mask(sharp, DEFAULT_VISION_CONFIG.tip) == tip_truth).all(), cam.name
+        # Crisp frames: the colour masks are the segmentation, pixel for pixel; through a lens
+        # the frame is a resampled render (bicubic) and the segmentation a looked-up one
+        # (nearest): they may differ on the one-pixel boundary band only.
+        for colour, gt in ((DEFAULT_VISION_CONFIG.contour, truth), (DEFAULT_VISION_CONFIG.tip, tip_truth)):
+            diff = colour_mask(sharp, colour) != gt
+            if cam.has_distortion:
+                g = gt.astype(np.uint8)
+                diff &= ~((cv2.dilate(g, band) > 0) & ~(cv2.erode(g, band) > 0))
+            assert not diff.any(), cam.name
         # Anti-aliased frames: they differ only on the one-pixel boundary band.
         for colour, gt in ((DEFAULT_VISION_CONFIG.contour, truth), (DEFAULT_VISION_CONFIG.tip, tip_truth)):
             g = gt.astype(np.uint8)
