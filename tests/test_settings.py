@@ -23,10 +23,15 @@ def test_every_table_is_a_frozen_typed_view_of_the_resolved_settings():
         cfg.controller.tangent_weight.weight = 0.5  # a layer's settings are frozen too
     for table in ("rig", "arm", "vision", "episode", "render"):
         view = getattr(cfg, table)
-        assert {f.name for f in dataclasses.fields(view)} == set(SCHEMA[table])
+        sub = {"sensor_noise"} if table == "render" else set()  # render's sub-table, a dataclass of its own
+        assert {f.name for f in dataclasses.fields(view)} == set(SCHEMA[table]) | sub
         for key in SCHEMA[table]:
             v = raw[table][key]
             assert getattr(view, key) == (tuple(v) if isinstance(v, list) else v), (table, key)
+    sn = cfg.render.sensor_noise
+    assert dataclasses.asdict(sn) == raw["render"]["sensor_noise"] == {"full_well_e": 0.0, "read_noise_e": 0.0, "bits": 8}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        sn.bits = 10
     assert cfg.contour.kind == "circle" and isinstance(cfg.contour.center_m, tuple)
     assert [c.name for c in cfg.cameras] == [c["name"] for c in raw["rig"]["camera"]]
     assert set(cfg.model_error) == {c.name for c in cfg.cameras}
