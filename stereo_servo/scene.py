@@ -164,6 +164,8 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "samples": ("int", 4, "multisample anti-aliasing of every frame (4: like a sensor's pixel-area integration, halves the vision's errors; 0: crisp edges, about 2× faster on CPU)"),
         "capture_samples": ("int", 4, "anti-aliasing of the one t = 0 frame the contours are captured from"),
         "shadows": ("bool", False, "shadow-casting light (about 7× slower on CPU)"),
+        "light_level": ("float", 1.0, "the lighting's level: the key light's and the camera-side headlight's intensity × this, in (0, 3] (the contour's tube glows by itself)"),
+        "light_direction": ("vec3", [-0.5, 0.0, -1.0], "the key light's direction in the world frame (a directional light)"),
         "floor": ("bool", True, "draw a floor"),
         "roi": ("bool", True, "after t = 0 each camera renders only a window around the predicted tip (a region-of-interest readout, same intrinsics), and a full frame when the tip nears the window's side or is lost; false: full frames every step"),
         "roi_px": ("int", 0, "side of the window [px], at least the tip search's window plus the tip's motion per step (0: a tenth of the image width, 128 px at 1280×960)"),
@@ -672,6 +674,10 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         if settings["render"][key] not in (0, 1, 2, 4, 8, 16):
             raise _err(path, f"render.{key}", f"must be one of 0, 1, 2, 4, 8, 16, got {settings['render'][key]}")
     rr = settings["render"]
+    if not 0 < rr["light_level"] <= 3:
+        raise _err(path, "render.light_level", f"must be in (0, 3], got {rr['light_level']}")
+    if np.linalg.norm(rr["light_direction"]) < 1e-9:
+        raise _err(path, "render.light_direction", "must not be the zero vector")
     sn = rr["sensor_noise"]
     if sn["full_well_e"] < 0 or (0 < sn["full_well_e"] < 10):
         raise _err(path, "render.sensor_noise.full_well_e", f"must be 0 (no sensor noise) or ≥ 10 e-, got {sn['full_well_e']}")

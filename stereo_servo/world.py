@@ -76,8 +76,9 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
     spec.visual.global_.offheight = max(480, H)
     spec.visual.quality.offsamples = scene.config.render.samples  # multisample anti-aliasing
     spec.visual.quality.shadowsize = 4096
-    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
-    spec.visual.headlight.diffuse = [0.35, 0.35, 0.35]
+    level = scene.config.render.light_level
+    spec.visual.headlight.ambient = [0.35 * level] * 3
+    spec.visual.headlight.diffuse = [0.35 * level] * 3
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
     spec.option.timestep = scene.config.episode.physics_dt_s
     wb = spec.worldbody
@@ -100,10 +101,10 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
     wb.add_light(
         name="key_light",
         pos=[1.5, 0.0, 2.0],
-        dir=[-0.5, 0.0, -1.0],
+        dir=list(scene.config.render.light_direction),
         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
         castshadow=bool(scene.config.render.shadows),
-        diffuse=[0.6, 0.6, 0.6],
+        diffuse=[0.6 * level] * 3,
         specular=[0.1, 0.1, 0.1],
     )
 
