@@ -30,6 +30,7 @@ nav:
       - One-image targets: results/targets.md
       - Controllers compared: results/comparison.md
       - Monte Carlo: results/monte_carlo.md
+      - Lens distortion: results/lens.md
       - Cost per step: results/cost.md
       - Resolution: results/resolution.md
       - Vision: results/vision.md

@@ -468,6 +468,45 @@ def monte_carlo_table(name: str = "monte_carlo.json") -> str:
 BLOCKS["monte-carlo-table"] = monte_carlo_table
 
 
+def lens_table(name: str = "lens.json") -> str:
+    """The k1 ladder (scripts/lens_ladder.py): per scene and k1 on the kinematic plant, p95 [mm]
+    with a pinhole G_q and with the lens in G_q; a cell that did not complete shows its status.
+    Refuses a JSON without provenance."""
+    from stereo_servo.provenance import check_provenance
+
+    path = RESULTS / name
+    d = json.loads(path.read_text())
+    prov = check_provenance(d, str(path.relative_to(REPO_ROOT)))
+    cells = {(r["scene"], r["k1"], r["pinhole_gq"]): r for r in d["rows"]}
+    scenes = list(dict.fromkeys(r["scene"] for r in d["rows"]))
+
+    def show(r):
+        if r["false_completion"]:
+            return "**false**"
+        if r["status"] != "completed":
+            return r["status"]
+        return _f(r["p95_mm"], ".3f")
+
+    rows = ["| scene | G_q | " + " | ".join(f"k1 {k:+.2f}" for k in d["k1"]) + " |",
+            "|---|---|" + "---|" * len(d["k1"])]
+    for sc in scenes:
+        for pin in (True, False):
+            rows.append(f"| `{sc}` | {'pinhole' if pin else 'with the lens'} | "
+                        + " | ".join(show(cells[(sc, k, pin)]) for k in d["k1"]) + " |")
+    fails = "; ".join(f"`{sc}` {v['barrel'] if v['barrel'] is not None else 'none'} / "
+                      f"{v['pincushion'] if v['pincushion'] is not None else 'none'}"
+                      for sc, v in d["pinhole_gq_fails_at"].items())
+    rows += ["", f"p95 [mm] after contact on the kinematic plant (the ideal sensor projects through the lens). "
+             f"**{d['false_completions']} false completions.** The k1 nearest zero at which a pinhole G_q stops "
+             f"completing, barrel / pincushion (none: not within the ladder): {fails}.", "",
+             f"`{prov['command']}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} ({prov['date'][:10]}), "
+             f"{len(d['rows'])} runs in {d['wall_s'] / 60:.1f} min."]
+    return "\n".join(rows)
+
+
+BLOCKS["lens-table"] = lens_table
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true")
