@@ -150,7 +150,16 @@ def _cmd_view(args: argparse.Namespace) -> int:
     print(f"steps behind the simulation clock: {m['viewer']['behind_steps']} of {m['steps']}")
     if args.screenshot:
         print(f"screenshot: {args.screenshot}")
-    return 0 if m["status"] in ("completed", "reached") else 1
+    rc = 0 if m["status"] in ("completed", "reached") else 1
+    # Everything is written and closed. MuJoCo's viewer thread and its GLFW context now and then
+    # crash Python's own teardown (a segfault after the last line, seen once in six CI runs), so
+    # the command ends its process here, with its exit status.
+    import os
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    logging.shutdown()
+    os._exit(rc)
 
 
 def _rerun_target(args: argparse.Namespace) -> Path | None:
