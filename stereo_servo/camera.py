@@ -171,26 +171,26 @@ class CameraSpec:
         x, y = distort_normalized(pc[..., 0] / z, pc[..., 1] / z, self.distortion)
         return np.stack([self.fx * x + self.cx, self.fy * y + self.cy], axis=-1)
 
+    def _lens_map(self, pixels: np.ndarray, mapping) -> np.ndarray:
+        """``mapping`` (normalised (x, y), distortion → (x, y)) applied to pixels (..., 2)."""
+        p = np.asarray(pixels, dtype=float)
+        if not self.has_distortion:
+            return p.copy()
+        x, y = mapping((p[..., 0] - self.cx) / self.fx, (p[..., 1] - self.cy) / self.fy, self.distortion)
+        return np.stack([self.fx * x + self.cx, self.fy * y + self.cy], axis=-1)
+
     def project_pinhole_pixel(self, pixels: np.ndarray) -> np.ndarray:
         """Pinhole pixels (..., 2) → the distorted pixels of the same rays (the inverse of
         :meth:`undistort`)."""
-        p = np.asarray(pixels, dtype=float)
-        if not self.has_distortion:
-            return p.copy()
         from .lens import distort_normalized
 
-        x, y = distort_normalized((p[..., 0] - self.cx) / self.fx, (p[..., 1] - self.cy) / self.fy, self.distortion)
-        return np.stack([self.fx * x + self.cx, self.fy * y + self.cy], axis=-1)
+        return self._lens_map(pixels, distort_normalized)
 
     def undistort(self, pixels: np.ndarray) -> np.ndarray:
         """Distorted pixels (..., 2) → the pinhole pixels of the same rays (a pinhole: as they are)."""
-        p = np.asarray(pixels, dtype=float)
-        if not self.has_distortion:
-            return p.copy()
         from .lens import undistort_normalized
 
-        x, y = undistort_normalized((p[..., 0] - self.cx) / self.fx, (p[..., 1] - self.cy) / self.fy, self.distortion)
-        return np.stack([self.fx * x + self.cx, self.fy * y + self.cy], axis=-1)
+        return self._lens_map(pixels, undistort_normalized)
 
     def depth(self, points: np.ndarray) -> np.ndarray:
         """Depth along the optical axis [m] of world points (..., 3)."""

@@ -36,16 +36,22 @@ def distort_normalized(x: np.ndarray, y: np.ndarray, d) -> tuple[np.ndarray, np.
     return xd, yd
 
 
-def distortion_jacobian(x: float, y: float, d) -> np.ndarray:
-    """∂(x_d, y_d)/∂(x, y), 2×2, at one point."""
+def _jacobian_entries(x, y, d):
+    """(a, b, c) of ∂(x_d, y_d)/∂(x, y) = [[a, b], [b, c]] (any shapes alike)."""
     k1, k2, p1, p2, k3 = d
     r2 = x * x + y * y
     f = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
     df = k1 + 2.0 * k2 * r2 + 3.0 * k3 * r2 * r2  # ∂f/∂(r²)
-    return np.array([
-        [f + 2.0 * x * x * df + 2.0 * p1 * y + 6.0 * p2 * x, 2.0 * x * y * df + 2.0 * p1 * x + 2.0 * p2 * y],
-        [2.0 * x * y * df + 2.0 * p1 * x + 2.0 * p2 * y, f + 2.0 * y * y * df + 6.0 * p1 * y + 2.0 * p2 * x],
-    ])
+    a = f + 2.0 * x * x * df + 2.0 * p1 * y + 6.0 * p2 * x
+    b = 2.0 * x * y * df + 2.0 * p1 * x + 2.0 * p2 * y
+    c = f + 2.0 * y * y * df + 6.0 * p1 * y + 2.0 * p2 * x
+    return a, b, c
+
+
+def distortion_jacobian(x: float, y: float, d) -> np.ndarray:
+    """∂(x_d, y_d)/∂(x, y), 2×2, at one point."""
+    a, b, c = _jacobian_entries(x, y, d)
+    return np.array([[a, b], [b, c]])
 
 
 def undistort_normalized(xd: np.ndarray, yd: np.ndarray, d) -> tuple[np.ndarray, np.ndarray]:
@@ -53,16 +59,10 @@ def undistort_normalized(xd: np.ndarray, yd: np.ndarray, d) -> tuple[np.ndarray,
     xd = np.asarray(xd, float)
     yd = np.asarray(yd, float)
     x, y = xd.copy(), yd.copy()
-    k1, k2, p1, p2, k3 = d
     for _ in range(_NEWTON_STEPS):
         fx, fy = distort_normalized(x, y, d)
         ex, ey = fx - xd, fy - yd
-        r2 = x * x + y * y
-        f = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-        df = k1 + 2.0 * k2 * r2 + 3.0 * k3 * r2 * r2
-        a = f + 2.0 * x * x * df + 2.0 * p1 * y + 6.0 * p2 * x
-        b = 2.0 * x * y * df + 2.0 * p1 * x + 2.0 * p2 * y
-        c = f + 2.0 * y * y * df + 6.0 * p1 * y + 2.0 * p2 * x
+        a, b, c = _jacobian_entries(x, y, d)
         det = a * c - b * b
         x = x - (c * ex - b * ey) / det
         y = y - (a * ey - b * ex) / det
@@ -95,14 +95,7 @@ def fold_reason(d, K: np.ndarray, resolution: tuple[int, int]) -> str | None:
     g = np.linspace(-R, R, 161)
     X, Y = np.meshgrid(g, g)
     inside = X * X + Y * Y <= R * R
-    x, y = X[inside], Y[inside]
-    k1, k2, p1, p2, k3 = d
-    r2 = x * x + y * y
-    f = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    df = k1 + 2.0 * k2 * r2 + 3.0 * k3 * r2 * r2
-    a = f + 2.0 * x * x * df + 2.0 * p1 * y + 6.0 * p2 * x
-    b = 2.0 * x * y * df + 2.0 * p1 * x + 2.0 * p2 * y
-    c = f + 2.0 * y * y * df + 6.0 * p1 * y + 2.0 * p2 * x
+    a, b, c = _jacobian_entries(X[inside], Y[inside], d)
     if np.any(a * c - b * b <= 0):
         return "the distortion map's Jacobian changes sign inside the frame (the tangential terms fold it)"
     return None
