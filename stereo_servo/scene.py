@@ -180,6 +180,9 @@ _MAX_TUBE_RADIUS_M = 0.05
 #: nearest contour point to a pixel far off is ill-conditioned (700 px off the shipped circle,
 #: the segmented and the true contour put it 1.2 px apart along the curve).
 TARGET_MAX_OFFSET_DIAGONAL = 0.02
+#: Field of view accepted on each axis [deg]: from a long telephoto to a wide angle a pinhole
+#: render and OpenCV's distortion model still describe (a fisheye needs another lens model).
+FOV_RANGE_DEG = (0.5, 150.0)
 _MAX_RESOLUTION = 8192  # [px] per side: beyond any offscreen buffer MuJoCo gives on a CPU
 _TABLES = {"rig", "arm", "controller", "vision", "episode", "render", "contour", "model_error"}
 
@@ -394,6 +397,13 @@ def _make_camera(path: str, idx: int, cam: dict, rig: dict) -> CameraSpec:
         raise _err(path, f"{prefix}.focal_length_mm", f"must be > 0, got {f_mm}")
     if min(sensor) <= 0:
         raise _err(path, f"{prefix}.sensor_size_mm", f"must be > 0, got {sensor}")
+    fov_deg = [float(np.degrees(2.0 * np.arctan2(0.5 * side, f_mm))) for side in sensor]
+    if not all(FOV_RANGE_DEG[0] <= fov <= FOV_RANGE_DEG[1] for fov in fov_deg):
+        key = f"{prefix}.sensor_size_mm" if cam["sensor_size_mm"] is not None else "rig.sensor_size_mm"
+        raise _err(path, key,
+                   f"with focal_length_mm = {f_mm:g} the sensor {list(sensor)} gives a field of view of "
+                   f"{fov_deg[0]:.3g}° × {fov_deg[1]:.3g}°; allowed: {FOV_RANGE_DEG[0]:g}° to {FOV_RANGE_DEG[1]:g}° "
+                   "on each axis (check focal_length_mm and sensor_size_mm)")
     spec = CameraSpec(
         name=cam["name"],
         position=pos,

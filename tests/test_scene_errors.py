@@ -176,3 +176,13 @@ def test_export_is_portable_its_meshes_beside_it_by_relative_path(tmp_path):
     assert np.array_equal(model.mesh_vert, here.mesh_vert)  # the same meshes, read from the copies
     assert main(["export", "circle", "-o", str(tmp_path / "one.xml")]) == 0  # a file name: meshes/ beside it
     assert mujoco.MjModel.from_xml_path(str(tmp_path / "one.xml")).nmesh == model.nmesh
+
+
+@pytest.mark.parametrize("sensor", ["[9.2e-285, 6.6]", "[8.8, 1e300]", "[400.0, 6.6]"])
+def test_field_of_view_out_of_range_names_key_and_range(tmp_path, sensor):
+    """A sensor (or focal length) whose field of view no pinhole describes is refused at load:
+    the hypothesis fuzz found a denormal width overflowing the image-degeneracy check."""
+    text = BASE.replace("sensor_size_mm = [8.8, 6.6]", f"sensor_size_mm = {sensor}", 1)
+    assert text != BASE
+    expect(tmp_path, text, r"rig\.sensor_size_mm", r"field of view",
+           r"allowed: 0\.5° to 150°")
