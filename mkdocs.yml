@@ -21,6 +21,7 @@ nav:
       - Scenes and their keys: guide/scenes.md
       - Sweeps: guide/sweeps.md
       - Watching and driving: guide/watch.md
+      - Calibrating the cameras: guide/calibration.md
       - Extending and layout: guide/extending.md
   - Results:
       - results/index.md

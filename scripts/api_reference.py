@@ -16,7 +16,7 @@ sys.path.insert(0, str(ROOT))
 
 import stereo_servo as ss  # noqa: E402
 
-ERRORS = ("StereoServoError", "SceneError", "ModelError", "VisionError", "ControllerError", "IKError")
+ERRORS = ("StereoServoError", "SceneError", "ModelError", "VisionError", "ControllerError", "IKError", "CalibrationError")
 GROUPS = [
     ("Scenes and episodes", ("load_scene", "list_scenes", "Scene", "run_episode", "EpisodeResult", "EPISODE_STATUSES",
                              "episode_metrics", "paper_figure", "read_video", "Status")),
@@ -30,6 +30,7 @@ GROUPS = [
     ("World, rendering and vision", ("World", "build_world", "export_xml", "StereoRenderer", "VisionConfig", "segment_tip",
                                      "extract_contour", "capture_contours", "TipTracker")),
     ("Arm", ("load_pinocchio_arm", "DifferentialIK", "solve_tip_ik")),
+    ("Calibration", ("calibrate", "CalibrationOptions", "Calibration", "Board", "write_model", "read_model")),
     ("Sweeps", ("sweep", "SweepSpec", "load_sweep_spec", "plot_sweep")),
     ("Errors", ERRORS),
 ]

@@ -14,6 +14,7 @@ from . import _gl  # noqa: F401  (MUJOCO_GL=egl unless the user chose, before mu
 from .errors import (
     ControllerError,
     IKError,
+    CalibrationError,
     ModelError,
     SceneError,
     StereoServoError,
@@ -56,12 +57,15 @@ _LAZY = {
     # watching and driving (the viewer extra: rerun-sdk, gymnasium)
     "view_episode": "viewer", "RerunRecording": "rerun_recording", "StereoServoEnv": "gym_env",
     "ControllerPolicy": "policies", "ChangPolicy": "policies",
+    # calibration: a camera model from a board on the arm
+    "calibrate": "calibration", "CalibrationOptions": "calibration", "Calibration": "calibration",
+    "Board": "calibration", "write_model": "calibration", "read_model": "camera_model",
     # sweeps on Dask
     "sweep": "sweeps", "SweepSpec": "sweeps", "load_sweep_spec": "sweeps", "plot_sweep": "sweep_figures",
 }
 
 __all__ = sorted(
-    [*_LAZY, "StereoServoError", "SceneError", "ModelError", "VisionError", "ControllerError", "IKError"]
+    [*_LAZY, "StereoServoError", "SceneError", "ModelError", "VisionError", "ControllerError", "IKError", "CalibrationError"]
 )
 
 

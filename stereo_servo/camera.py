@@ -110,6 +110,25 @@ class CameraSpec:
         if min(self.sensor_size) <= 0 or min(self.resolution) <= 0:
             raise ModelError(f"camera '{self.name}': sensor size and resolution must be > 0")
 
+    @classmethod
+    def from_intrinsics(cls, name: str, K: np.ndarray, distortion, rotation: np.ndarray, position: np.ndarray,
+                        resolution: tuple[int, int], pixel_size: float) -> "CameraSpec":
+        """A camera from its pixel intrinsics ``K`` (fx, fy, cx, cy) and pose, as a calibration
+        gives it, on a sensor of ``pixel_size`` [m] (its pixel pitch along x, a datasheet value a
+        calibration does not estimate; it converts image-plane lengths such as ε to pixels)."""
+        K = np.asarray(K, float)
+        W, H = int(resolution[0]), int(resolution[1])
+        fx, fy = float(K[0, 0]), float(K[1, 1])
+        if not (fx > 0 and fy > 0):
+            raise ModelError(f"camera '{name}': fx and fy must be > 0, got {fx}, {fy}")
+        if not pixel_size > 0:
+            raise ModelError(f"camera '{name}': pixel size must be > 0, got {pixel_size}")
+        pitch = float(pixel_size)
+        return cls(name=name, position=position, rotation=rotation, focal_length=fx * pitch,
+                   sensor_size=(W * pitch, H * pitch * fx / fy), resolution=(W, H),
+                   principal_offset=(float(K[0, 2]) - (W - 1) / 2.0, float(K[1, 2]) - (H - 1) / 2.0),
+                   distortion=tuple(distortion))
+
     # --- intrinsics -----------------------------------------------------------------
     @property
     def pixel_size(self) -> tuple[float, float]:

@@ -7,6 +7,7 @@
     stereo-servo render SCENE -o DIR           both camera images as PNG
     stereo-servo run SCENE [-o DIR] [--set key=value ...] [--seed N] [--no-video] [--rerun PATH.rrd] [--rerun-spawn]
     stereo-servo view SCENE [--set ...] [-o DIR] [--screenshot PNG]   the episode in MuJoCo's viewer
+    stereo-servo calibrate SCENE -o model.toml [--poses N]   a camera model from a board on the arm
     stereo-servo bench [SCENE] [-o bench.json] [--set key=value ...]
     stereo-servo sweep SPEC.toml -o DIR [--workers N] [--scheduler ADDRESS] [--resume] [--plant]
     stereo-servo sweep-plot DIR                redraw a sweep's figures from its table
@@ -188,6 +189,49 @@ def _rerun_target(args: argparse.Namespace) -> Path | None:
     return path
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    """Calibrate the scene's cameras with a board on the arm; write the model file, or nothing."""
+    from .calibration import CalibrationOptions, calibrate, write_model
+    from .errors import CalibrationError
+    from .records import OutputDir
+    from .scene import load_scene
+
+    options = CalibrationOptions(poses=args.poses, mount_tolerance_mm=args.mount_tolerance_mm,
+                                 mount_tolerance_deg=args.mount_tolerance_deg, max_tilt_deg=args.max_tilt_deg,
+                                 seed=args.seed)
+    try:
+        options.check()
+    except ValueError as exc:
+        raise StereoServoError(f"calibrate: {exc}") from None
+    out = Path(args.output)
+    if out.suffix != ".toml":
+        raise StereoServoError(f"calibrate: -o {out}: the model file's name must end in .toml")
+    if out.is_dir():
+        raise StereoServoError(f"calibrate: -o {out}: is a directory; give the model file, e.g. {out / 'model.toml'}")
+    OutputDir(out.parent if str(out.parent) else Path(".")).check()
+    scene = load_scene(args.scene, list(args.set or []))
+    command = "stereo-servo calibrate " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["calibrate"] else \
+        f"stereo-servo calibrate {args.scene} -o {args.output} --poses {args.poses}"
+    try:
+        cal = calibrate(scene, options, command=command)
+    except CalibrationError as exc:
+        print(f"stereo-servo: calibration failed: {exc}; nothing written", file=sys.stderr)
+        return 1
+    write_model(cal, out)
+    print(f"calibrated {scene.name!r} from {cal.poses} board poses: reprojection RMS {cal.rms_px:.3f} px")
+    print(f"{'camera':<8} {'views':>5} {'rms px':>7} {'rot °':>7} {'pos mm':>7} {'focal %':>8} {'pp px':>6} "
+          f"{'contour px':>10}")
+    for res in cal.cameras:
+        e = res.error
+        print(f"{res.camera.name:<8} {res.views:>5} {res.rms_px:>7.3f} {e['rotation_deg']:>7.3f} "
+              f"{e['position_mm']:>7.2f} {max(map(abs, e['focal_pct'])):>8.3f} {max(map(abs, e['principal_px'])):>6.2f} "
+              f"{e['contour_px']:>10.3f}")
+    print(f"(errors against the true rig; the board's mount estimated to {cal.mount_error['position_mm']:.2f} mm, "
+          f"{cal.mount_error['rotation_deg']:.3f}°)")
+    print(f"   model: {out}  (use it with: --set model.file={out})")
+    return 0
+
+
 def _cmd_bench(args: argparse.Namespace) -> int:
     from .bench import run_bench
 
@@ -317,6 +361,27 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--keep-open", type=float, default=0.0, metavar="S",
                    help="keep the window open S seconds after the end (default 0)")
     p.set_defaults(func=_cmd_view)
+
+    p = add("calibrate", help="calibrate the cameras with a board on the arm: a camera model file",
+            description="Calibrate both cameras as a user would: the arm carries a ChArUco board through "
+            "automatically chosen poses in view of both cameras; OpenCV finds its corners; each camera's "
+            "intrinsics, distortion and pose in the robot's base frame (and the board's mount on the flange) "
+            "are solved together. Writes the model file, with the reprojection RMS and the model's errors "
+            "against the true rig; a scene uses it with model.file = \"FILE\" in place of model_error.",
+            epilog=_epilog("stereo-servo calibrate circle -o model.toml && stereo-servo run circle --set model.file=model.toml",
+                           "exit status: 0 written, 1 the calibration failed (the reason is printed; nothing is "
+                           "written), 2 bad input"))
+    scene_args(p)
+    p.add_argument("-o", "--output", default="model.toml", help="the model file to write (default: model.toml)")
+    p.add_argument("--poses", type=int, default=20, help="board poses to capture (default: 20)")
+    p.add_argument("--mount-tolerance-mm", type=float, default=2.0, metavar="MM",
+                   help="how far the board's true mount on the flange may be from its nominal one (default: 2)")
+    p.add_argument("--mount-tolerance-deg", type=float, default=1.0, metavar="DEG",
+                   help="and how much turned (default: 1)")
+    p.add_argument("--max-tilt-deg", type=float, default=40.0, metavar="DEG",
+                   help="the boards' largest tilt from facing the cameras (default: 40; 0: all parallel, degenerate)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the poses, the mount's error and the sensor noise")
+    p.set_defaults(func=_cmd_calibrate)
 
     p = add("bench", help="per-step cost against the rendering floor",
                        description="Time the control step's phases against the rendering floor and write the JSON.",

@@ -16,6 +16,7 @@ __all__ = [
     "OutputError",
     "PhysicsError",
     "MissingExtraError",
+    "CalibrationError",
 ]
 
 
@@ -67,3 +68,8 @@ class MissingExtraError(StereoServoError):
 class PhysicsError(StereoServoError):
     """The physics became invalid during an episode (MuJoCo raised a warning: an unstable
     simulation, contact buffers overflowed, bad values); the episode ends ``error``."""
+
+
+class CalibrationError(StereoServoError):
+    """A calibration could not give a trustworthy camera model (too few boards seen, a
+    degenerate pose set, a solve that did not converge); nothing is written."""

@@ -160,6 +160,9 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "stop_at_completion": ("bool", True, "end the episode when the contour is completed (false: hold until duration_s)"),
         "plant_noise_px": ("float", 0.0, "on the kinematic plant only (`sweep --plant`, `simulate_scene`): Gaussian noise on each pixel coordinate its ideal sensor measures [px]; the rendered loop's noise comes from its images"),
     },
+    "model": {
+        "file": ("str", "", "a camera model file written by `stereo-servo calibrate` (a path relative to the scene file; one given by `--set`, to the working directory): the controller's approximate model G_q is that model, in place of model_error's hand-set errors"),
+    },
     "render": {
         "samples": ("int", 4, "multisample anti-aliasing of every frame (4: like a sensor's pixel-area integration, halves the vision's errors; 0: crisp edges, about 2× faster on CPU)"),
         "capture_samples": ("int", 4, "anti-aliasing of the one t = 0 frame the contours are captured from"),
@@ -184,7 +187,7 @@ TARGET_MAX_OFFSET_DIAGONAL = 0.02
 #: render and OpenCV's distortion model still describe (a fisheye needs another lens model).
 FOV_RANGE_DEG = (0.5, 150.0)
 _MAX_RESOLUTION = 8192  # [px] per side: beyond any offscreen buffer MuJoCo gives on a CPU
-_TABLES = {"rig", "arm", "controller", "vision", "episode", "render", "contour", "model_error"}
+_TABLES = {"rig", "arm", "controller", "vision", "episode", "render", "contour", "model_error", "model"}
 
 
 def _err(path: str, key: str | None, msg: str) -> SceneError:
@@ -423,6 +426,27 @@ def _make_camera(path: str, idx: int, cam: dict, rig: dict) -> CameraSpec:
     return spec
 
 
+def _model_from_file(path: str, settings: dict, rig: StereoRig) -> StereoRig:
+    """The model rig of ``model.file`` (:mod:`stereo_servo.camera_model`), which replaces
+    ``model_error``: a scene that gives both is refused, naming the keys."""
+    from .camera_model import read_model
+
+    set_errors = [f"model_error.{n}.{k}" for n, me in settings["model_error"].items()
+                  for k, (_, default, _) in _MODEL_ERROR_KEYS.items() if me[k] != default]
+    if set_errors:
+        raise _err(path, "model.file", f"replaces model_error, but the scene also sets {', '.join(set_errors)}; "
+                   "give one of the two")
+    f = Path(settings["model"]["file"]).expanduser()
+    if not f.is_absolute():
+        base = Path(path).parent if not path.startswith("<") else Path.cwd()
+        f = base / f
+    try:
+        cams = read_model(f, rig.names, tuple(settings["rig"]["resolution"]))
+    except SceneError as exc:
+        raise _err(path, "model.file", str(exc)) from None
+    return StereoRig(cams)
+
+
 def _check_target_offset(path: str, settings: dict, camera: CameraSpec, contour: Contour) -> None:
     """``controller.target_px`` within :data:`TARGET_MAX_OFFSET_DIAGONAL` of the image diagonal
     from the contour's image in the target camera (the true one: the image the user picks in)."""
@@ -575,6 +599,9 @@ def load_scene(
     if overrides:
         if isinstance(overrides, list):
             overrides = dict(parse_override(o) for o in overrides)
+        mf = overrides.get("model.file")
+        if isinstance(mf, str) and mf and not Path(mf).expanduser().is_absolute():
+            overrides = {**overrides, "model.file": str(Path.cwd() / Path(mf).expanduser())}
         raw = _apply_overrides(raw, overrides)
     return scene_from_dict(raw, spath, name_default=stem, check_reach=check_reach)
 
@@ -618,7 +645,7 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         if k not in top_keys:
             raise _unknown_key(path, "", k, sorted(top_keys))
     settings: dict[str, Any] = _check_table(path, "", {k: v for k, v in raw.items() if k not in _TABLES}, SCHEMA[""])
-    for table in ("rig", "arm", "controller", "vision", "episode", "render"):
+    for table in ("rig", "arm", "controller", "vision", "episode", "render", "model"):
         sub = raw.get(table, {})
         if not isinstance(sub, dict):
             raise _err(path, table, "expected a table")
@@ -761,10 +788,13 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
                 pinhole=me["pinhole"],
             )
         )
-    try:
-        model_rig = rig.with_errors(tuple(errors))
-    except ModelError as exc:
-        raise _err(path, "model_error", str(exc)) from None
+    if settings["model"]["file"]:
+        model_rig = _model_from_file(path, settings, rig)
+    else:
+        try:
+            model_rig = rig.with_errors(tuple(errors))
+        except ModelError as exc:
+            raise _err(path, "model_error", str(exc)) from None
     contour = _make_contour(path, settings["contour"])
     if tc:
         _check_target_offset(path, settings, rig.cameras[names.index(tc)], contour)
@@ -818,6 +848,7 @@ def _typed(settings: dict[str, Any]) -> SceneSettings:
         contour=freeze_table(f"ContourSettings_{kind}", {**_contour_common(), **_CONTOUR_KEYS[kind]}, settings["contour"]),
         model_error={n: freeze_table("ModelErrorSettings", _MODEL_ERROR_KEYS, me)
                      for n, me in settings["model_error"].items()},
+        model=freeze_table("ModelSettings", SCHEMA["model"], settings["model"]),
     )
 
 
@@ -920,6 +951,7 @@ def scene_keys(scene: "Scene") -> list[tuple[str, str, Any, str]]:
     add("contour.", {**_contour_common(), **_CONTOUR_KEYS[scene.settings["contour"]["kind"]]})
     for cam in scene.rig.cameras:
         add(f"model_error.{cam.name}.", _MODEL_ERROR_KEYS)
+    add("model.", SCHEMA["model"])
     add("arm.", SCHEMA["arm"])
     kind = scene.settings["controller"]["kind"]
     add("controller.", SCHEMA["controller"].for_kind(kind))
@@ -957,6 +989,7 @@ def reference_table() -> str:
     for kind, keys in _CONTOUR_KEYS.items():
         add(f"contour.({kind}) ", keys)
     add("model_error.CAMERA.", _MODEL_ERROR_KEYS)
+    add("model.", SCHEMA["model"])
     add("arm.", SCHEMA["arm"])
     add("controller.", COMMON_KEYS)
     seen_layers: set[tuple[str, ...]] = set()

@@ -63,3 +63,4 @@ class SceneSettings:
     render: Any
     contour: Any
     model_error: Mapping[str, Any]
+    model: Any  # [model]: file, a calibrated camera model in place of model_error

@@ -213,9 +213,10 @@ class World:
         return np.asarray(self.model.numeric("velocity_limit").data, float).copy()
 
 
-def build_world(scene: Scene) -> World:
-    """Compile the scene's world and reset it to the initial configuration."""
-    spec = build_spec(scene)
+def build_world(scene: Scene, spec: mujoco.MjSpec | None = None) -> World:
+    """Compile the scene's world (or ``spec``, that world with additions of the caller's, such
+    as the calibration board) and reset it to the initial configuration."""
+    spec = build_spec(scene) if spec is None else spec
     model = spec.compile()
     data = mujoco.MjData(model)
     joints = [model.joint(n) for n in get_robot(scene.robot).joint_names]
