@@ -83,6 +83,8 @@ class ArmPlant:
             a = (i + 1) / n
             d.ctrl[:] = (1 - a) * self.q_cmd + a * q_next + self._lead * self.dq_cmd
             mujoco.mj_step(m, d)
+            if self.world.qpos_history is not None:  # the cameras' exposure (stereo_servo.exposure)
+                self.world.qpos_history.push(d.qpos)
         self.q_cmd = q_next
         if np.any(d.warning.number):
             bad = [mujoco.mjtWarning(i).name for i in np.flatnonzero(d.warning.number)]

@@ -167,6 +167,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "samples": ("int", 4, "multisample anti-aliasing of every frame (4: like a sensor's pixel-area integration, halves the vision's errors; 0: crisp edges, about 2× faster on CPU)"),
         "capture_samples": ("int", 4, "anti-aliasing of the one t = 0 frame the contours are captured from"),
         "shadows": ("bool", False, "shadow-casting light (about 7× slower on CPU)"),
+        "exposure_ms": ("float", 0.0, "the cameras' exposure [ms]: each image is the average of renders at the physics sub-steps inside the exposure that ends at its capture (motion blur, trapezoid weights; 0: an instant; at most the control period; the two cameras' windows then render one after the other)"),
         "light_level": ("float", 1.0, "the lighting's level: the key light's and the camera-side headlight's intensity × this, in (0, 3] (the contour's tube glows by itself)"),
         "light_direction": ("vec3", [-0.5, 0.0, -1.0], "the key light's direction in the world frame (a directional light)"),
         "floor": ("bool", True, "draw a floor"),
@@ -711,6 +712,14 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         if settings["render"][key] not in (0, 1, 2, 4, 8, 16):
             raise _err(path, f"render.{key}", f"must be one of 0, 1, 2, 4, 8, 16, got {settings['render'][key]}")
     rr = settings["render"]
+    period_ms = 1e3 / e["control_rate_hz"]
+    if not 0 <= rr["exposure_ms"] <= period_ms:
+        raise _err(path, "render.exposure_ms", f"must be in [0, {period_ms:g}] ms (the control period "
+                   f"1/control_rate_hz), got {rr['exposure_ms']:g}")
+    if 0 < rr["exposure_ms"] < 1e3 * e["physics_dt_s"]:
+        raise _err(path, "render.exposure_ms", f"{rr['exposure_ms']:g} ms is shorter than one physics step "
+                   f"(episode.physics_dt_s = {1e3 * e['physics_dt_s']:g} ms), the blur's time resolution; allowed: 0 "
+                   "or at least one physics step")
     if not 0 < rr["light_level"] <= 3:
         raise _err(path, "render.light_level", f"must be in (0, 3], got {rr['light_level']}")
     if np.linalg.norm(rr["light_direction"]) < 1e-9:

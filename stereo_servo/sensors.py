@@ -128,6 +128,7 @@ class RenderedSensor:
     """
 
     def __init__(self, scene, world, rng: np.random.Generator, renderer_class=None) -> None:
+        from .exposure import QposHistory, exposed, exposure_samples
         from .render import StereoRenderer, resolve_parallel
 
         #: the renderer class (a subclass of StereoRenderer edits what the cameras read out)
@@ -149,8 +150,13 @@ class RenderedSensor:
         self._look_every = max(int(round(BRIDGE_LOOK_PERIOD_S * rate)), 1)  # [steps]
         self._dt = 1.0 / rate
         self.trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
-        self.renderer = self.renderer_class(world, samples=rset.samples,
-                                            parallel=resolve_parallel(rset.parallel, world.model))
+        n = exposure_samples(rset.exposure_ms, scene.config.episode.physics_dt_s)
+        if n > 1:  # motion blur: the images average the arm's states over the exposure
+            world.qpos_history = QposHistory(n, world.data.qpos)
+            self.renderer = exposed(self.renderer_class)(world, samples=rset.samples)
+        else:
+            self.renderer = self.renderer_class(world, samples=rset.samples,
+                                                parallel=resolve_parallel(rset.parallel, world.model))
         self.readout = RoiReadout(self.renderer, self.trackers,
                                   roi_size(scene.settings, scene.resolution) if rset.roi else None,
                                   noise=self._noise)

@@ -182,11 +182,16 @@ class World:
     qpos_adr: np.ndarray
     dof_adr: np.ndarray
     contour_geoms: np.ndarray
+    #: the arm's qpos at the last physics sub-steps, for a camera's exposure
+    #: (:mod:`stereo_servo.exposure`; None: instantaneous images)
+    qpos_history: object = None
 
     def reset(self) -> None:
         """Back to the scene's initial configuration, at rest."""
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key("initial").id)
         mujoco.mj_forward(self.model, self.data)
+        if self.qpos_history is not None:
+            self.qpos_history.reset(self.data.qpos)
 
     @property
     def q(self) -> np.ndarray:
