@@ -170,6 +170,8 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "exposure_ms": ("float", 0.0, "the cameras' exposure [ms]: each image is the average of renders at the physics sub-steps inside the exposure that ends at its capture (motion blur, trapezoid weights; 0: an instant; at most the control period; the two cameras' windows then render one after the other)"),
         "light_level": ("float", 1.0, "the lighting's level: the key light's and the camera-side headlight's intensity × this, in (0, 3] (the contour's tube glows by itself)"),
         "light_direction": ("vec3", [-0.5, 0.0, -1.0], "the key light's direction in the world frame (a directional light)"),
+        "light_level_end": ("float", 0.0, "a slow change of the lighting: its level at episode.duration_s, reached linearly from light_level (0: no change; the video keeps the start's lighting)"),
+        "light_direction_end": ("vec3", [0.0, 0.0, 0.0], "… and the key light's direction then, turned to uniformly from light_direction (zeros: no change)"),
         "floor": ("bool", True, "draw a floor"),
         "roi": ("bool", True, "after t = 0 each camera renders only a window around the predicted tip (a region-of-interest readout, same intrinsics), and a full frame when the tip nears the window's side or is lost; false: full frames every step"),
         "roi_px": ("int", 0, "side of the window [px], at least the tip search's window plus the tip's motion per step (0: a tenth of the image width, 128 px at 1280×960)"),
@@ -724,6 +726,14 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         raise _err(path, "render.light_level", f"must be in (0, 3], got {rr['light_level']}")
     if np.linalg.norm(rr["light_direction"]) < 1e-9:
         raise _err(path, "render.light_direction", "must not be the zero vector")
+    if rr["light_level_end"] != 0 and not 0 < rr["light_level_end"] <= 3:
+        raise _err(path, "render.light_level_end", f"must be 0 (no change) or in (0, 3], got {rr['light_level_end']}")
+    if np.linalg.norm(rr["light_direction_end"]) > 0:
+        a = np.asarray(rr["light_direction"], float) / np.linalg.norm(rr["light_direction"])
+        b = np.asarray(rr["light_direction_end"], float) / np.linalg.norm(rr["light_direction_end"])
+        if a @ b < -1 + 1e-6:
+            raise _err(path, "render.light_direction_end", "must not be opposite to light_direction (the turn "
+                       "between them is not unique)")
     sn = rr["sensor_noise"]
     if sn["full_well_e"] < 0 or (0 < sn["full_well_e"] < 10):
         raise _err(path, "render.sensor_noise.full_well_e", f"must be 0 (no sensor noise) or ≥ 10 e-, got {sn['full_well_e']}")

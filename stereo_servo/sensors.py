@@ -150,6 +150,7 @@ class RenderedSensor:
         self._look_every = max(int(round(BRIDGE_LOOK_PERIOD_S * rate)), 1)  # [steps]
         self._dt = 1.0 / rate
         self.trackers = [TipTracker(DEFAULT_VISION_CONFIG, camera=c.name) for c in scene.rig.cameras]
+        self._light_changes = bool(rset.light_level_end) or bool(np.any(rset.light_direction_end))
         n = exposure_samples(rset.exposure_ms, scene.config.episode.physics_dt_s)
         if n > 1:  # motion blur: the images average the arm's states over the exposure
             world.qpos_history = QposHistory(n, world.data.qpos)
@@ -168,6 +169,10 @@ class RenderedSensor:
         return add_pixel_noise(images, self._sigma, self._rng)
 
     def acquire(self) -> tuple[np.ndarray, ...]:
+        if self._light_changes:
+            from .world import set_lighting
+
+            set_lighting(self.world, self._step * self._dt)
         return self.readout.render()
 
     def capture(self, frames) -> tuple[Polyline, Polyline]:

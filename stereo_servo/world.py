@@ -23,6 +23,8 @@ from .scene import Scene
 __all__ = ["World", "build_world", "build_spec", "export_xml", "camera_quat", "camera_principal_pixel", "add_camera",
            "TUBE_SEGMENT_M", "CONTOUR_RGB"]
 
+HEADLIGHT_GAIN = 0.35  # the camera-side headlight's ambient and diffuse at render.light_level = 1
+KEY_LIGHT_GAIN = 0.6  # the key light's diffuse at render.light_level = 1
 TUBE_SEGMENT_M = 2e-3  # [m] spacing of the rings of the rendered contour tube
 CONTOUR_RGB = (0.1, 0.9, 0.1)  # saturated green, emissive: the vision pipeline's contour colour
 
@@ -77,8 +79,8 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
     spec.visual.quality.offsamples = scene.config.render.samples  # multisample anti-aliasing
     spec.visual.quality.shadowsize = 4096
     level = scene.config.render.light_level
-    spec.visual.headlight.ambient = [0.35 * level] * 3
-    spec.visual.headlight.diffuse = [0.35 * level] * 3
+    spec.visual.headlight.ambient = [HEADLIGHT_GAIN * level] * 3
+    spec.visual.headlight.diffuse = [HEADLIGHT_GAIN * level] * 3
     spec.visual.headlight.specular = [0.0, 0.0, 0.0]
     spec.option.timestep = scene.config.episode.physics_dt_s
     wb = spec.worldbody
@@ -104,7 +106,7 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
         dir=list(scene.config.render.light_direction),
         type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
         castshadow=bool(scene.config.render.shadows),
-        diffuse=[0.6 * level] * 3,
+        diffuse=[KEY_LIGHT_GAIN * level] * 3,
         specular=[0.1, 0.1, 0.1],
     )
 
@@ -216,6 +218,39 @@ class World:
     @property
     def velocity_limit(self) -> np.ndarray:
         return np.asarray(self.model.numeric("velocity_limit").data, float).copy()
+
+
+def lighting_at(scene: Scene, t: float) -> tuple[float, np.ndarray]:
+    """The lighting's level and the key light's unit direction at time ``t`` [s]: the start's,
+    or on the way to ``render.light_level_end`` / ``light_direction_end`` (linear in the level,
+    uniform in the angle), reached at ``episode.duration_s``."""
+    r = scene.config.render
+    a = min(max(t / scene.config.episode.duration_s, 0.0), 1.0)
+    level = r.light_level if not r.light_level_end else (1 - a) * r.light_level + a * r.light_level_end
+    d0 = np.asarray(r.light_direction, float)
+    d0 = d0 / np.linalg.norm(d0)
+    if not np.any(r.light_direction_end):
+        return float(level), d0
+    d1 = np.asarray(r.light_direction_end, float)
+    d1 = d1 / np.linalg.norm(d1)
+    angle = float(np.arccos(np.clip(d0 @ d1, -1.0, 1.0)))
+    if angle < 1e-12:
+        return float(level), d0
+    d = (np.sin((1 - a) * angle) * d0 + np.sin(a * angle) * d1) / np.sin(angle)  # slerp
+    return float(level), d / np.linalg.norm(d)
+
+
+def set_lighting(world: "World", t: float) -> None:
+    """Put the scene's lighting at time ``t`` into the world's model (and the light's current
+    direction into its data): the renders that follow see it."""
+    level, d = lighting_at(world.scene, t)
+    m = world.model
+    m.vis.headlight.ambient[:] = HEADLIGHT_GAIN * level
+    m.vis.headlight.diffuse[:] = HEADLIGHT_GAIN * level
+    lid = m.light("key_light").id
+    m.light_diffuse[lid] = KEY_LIGHT_GAIN * level
+    m.light_dir[lid] = d
+    world.data.light_xdir[lid] = d
 
 
 def build_world(scene: Scene, spec: mujoco.MjSpec | None = None) -> World:
