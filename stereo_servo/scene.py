@@ -29,6 +29,7 @@ from .errors import ModelError, SceneError, StereoServoError
 from .robots import DEFAULT_ROBOT, ROBOTS
 from .controllers import COMMON_KEYS, CONTROLLERS, DEFAULT_CONTROLLER
 from .data import scene_files, scenes_dir
+from .props import PART_KEYS, PROP_KEYS
 from .settings import SceneSettings, freeze_table
 
 __all__ = ["Scene", "StartPose", "load_scene", "list_scenes", "resolve_scene_path", "resolve_start", "SCHEMA", "parse_override"]
@@ -160,6 +161,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "stop_at_completion": ("bool", True, "end the episode when the contour is completed (false: hold until duration_s)"),
         "plant_noise_px": ("float", 0.0, "on the kinematic plant only (`sweep --plant`, `simulate_scene`): Gaussian noise on each pixel coordinate its ideal sensor measures [px]; the rendered loop's noise comes from its images"),
     },
+    "part": PART_KEYS,  # a part under the contour (stereo_servo.props)
     "model": {
         "file": ("str", "", "a camera model file written by `stereo-servo calibrate` (a path relative to the scene file; one given by `--set`, to the working directory): the controller's approximate model G_q is that model, in place of model_error's hand-set errors"),
     },
@@ -167,6 +169,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "samples": ("int", 4, "multisample anti-aliasing of every frame (4: like a sensor's pixel-area integration, halves the vision's errors; 0: crisp edges, about 2× faster on CPU)"),
         "capture_samples": ("int", 4, "anti-aliasing of the one t = 0 frame the contours are captured from"),
         "shadows": ("bool", False, "shadow-casting light (about 7× slower on CPU)"),
+        "clutter": ("bool", False, "a standard cell around the scene (stereo_servo.props.clutter_props): a speckled bench under the contour, a light wall behind the robot, a blue bin, a yellow box and a white can"),
         "exposure_ms": ("float", 0.0, "the cameras' exposure [ms]: each image is the average of renders at the physics sub-steps inside the exposure that ends at its capture (motion blur, trapezoid weights; 0: an instant; at most the control period; the two cameras' windows then render one after the other)"),
         "light_level": ("float", 1.0, "the lighting's level: the key light's and the camera-side headlight's intensity × this, in (0, 3] (the contour's tube glows by itself)"),
         "light_direction": ("vec3", [-0.5, 0.0, -1.0], "the key light's direction in the world frame (a directional light)"),
@@ -190,7 +193,7 @@ TARGET_MAX_OFFSET_DIAGONAL = 0.02
 #: render and OpenCV's distortion model still describe (a fisheye needs another lens model).
 FOV_RANGE_DEG = (0.5, 150.0)
 _MAX_RESOLUTION = 8192  # [px] per side: beyond any offscreen buffer MuJoCo gives on a CPU
-_TABLES = {"rig", "arm", "controller", "vision", "episode", "render", "contour", "model_error", "model"}
+_TABLES = {"rig", "arm", "controller", "vision", "episode", "render", "contour", "model_error", "model", "part", "prop"}
 
 
 def _err(path: str, key: str | None, msg: str) -> SceneError:
@@ -429,6 +432,57 @@ def _make_camera(path: str, idx: int, cam: dict, rig: dict) -> CameraSpec:
     return spec
 
 
+def _check_props(path: str, raw: Any) -> list[dict]:
+    """The ``[[prop]]`` tables, each checked: its kind, texture, size, position, and a colour
+    the vision would not take for the tip or the contour."""
+    from .props import PROP_KEYS, PROP_KINDS, PROP_TEXTURES, prop_color_problem
+
+    if not isinstance(raw, list) or not all(isinstance(p, dict) for p in raw):
+        raise _err(path, "prop", "expected [[prop]] tables (an array of tables)")
+    out = []
+    for i, p in enumerate(raw):
+        key = f"prop[{i}]"
+        t = _check_table(path, key, p, PROP_KEYS)
+        t["name"] = t["name"] or f"prop{i}"
+        if t["position_m"] is None:
+            raise _err(path, f"{key}.position_m", "missing required key")
+        if t["kind"] not in PROP_KINDS:
+            raise _err(path, f"{key}.kind", f"unknown kind {t['kind']!r}; allowed: {', '.join(PROP_KINDS)}")
+        if t["texture"] not in PROP_TEXTURES:
+            raise _err(path, f"{key}.texture", f"unknown texture {t['texture']!r}; allowed: {', '.join(PROP_TEXTURES)}")
+        need = {"box": 3, "cylinder": 2, "sphere": 1}[t["kind"]]
+        if not all(0 < v <= 5 for v in t["size_m"][:need]):
+            raise _err(path, f"{key}.size_m", f"a {t['kind']} needs its first {need} sizes in (0, 5] m, got {t['size_m']}")
+        if not all(0 <= v <= 1 for v in t["rgb"]):
+            raise _err(path, f"{key}.rgb", f"each channel must be in [0, 1], got {t['rgb']}")
+        why = prop_color_problem(t["rgb"])
+        if why:
+            raise _err(path, f"{key}.rgb", f"{t['rgb']}: {why}; allowed: any other colour (a grey, blue, yellow, …)")
+        if any(q["name"] == t["name"] for q in out):
+            raise _err(path, f"{key}.name", f"two props are named {t['name']!r}")
+        out.append(t)
+    return out
+
+
+def _check_part(path: str, part: dict, contour: Contour) -> None:
+    from .props import prop_color_problem
+
+    if part["kind"] not in ("none", "flare"):
+        raise _err(path, "part.kind", f"unknown kind {part['kind']!r}; allowed: none, flare")
+    if part["kind"] == "none":
+        return
+    if not contour.closed:
+        raise _err(path, "part.kind", "a flare's rim is the contour, which must be closed (a circle, an ellipse, a "
+                   "closed spline)")
+    if not 0 < part["depth_m"] <= 0.2:
+        raise _err(path, "part.depth_m", f"must be in (0, 0.2] m, got {part['depth_m']}")
+    if not 0 <= part["flare_deg"] <= 60:
+        raise _err(path, "part.flare_deg", f"must be in [0, 60] deg, got {part['flare_deg']}")
+    why = prop_color_problem(part["rgb"])
+    if why:
+        raise _err(path, "part.rgb", f"{part['rgb']}: {why}")
+
+
 def _model_from_file(path: str, settings: dict, rig: StereoRig) -> StereoRig:
     """The model rig of ``model.file`` (:mod:`stereo_servo.camera_model`), which replaces
     ``model_error``: a scene that gives both is refused, naming the keys."""
@@ -648,7 +702,7 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         if k not in top_keys:
             raise _unknown_key(path, "", k, sorted(top_keys))
     settings: dict[str, Any] = _check_table(path, "", {k: v for k, v in raw.items() if k not in _TABLES}, SCHEMA[""])
-    for table in ("rig", "arm", "controller", "vision", "episode", "render", "model"):
+    for table in ("rig", "arm", "controller", "vision", "episode", "render", "model", "part"):
         sub = raw.get(table, {})
         if not isinstance(sub, dict):
             raise _err(path, table, "expected a table")
@@ -815,6 +869,8 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         except ModelError as exc:
             raise _err(path, "model_error", str(exc)) from None
     contour = _make_contour(path, settings["contour"])
+    settings["prop"] = _check_props(path, raw.get("prop", []))
+    _check_part(path, settings["part"], contour)
     if tc:
         _check_target_offset(path, settings, rig.cameras[names.index(tc)], contour)
     settings["name"] = settings["name"] or name_default
@@ -868,6 +924,8 @@ def _typed(settings: dict[str, Any]) -> SceneSettings:
         model_error={n: freeze_table("ModelErrorSettings", _MODEL_ERROR_KEYS, me)
                      for n, me in settings["model_error"].items()},
         model=freeze_table("ModelSettings", SCHEMA["model"], settings["model"]),
+        part=freeze_table("PartSettings", SCHEMA["part"], settings["part"]),
+        props=tuple(freeze_table("PropSettings", PROP_KEYS, p) for p in settings["prop"]),
     )
 
 
@@ -971,6 +1029,8 @@ def scene_keys(scene: "Scene") -> list[tuple[str, str, Any, str]]:
     for cam in scene.rig.cameras:
         add(f"model_error.{cam.name}.", _MODEL_ERROR_KEYS)
     add("model.", SCHEMA["model"])
+    add("part.", SCHEMA["part"])
+    add("prop[i].", PROP_KEYS)
     add("arm.", SCHEMA["arm"])
     kind = scene.settings["controller"]["kind"]
     add("controller.", SCHEMA["controller"].for_kind(kind))
@@ -1009,6 +1069,8 @@ def reference_table() -> str:
         add(f"contour.({kind}) ", keys)
     add("model_error.CAMERA.", _MODEL_ERROR_KEYS)
     add("model.", SCHEMA["model"])
+    add("part.", SCHEMA["part"])
+    add("prop[i].", PROP_KEYS)
     add("arm.", SCHEMA["arm"])
     add("controller.", COMMON_KEYS)
     seen_layers: set[tuple[str, ...]] = set()

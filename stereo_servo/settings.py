@@ -64,3 +64,5 @@ class SceneSettings:
     contour: Any
     model_error: Mapping[str, Any]
     model: Any  # [model]: file, a calibrated camera model in place of model_error
+    part: Any  # [part]: the contour as a feature of a part (stereo_servo.props)
+    props: tuple  # [[prop]]: the other objects in the cell

@@ -114,6 +114,10 @@ def build_spec(scene: Scene) -> mujoco.MjSpec:
         add_camera(wb, cam)
 
     _add_tube(spec, scene)
+    from .props import add_part, add_props, clutter_props
+
+    add_part(spec, scene)
+    add_props(spec, [*scene.settings["prop"], *(clutter_props(scene) if scene.config.render.clutter else [])])
 
     q0 = scene.initial_q if scene.initial_q is not None else np.array(spec.key("home").qpos)
     key = spec.add_key(name="initial", qpos=list(q0), ctrl=list(q0))
@@ -275,6 +279,9 @@ def build_world(scene: Scene, spec: mujoco.MjSpec | None = None) -> World:
         contour_geoms=geoms,
     )
     world.reset()
+    from .props import check_unhidden
+
+    check_unhidden(world)
     return world
 
 
