@@ -32,6 +32,7 @@ nav:
       - Controllers compared: results/comparison.md
       - Monte Carlo: results/monte_carlo.md
       - Lens distortion: results/lens.md
+      - Calibration: results/calibration.md
       - Cost per step: results/cost.md
       - Resolution: results/resolution.md
       - Vision: results/vision.md

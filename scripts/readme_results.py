@@ -400,7 +400,12 @@ def headline_table() -> str:
     speed = [m["mean_speed_mm_s"] for m in res.values()]
     done = sum(m["status"] == "completed" for m in res.values())
     others = sorted(f"`{n}` {m['status']}" for n, m in res.items() if m["status"] != "completed")
-    rows.append(f"| the {len(res)} shipped scenes | rendered 1280×960, OpenCV vision, dynamic UR5/Panda | "
+    from stereo_servo.scene import list_scenes
+
+    shipped = len(list_scenes())
+    label = f"the {len(res)} shipped scenes" if len(res) == shipped else \
+        f"{len(res)} of the {shipped} shipped scenes (the study predates `{'`, `'.join(sorted(set(n for n, _ in list_scenes()) - set(res)))}`)"
+    rows.append(f"| {label} | rendered 1280×960, OpenCV vision, dynamic UR5/Panda | "
                 f"{done} `completed`{' (' + ', '.join(others) + ')' if others else ''}; p95 {min(p95):.2f}–{max(p95):.2f} mm "
                 f"at {min(speed):.1f}–{max(speed):.1f} mm/s ([closed loop](docs/results/resolution.md)) |")
     tan = _load("tangency.json")["summary"]
@@ -434,6 +439,17 @@ def headline_table() -> str:
         if cells:
             rows.append(f"| the paper's law alone against `chang` | the ablation's plant family | {'; '.join(cells)} "
                         f"([method](docs/method.md)) |")
+    cal = RESULTS / "calibration.json"
+    if cal.exists():
+        d = json.loads(cal.read_text())
+        sc = d["scenes"]
+        rend = [r["rendered_calibrated"] for r in sc if "rendered_calibrated" in r]
+        done = sum(r["status"] == "completed" for r in rend)
+        fc = d["false_completions"]
+        rows.append(f"| {len({r['scene'] for r in sc})} shipped scenes calibrated with a ChArUco board on the arm "
+                    f"({len(sc)} calibrations) | plant, and rendered | model within {max(r['contour_px'] for r in sc):.2f} px "
+                    f"of the true cameras over the contour; {done}/{len(rend)} rendered `completed`, **{fc} false** "
+                    f"([calibration](docs/results/calibration.md)) |")
     return "\n".join(rows)
 
 
@@ -505,6 +521,61 @@ def lens_table(name: str = "lens.json") -> str:
 
 
 BLOCKS["lens-table"] = lens_table
+
+
+def calibration_table(name: str = "calibration.json") -> str:
+    """The calibration study (scripts/calibration_study.py): per shipped scene, the calibrated
+    model's worst errors over its seeds and the episodes it drives, then the number of poses.
+    Refuses a JSON without provenance."""
+    from stereo_servo.provenance import check_provenance
+
+    path = RESULTS / name
+    d = json.loads(path.read_text())
+    prov = check_provenance(d, str(path.relative_to(REPO_ROOT)))
+    scenes = list(dict.fromkeys(r["scene"] for r in d["scenes"]))
+
+    def ep(c):
+        if c is None:
+            return "—"
+        if c["false_completion"]:
+            return "**false**"
+        return _f(c["p95_mm"], ".3f") if c["status"] == "completed" else c["status"]
+
+    rows = ["| scene | seeds | RMS px | rotation ° | position mm | focal % | contour px | plant, shipped G_q | "
+            "plant, calibrated | rendered, calibrated |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for sc in scenes:
+        rs = [r for r in d["scenes"] if r["scene"] == sc]
+        worst = {k: max(r[k] for r in rs) for k in ("rms_px", "rotation_deg", "position_mm", "focal_pct", "contour_px")}
+        plant = " / ".join(ep(r["plant_calibrated"]) for r in rs)
+        rend = next((ep(r["rendered_calibrated"]) for r in rs if "rendered_calibrated" in r), "—")
+        rows.append(f"| `{sc}` | {len(rs)} | {worst['rms_px']:.3f} | {worst['rotation_deg']:.3f} | "
+                    f"{worst['position_mm']:.2f} | {worst['focal_pct']:.3f} | {worst['contour_px']:.3f} | "
+                    f"{ep(rs[0]['plant_shipped_gq'])} | {plant} | {rend} |")
+    rows += ["", "Errors: the worst camera of the worst seed, against the true rig. Episodes: p95 [mm] after "
+             "contact (a status where it did not complete); the plant column lists each seed. "
+             f"**{d['false_completions']} false completions; {len(d['failures'])} calibrations failed.**", ""]
+    poses = [r for r in d["poses"] if "failed" not in r]
+    ns = sorted({r["poses"] for r in d["poses"]})
+    rows += ["| poses (`circle_distorted`) | rotation ° | position mm | principal px | k1 error | contour px |",
+             "|---|---|---|---|---|---|"]
+    for n in ns:
+        rs = [r for r in poses if r["poses"] == n]
+        failed = sum(1 for r in d["poses"] if r["poses"] == n and "failed" in r)
+        if not rs:
+            rows.append(f"| {n} | failed ({failed}) | | | | |")
+            continue
+        med = {k: float(np.median([r[k] for r in rs])) for k in ("rotation_deg", "position_mm", "principal_px",
+                                                                   "k1_error", "contour_px")}
+        rows.append(f"| {n}{f' ({failed} failed)' if failed else ''} | {med['rotation_deg']:.3f} | "
+                    f"{med['position_mm']:.2f} | {med['principal_px']:.2f} | {med['k1_error']:.4f} | "
+                    f"{med['contour_px']:.3f} |")
+    rows += ["", "Medians over the seeds; the worst camera of each calibration.", "",
+             f"`{prov['command']}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} ({prov['date'][:10]}), "
+             f"{len(d['scenes']) + len(d['poses'])} calibrations in {d['wall_s'] / 60:.1f} min."]
+    return "\n".join(rows)
+
+
+BLOCKS["calibration-table"] = calibration_table
 
 
 def main(argv: list[str] | None = None) -> int:
