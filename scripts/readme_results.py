@@ -578,6 +578,61 @@ def calibration_table(name: str = "calibration.json") -> str:
 BLOCKS["calibration-table"] = calibration_table
 
 
+def realism_table(name: str = "realism.json") -> str:
+    """The realism study (scripts/realism_study.py): per factor and level (rows) and scene
+    (columns), p95 [mm] (or the status), and the vision's own p95 error [px]; then the goals.
+    Refuses a JSON without provenance."""
+    from stereo_servo.provenance import check_provenance
+
+    path = RESULTS / name
+    d = json.loads(path.read_text())
+    prov = check_provenance(d, str(path.relative_to(REPO_ROOT)))
+    scenes = list(dict.fromkeys(r["scene"] for r in d["rows"]))
+    cells = {(r["factor"], r["level"], r["scene"]): r for r in d["rows"]}
+    order = list(dict.fromkeys((r["factor"], r["level"]) for r in d["rows"]))
+
+    def show(r):
+        if r is None:
+            return "—"
+        if r.get("false_completion"):
+            return "**false**"
+        v = (r.get("vision_error_px") or {}).get("p95")
+        vis = f" ({v:.2f} px)" if v is not None else ""
+        if r["status"] != "completed":
+            return f"{r['status']}{vis}"
+        return f"{_f(r['p95_mm'], '.3f')}{vis}"
+
+    rows = ["| factor | level | " + " | ".join(f"`{s}`" for s in scenes) + " |", "|---|---|" + "---|" * len(scenes)]
+    for f, lv in order:
+        rows.append(f"| {f} | {lv} | " + " | ".join(show(cells.get((f, lv, s))) for s in scenes) + " |")
+    done = [r for r in d["rows"] if r["factor"] == "all" and r["level"] == "calibrated"]
+    goal = [r for r in done if r["scene"] in ("circle", "knot", "part_rim")]
+    met = [r for r in goal if r["status"] == "completed" and (r.get("p95_mm") or 9) <= 0.5 and (r.get("speed_mm_s") or 0) >= 15]
+    ratio = [r["step_over_two_full_renders"] for r in d["rows"]
+             if r["factor"] in ("lens", "noise") and "step_over_two_full_renders" in r]
+    fails = []
+    for sc in scenes:
+        bad = [float(lv.split()[1]) for (f, lv, s), r in cells.items()
+               if s == sc and f == "lens" and (r["status"] != "completed" or r.get("false_completion"))]
+        fails.append(f"`{sc}` {min(bad, key=abs):+.1f}" if bad else f"`{sc}` none")
+    rows += ["", "p95 [mm] after contact, rendered at 1280×960 (a status where the episode did not complete), and "
+             "in brackets the vision's own error: the p95 over the steps of the measured tip centre against the true "
+             "tip's projection [px]. `lens` cells run a pinhole G_q (the lens is an unmodelled error).", "",
+             f"**{d['false_completions']} false completions in {len(d['rows'])} episodes.** Goal (every factor at the "
+             f"typical level, the calibrated model, p95 ≤ 0.5 mm at ≥ 15 mm/s on `circle`, `knot`, `part_rim`): "
+             f"{len(met)} of {len(goal)} met. A pinhole G_q stops completing at k1 (nearest zero; none: not within "
+             f"-0.3…+0.1): {'; '.join(fails)}. The step with a lens or sensor noise costs "
+             f"{min(ratio):.2f}–{max(ratio):.2f}× two full-frame renders of the same scene (ROI kept; goal ≤ 0.5)."
+             if ratio else "", "",
+             f"`{prov['command']}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} ({prov['date'][:10]}), "
+             f"{len(d['rows'])} episodes in {d['wall_s'] / 60:.0f} min (2 worker processes)."]
+    return "\n".join(rows)
+
+
+if (RESULTS / "realism.json").exists():
+    BLOCKS["realism-table"] = realism_table
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--write", action="store_true")

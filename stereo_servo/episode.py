@@ -148,10 +148,8 @@ def run_episode(
         scene = load_scene(scene, overrides)
     elif overrides:
         raise StereoServoError("overrides apply to a scene path or name; load_scene(path, overrides) first")
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        OutputDir(out).check()  # before the world is built
-    return run(build_stages(scene), out_dir=out_dir, video=video, figure=figure, progress=progress,
+    checked = OutputDir(Path(out_dir)).check() if out_dir is not None else None  # before the world is built
+    return run(build_stages(scene), out_dir=checked, video=video, figure=figure, progress=progress,
                max_steps=max_steps, timer=timer, stop_on=stop_on, rerun=rerun, rerun_spawn=rerun_spawn)
 
 
@@ -167,13 +165,20 @@ def run(
     stop_on: Callable[[Status], bool] | None = None,
     rerun: str | Path | None = None,
     rerun_spawn: bool = False,
+    extra_metrics: Callable[[], dict[str, Any]] | None = None,
 ) -> EpisodeResult:
     """Run the episode of ``stages`` (:func:`~stereo_servo.stages.build_stages`, used once)
-    and write its results; the arguments are :func:`run_episode`'s."""
+    and write its results; the arguments are :func:`run_episode`'s (``out_dir`` may be an
+    :class:`~stereo_servo.records.OutputDir` already checked). ``extra_metrics``: called once
+    the episode has ended, its keys join ``metrics.json`` before it is written (the viewer's
+    own figures)."""
     scene, world, plant, sensor, controller, rec = (stages.scene, stages.world, stages.plant, stages.sensor,
                                                     stages.controller, stages.recorder)
-    out = Path(out_dir) if out_dir is not None else None
-    outdir = OutputDir(out).check() if out is not None else None  # before any simulation
+    if isinstance(out_dir, OutputDir):
+        outdir, out = out_dir, out_dir.path
+    else:
+        out = Path(out_dir) if out_dir is not None else None
+        outdir = OutputDir(out).check() if out is not None else None  # before any simulation
     video = bool(video and out is not None and not video_disabled())
     if rerun is not None or rerun_spawn:
         from .rerun_recording import require_viewer_extra
@@ -220,11 +225,12 @@ def run(
         sensor.close()
         video_stats = rec.close()
     return finish(stages, end, timer, time.perf_counter() - wall0, video_stats=video_stats, outdir=outdir,
-                  figure=figure)
+                  figure=figure, extra_metrics=extra_metrics)
 
 
 def finish(stages: Stages, end: LoopEnd, timer: PhaseTimer | None, wall_s: float, *, video_stats=None,
-           outdir: OutputDir | None = None, figure: bool = False) -> EpisodeResult:
+           outdir: OutputDir | None = None, figure: bool = False,
+           extra_metrics: Callable[[], dict[str, Any]] | None = None) -> EpisodeResult:
     """The result of a run of ``stages`` that ended ``end``: the log, the metrics (one
     function for every caller), the verdict on the tip's evidence, and the files in ``outdir``."""
     scene, rec = stages.scene, stages.recorder
@@ -234,6 +240,8 @@ def finish(stages: Stages, end: LoopEnd, timer: PhaseTimer | None, wall_s: float
     metrics = _metrics(scene, arrays, end, wall_s, stages.plant.substeps, video_stats, stages.sensor,
                        stages.controller)
     status = _weak_tip_verdict(scene, arrays, end.status, metrics)
+    if extra_metrics is not None:
+        metrics.update(extra_metrics())
     result = EpisodeResult(scene=scene, status=status, metrics=metrics, log=arrays)
     if outdir is not None:
         _write_results(outdir, result, rec.writer, figure)

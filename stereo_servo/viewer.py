@@ -105,8 +105,8 @@ def view_episode(scene: "Scene", *, out_dir: str | Path | None = None, realtime:
             handle.cam.azimuth, handle.cam.elevation = 200.0, -25.0
         pacer = _Pacer(handle, realtime)
         stages.recorder.watchers.append(pacer)
-        result = run(stages, out_dir=out_dir, video=False, figure=out_dir is not None)
-        result.metrics["viewer"] = {"behind_steps": pacer.behind_steps, "realtime": realtime}
+        result = run(stages, out_dir=out_dir, video=False, figure=out_dir is not None,
+                     extra_metrics=lambda: {"viewer": {"behind_steps": pacer.behind_steps, "realtime": realtime}})
         if handle.is_running():
             handle.sync()
             time.sleep(0.3)  # let the viewer's thread draw the last state
@@ -115,10 +115,6 @@ def view_episode(scene: "Scene", *, out_dir: str | Path | None = None, realtime:
             end = time.perf_counter() + max(0.0, keep_open_s)
             while handle.is_running() and time.perf_counter() < end:
                 time.sleep(0.05)
-    if out_dir is not None:
-        from .records import write_json
-
-        write_json(Path(out_dir) / "metrics.json", result.metrics)
     return result
 
 
