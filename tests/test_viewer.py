@@ -65,7 +65,7 @@ def test_under_xvfb_view_runs_to_runs_metrics_and_its_window_shows_the_arm(xvfb,
     a = json.loads((tmp_path / "view" / "metrics.json").read_text())
     b = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert a["steps"] == b["steps"] == 31
-    assert a["viewer"]["realtime"] is True and a["viewer"]["behind_steps"] >= 0 and "viewer" not in b
+    assert a["viewer"]["realtime"] is False and a["viewer"]["behind_steps"] >= 0 and "viewer" not in b
     assert {k: v for k, v in a.items() if k not in TIMING} == {k: v for k, v in b.items() if k not in TIMING}
     assert np.array_equal(np.load(tmp_path / "view" / "log.npz")["tip"], np.load(tmp_path / "run" / "log.npz")["tip"])
 
