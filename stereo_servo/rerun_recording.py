@@ -9,7 +9,8 @@ One row per control step on the timeline ``step`` (and the simulation time on ``
   and ``setpoint`` (y_di);
 - the 3-D world: ``world/contour`` (the true C), ``world/tip`` and ``world/tip_path`` (the
   true tip and its path so far), ``world/setpoint`` (the set-point pair triangulated under the
-  model rig G_q);
+  model rig G_q), and the arm: ``world/arm/<link>`` (each link's pose per step) with its mesh
+  (``world/arm/<link>/mesh``, logged once) and ``world/arm/tool`` (the rod, flange to tip);
 - scalars: ``scalars/distance_mm`` (to C), ``scalars/speed_mm_s`` (the commanded |u|),
   ``scalars/error_px`` (|e|), ``scalars/loop_gain`` (the controller's measured ρ where it has
   one), and ``status`` as a text log.
@@ -38,7 +39,32 @@ ENTITIES = (
     "world/cameras/<cam>/image", "world/cameras/<cam>/image/contour", "world/cameras/<cam>/image/falsified",
     "world/cameras/<cam>/image/tip", "world/cameras/<cam>/image/setpoint",
     "scalars/distance_mm", "scalars/speed_mm_s", "scalars/error_px", "scalars/loop_gain", "status",
+    "world/arm/<link>", "world/arm/<link>/mesh", "world/arm/tool",
 )
+
+
+def arm_mesh_geoms(model) -> list[tuple[str, int]]:
+    """(link name, geom id) of the arm's mesh geoms (the robot's links: not the contour, a part,
+    a prop or a calibration board)."""
+    import mujoco
+
+    out = []
+    for g in range(model.ngeom):
+        name = model.geom(g).name or ""
+        if model.geom_type[g] != mujoco.mjtGeom.mjGEOM_MESH or model.geom_bodyid[g] == 0:
+            continue
+        if name.startswith(("contour", "part_", "prop_", "calibration_")):
+            continue
+        out.append((model.body(model.geom_bodyid[g]).name, g))
+    return out
+
+
+def _vertex_normals(V: np.ndarray, F: np.ndarray) -> np.ndarray:
+    n = np.zeros_like(V)
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    for k in range(3):
+        np.add.at(n, F[:, k], fn)
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
 _PATH_POINTS = 400  # the tip's path is logged with at most this many points (decimated)
 
 
@@ -80,6 +106,14 @@ class RerunRecording:
         if spawn:
             self.rec.spawn(connect=self.path is None)
         self._views = ViewRenderer(world, scale)
+        import mujoco
+
+        self._mj = mujoco
+        self._model = world.model
+        self._data = mujoco.MjData(world.model)  # the arm's poses, apart from the episode's data
+        self._links = arm_mesh_geoms(world.model)
+        self._flange = int(world.model.geom_bodyid[world.tip_geom])  # the tool's body: the flange
+        self.scene_tip_site = world.tip_site
         W, H = self.scene.resolution
         w, h = self._views.size
         self._k = np.array([w / W, h / H], float)  # camera pixels → image pixels
@@ -93,6 +127,15 @@ class RerunRecording:
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
         rec.log("world/contour", rr.LineStrips3D([self.scene.contour.dense(1e-3)], colors=[(40, 220, 40)],
                                                  radii=0.001), static=True)
+        m = self._model
+        for link, g in self._links:
+            mid = m.geom_dataid[g]
+            V = m.mesh_vert[m.mesh_vertadr[mid]:m.mesh_vertadr[mid] + m.mesh_vertnum[mid]].astype(np.float32)
+            F = m.mesh_face[m.mesh_faceadr[mid]:m.mesh_faceadr[mid] + m.mesh_facenum[mid]].astype(np.uint32)
+            rgb = (np.clip(m.geom_rgba[g][:3], 0, 1) * 255).astype(np.uint8)
+            rec.log(f"world/arm/{link}/mesh", rr.Mesh3D(vertex_positions=V, triangle_indices=F,
+                                                       vertex_normals=_vertex_normals(V, F).astype(np.float32),
+                                                       albedo_factor=[*rgb.tolist(), 255]), static=True)
         w, h = self._views.size
         for cam in self.scene.rig.cameras:
             K = cam.K * np.array([[self._k[0]], [self._k[1]], [1.0]])  # the downscaled image's intrinsics
@@ -132,6 +175,13 @@ class RerunRecording:
                 s = np.linspace(lo, hi, max(int(hi - lo) + 2, 2))
                 arcs.append(record.contours[i].point_at(s) * self._k)
             rec.log(f"{base}/falsified", rr.LineStrips2D(arcs, colors=[(255, 0, 255)], radii=1.0))
+        d = self._data
+        d.qpos[:] = qpos
+        self._mj.mj_kinematics(self._model, d)
+        for link, g in self._links:
+            rec.log(f"world/arm/{link}", rr.Transform3D(translation=d.geom_xpos[g], mat3x3=d.geom_xmat[g].reshape(3, 3)))
+        rec.log("world/arm/tool", rr.LineStrips3D([[d.xpos[self._flange], d.site_xpos[self.scene_tip_site]]],
+                                                  colors=[(90, 90, 96)], radii=0.004))
         tip = np.asarray(record.tip, float)
         self._path.append(tip)
         stride = max(1, int(np.ceil(len(self._path) / _PATH_POINTS)))

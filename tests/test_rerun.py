@@ -41,12 +41,24 @@ def test_the_recording_holds_every_entity_one_row_per_step_and_changes_nothing(t
     rows, cols = _read(path)
     steps = len(recorded.log["t"])
     cams = [c.name for c in recorded.scene.rig.cameras]
-    expected = {"/" + e.replace("<cam>", c) for e in ENTITIES for c in cams}
+    from stereo_servo.rerun_recording import arm_mesh_geoms
+    from stereo_servo.world import build_world
+
+    links = [link for link, _ in arm_mesh_geoms(build_world(recorded.scene).model)]
+    assert len(links) == 7  # the UR5's links, each with its mesh
+    expected = {"/" + e.replace("<cam>", c).replace("<link>", k) for e in ENTITIES for c in cams for k in links}
     assert expected <= set(rows), sorted(expected - set(rows))
-    static = {"/world/contour", *(f"/world/cameras/{c}" for c in cams), *(f"/world/cameras/{c}/image/contour" for c in cams)}
+    static = {"/world/contour", *(f"/world/cameras/{c}" for c in cams), *(f"/world/cameras/{c}/image/contour" for c in cams),
+              *(f"/world/arm/{k}/mesh" for k in links)}
     for entity in expected - static:
         assert rows[entity] == steps, (entity, rows[entity], steps)
         assert cols[entity]["step"] == list(range(steps)), entity  # one row per control step, in order
+    # the links' poses are the arm's at each step: the last one, from the log's joint angles
+    world = build_world(recorded.scene)
+    world.set_q(recorded.log["q"][-1])
+    g = dict(arm_mesh_geoms(world.model))["forearm_link"]
+    last = cols["/world/arm/forearm_link"]["Transform3D:translation"][-1]
+    np.testing.assert_allclose(np.array(last).reshape(-1)[:3], world.data.geom_xpos[g], atol=1e-6)
     distance = np.array([v[0] for v in cols["/scalars/distance_mm"]["Scalars:scalars"]])
     np.testing.assert_allclose(distance, recorded.log["distance"] * 1e3)
     status = [v[0] for v in cols["/status"]["TextLog:text"]]
