@@ -33,6 +33,7 @@ nav:
       - Monte Carlo: results/monte_carlo.md
       - Lens distortion: results/lens.md
       - Calibration: results/calibration.md
+      - Realism: results/realism.md
       - Cost per step: results/cost.md
       - Resolution: results/resolution.md
       - Vision: results/vision.md

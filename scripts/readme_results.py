@@ -292,6 +292,7 @@ BLOCKS["tangency-rendered-adaptive-table"] = lambda: tangency_rendered_table("ta
 BLOCKS["accuracy-adaptive-table"] = lambda: accuracy_table("accuracy_adaptive.json")
 # Without the learnt epipolar geometry (controller.learning.enabled = false), for comparison
 BLOCKS["tangency-gq-table"] = lambda: tangency_table("tangency_gq.json")
+BLOCKS["polyline-table"] = lambda: tangency_table("polyline.json")
 BLOCKS["tangency-rendered-gq-table"] = lambda: tangency_rendered_table("tangency_rendered_gq.json")
 BLOCKS["accuracy-gq-table"] = lambda: accuracy_table("accuracy_gq.json")
 

@@ -2,7 +2,8 @@
 
 Families (``stereo_servo.family``): ``closed`` (circles and ellipses of 30-90 mm, plane normals
 up to 60° from the viewing axis), ``knot`` (trefoils whose images cross themselves), ``line``
-(half of them 5-15° from an epipolar plane) and ``spline`` (open), each with the exact model
+(half of them 5-15° from an epipolar plane), ``spline`` (open) and, with ``--polyline N``,
+``polyline`` (straight segments meeting at corners: closed polygons and open chains), each with the exact model
 (the rig of scenes/circle.toml) and the 20°-rotated one (scenes/circle_rotated.toml: true cameras
 verged 20° inwards, G_q parallel). Ideal measurements unless ``--noise-px``. The controller is
 the scene's (k = 20, v_max = 50 mm/s, ε = 0.01 mm) with ``--set`` overrides of its fields.
@@ -11,6 +12,7 @@ the scene's (k = 20, v_max = 50 mm/s, ε = 0.01 mm) with ``--set`` overrides of 
     python scripts/tangency_family.py --closed 20 --quick   # a smoke run
     python scripts/tangency_family.py --set pairing=frontier -o /tmp/frontier.json
     python scripts/tangency_family.py --controller chang_adaptive -o docs/results/tangency_adaptive.json
+    python scripts/tangency_family.py --closed 0 --knot 0 --line 0 --spline 0 --polyline 30 -o docs/results/polyline.json
 """
 
 from __future__ import annotations
@@ -35,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--knot", type=int, default=10)
     ap.add_argument("--line", type=int, default=30)
     ap.add_argument("--spline", type=int, default=20)
+    ap.add_argument("--polyline", type=int, default=0,
+                    help="polylines with corners per model (closed polygons and open chains; recorded apart: "
+                         "docs/results/polyline.json)")
     ap.add_argument("--noise-px", type=float, default=0.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--controller", default="chang", metavar="KIND",
@@ -76,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         cfg = controller_config(sc)
     rows = []
     t0 = time.time()
-    for fam in ("closed", "knot", "line", "spline"):
+    for fam in ("closed", "knot", "line", "spline", "polyline"):
         n = getattr(args, fam)
         for case in make_family(fam, n, rigs, seed=args.seed):
             row = run_case(case, rigs, cfg, noise_px=args.noise_px, controller=kind, settings=settings)
@@ -85,7 +90,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"  false completion: {fam} #{case.index} {case.model}: {case.description}, "
                       f"p95 {row['p95_mm']}, coverage {row['coverage']:.3f}", flush=True)
     groups = {}
-    for fam in ("closed", "knot", "line", "spline"):
+    for fam in ("closed", "knot", "line", "spline", "polyline"):
         for model in rigs:
             sel = [r for r in rows if r["family"] == fam and r["model"] == model]
             if sel:

@@ -284,17 +284,23 @@ class Spline(Contour):
 
     kind = "points"
     scene_keys = {
-        "points_m": ("vec3list", REQUIRED, "points the smooth curve passes through [m]"),
-        "closed": ("bool", False, "close the curve (periodic spline)"),
+        "points_m": ("vec3list", REQUIRED, "points the curve passes through [m]"),
+        "closed": ("bool", False, "close the curve (periodic spline, or a closed polygon)"),
+        "interpolation": ("str", "cubic", "`cubic`: a smooth spline through the points; `linear`: straight segments "
+                          "between them, a polyline with corners"),
     }
 
     @classmethod
     def from_settings(cls, settings: dict[str, Any]) -> "Spline":
-        return cls(np.array(settings["points_m"]), closed=settings["closed"])
+        return cls(np.array(settings["points_m"]), closed=settings["closed"],
+                   interpolation=settings.get("interpolation", "cubic"))
 
-    def __init__(self, points: np.ndarray, closed: bool = False) -> None:
-        from scipy.interpolate import CubicSpline
+    def __init__(self, points: np.ndarray, closed: bool = False, interpolation: str = "cubic") -> None:
+        from scipy.interpolate import CubicSpline, interp1d
 
+        if interpolation not in ("cubic", "linear"):
+            raise ModelError(f"interpolation must be 'cubic' or 'linear', got {interpolation!r}")
+        self.interpolation = interpolation
         P = np.asarray(points, dtype=float)
         if P.ndim != 2 or P.shape[1] != 3:
             raise ModelError(f"spline points must have shape (n, 3), got {P.shape}")
@@ -310,7 +316,11 @@ class Spline(Contour):
             raise ModelError("spline points must be distinct (consecutive points coincide)")
         u = np.concatenate([[0.0], np.cumsum(chord)])
         u /= u[-1]
-        self._cs = CubicSpline(u, P, bc_type="periodic" if self.closed else "natural")
+        self.knots = u  # the points' parameters (a polyline's corners)
+        if interpolation == "linear":
+            self._cs = interp1d(u, P, axis=0, assume_sorted=True)
+        else:
+            self._cs = CubicSpline(u, P, bc_type="periodic" if self.closed else "natural")
         super().__init__()
 
     def _raw(self, t: np.ndarray) -> np.ndarray:

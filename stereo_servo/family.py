@@ -41,7 +41,7 @@ from .plant import simulate
 __all__ = ["Case", "make_family", "run_case", "summarize", "summary_lines", "other_rigs", "contour_table", "case_scene",
            "FAMILIES", "OTHER_RIG_NAMES"]
 
-FAMILIES = ("closed", "knot", "line", "spline")
+FAMILIES = ("closed", "knot", "line", "spline", "polyline")
 
 
 @dataclass(frozen=True)
@@ -189,6 +189,48 @@ def _spline(rig, rng, view_axis, center0):
     raise RuntimeError("no spline in view found")
 
 
+def _polyline(rig, rng, view_axis, center0):
+    """A polyline with corners (``interpolation = "linear"``): half of them closed polygons of
+    3–6 vertices on a jittered ring of 35–70 mm (its plane up to 50° from the viewing axis, the
+    vertices up to 8 mm out of it), half open chains of 3–5 segments of 25–45 mm turning
+    30–110° at each corner."""
+    for _ in range(200):
+        c = center0 + rng.uniform(-0.02, 0.02, 3)
+        if rng.random() < 0.5:
+            n = _tilted(view_axis, 50.0, rng)
+            a = np.cross(n, _rand_unit(rng))
+            a /= np.linalg.norm(a)
+            b = np.cross(n, a)
+            k = int(rng.integers(3, 7))
+            th = np.sort(2 * np.pi * (np.arange(k) + rng.uniform(-0.25, 0.25, k)) / k)
+            r = rng.uniform(0.035, 0.07) * rng.uniform(0.85, 1.15, k)
+            pts = c + r[:, None] * (np.cos(th)[:, None] * a + np.sin(th)[:, None] * b) + rng.uniform(-0.008, 0.008, (k, 1)) * n
+            closed, desc = True, f"closed polygon, {k} corners"
+        else:
+            k = int(rng.integers(3, 6))
+            d = _rand_unit(rng)
+            d -= 0.7 * (d @ view_axis) * view_axis  # mostly across the view
+            d /= np.linalg.norm(d)
+            pts = [c - 0.04 * d]
+            for _k in range(k):
+                pts.append(pts[-1] + rng.uniform(0.025, 0.045) * d)
+                turn = math.radians(rng.uniform(30.0, 110.0))
+                axis = np.cross(d, _rand_unit(rng))
+                axis /= np.linalg.norm(axis)
+                from .camera import rotation_about
+
+                d = rotation_about(axis, turn) @ d
+            pts = np.array(pts[:-1] + [pts[-1]])
+            closed, desc = False, f"open polyline, {k} segments"
+        try:
+            cont = Spline(np.asarray(pts), closed=closed, interpolation="linear")
+        except Exception:  # noqa: BLE001 - coincident points: draw again
+            continue
+        if _in_view(rig, cont.dense(2e-3), 10.0):
+            return cont, c, desc
+    raise RuntimeError("no polyline in view found")
+
+
 def make_family(family: str, n: int, rigs: dict[str, tuple[StereoRig, StereoRig]], *, seed: int = 0,
                 center: np.ndarray = (0.5, 0.0, 0.4)) -> list[Case]:
     """``n`` cases of ``family`` for each model in ``rigs`` (name → (true rig, model rig)). The
@@ -208,6 +250,8 @@ def make_family(family: str, n: int, rigs: dict[str, tuple[StereoRig, StereoRig]
             cont, c, desc = _knot(ref_rig, rng, view_axis, center)
         elif family == "line":
             cont, c, desc = _line(ref_rig, rng, view_axis, center, near_epipolar=(i % 2 == 0))
+        elif family == "polyline":
+            cont, c, desc = _polyline(ref_rig, rng, view_axis, center)
         else:
             cont, c, desc = _spline(ref_rig, rng, view_axis, center)
         for model, (true_rig, _) in rigs.items():
@@ -293,7 +337,7 @@ def contour_table(c: Contour, tube_radius_m: float) -> dict[str, Any]:
         return {"kind": "line", "start_m": c.start.tolist(), "end_m": c.end.tolist(), "tube_radius_m": tube_radius_m}
     if isinstance(c, Spline):
         return {"kind": "points", "points_m": c.points.tolist(), "closed": bool(c.closed),
-                "tube_radius_m": tube_radius_m}
+                "interpolation": c.interpolation, "tube_radius_m": tube_radius_m}
     raise TypeError(f"not a family contour: {type(c).__name__}")
 
 

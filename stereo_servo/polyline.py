@@ -21,7 +21,7 @@ import math
 import numpy as np
 from .errors import ModelError
 
-__all__ = ["Polyline", "NearestPoint"]
+__all__ = ["corners", "Polyline", "NearestPoint"]
 
 
 @dataclass(frozen=True)
@@ -355,3 +355,45 @@ class Polyline:
         N = len(self.vertices)
         turns, k = divmod(idx, N)
         return float(self.s[k] + turns * self.length - self.s[j0] + base)
+
+
+def corners(curve: "Polyline", scale_px: float = 8.0, min_turn_deg: float = 25.0,
+            concentration: float = 0.6, step_px: float = 0.5) -> np.ndarray:
+    """Arc lengths [px] of the corners of an image curve: where its direction turns by at least
+    ``min_turn_deg`` across ±``scale_px`` and at least ``concentration`` of that turn happens
+    within ±``scale_px``/4 (a tangent discontinuity; a smooth bend of radius R turns 2w/R over
+    ±w, so only a quarter of it within the inner quarter). One arc length per corner (the
+    sharpest point); empty for a smooth curve."""
+    L = curve.length
+    if L < 4 * scale_px:
+        return np.zeros(0)
+    s = np.arange(0.0, L, step_px)
+    if not curve.closed:
+        s = s[(s >= scale_px) & (s <= L - scale_px)]
+        if len(s) == 0:
+            return np.zeros(0)
+
+    def turn(w: float) -> np.ndarray:
+        a = curve.point_at(s) - curve.point_at(s - w)
+        b = curve.point_at(s + w) - curve.point_at(s)
+        cross = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+        return np.degrees(np.abs(np.arctan2(cross, np.einsum("ij,ij->i", a, b))))
+
+    outer, inner = turn(scale_px), turn(scale_px / 4)
+    sharp = (outer >= min_turn_deg) & (inner >= concentration * outer)
+    out = []
+    i = 0
+    n = len(s)
+    while i < n:  # one corner per run of sharp samples: its largest inner turn
+        if not sharp[i]:
+            i += 1
+            continue
+        j = i
+        while j + 1 < n and sharp[j + 1]:
+            j += 1
+        k = i + int(np.argmax(inner[i:j + 1]))
+        out.append(float(s[k]))
+        i = j + 1
+    if curve.closed and len(out) > 1 and sharp[0] and sharp[-1]:  # a run across the seam is one corner
+        out.pop()
+    return np.array(out)

@@ -129,3 +129,16 @@ def test_register_contour_checks_the_class():
     with pytest.raises(TypeError):
         register_contour(dict)  # type: ignore[arg-type]
     assert list(contour_mod.CONTOUR_KINDS) == BUILTIN
+
+
+def test_points_with_linear_interpolation_is_a_polyline_with_corners():
+    from stereo_servo.contour import Spline
+
+    pts = [[0.45, -0.05, 0.35], [0.45, 0.05, 0.35], [0.45, 0.05, 0.45], [0.45, -0.05, 0.45]]
+    sq = Spline(np.array(pts), closed=True, interpolation="linear")
+    assert sq.length == pytest.approx(0.4, abs=1e-6)
+    assert np.allclose(sq.point(0.05), [0.45, 0.0, 0.35])  # on the straight side, not a spline's bulge
+    raw = tomllib.loads((scenes_dir() / "circle.toml").read_text())
+    raw["contour"] = {"kind": "points", "points_m": pts, "closed": True, "interpolation": "quadratic"}
+    with pytest.raises(SceneError, match=r"contour.*interpolation must be 'cubic' or 'linear'"):
+        scene_from_dict(raw)

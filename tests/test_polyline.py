@@ -122,3 +122,20 @@ def test_bad_vertices():
     assert len(P) == 3
     with pytest.raises(ModelError):
         P.nearest([np.inf, 0])
+
+
+def test_corners_are_found_at_tangent_discontinuities_only():
+    from stereo_servo.polyline import corners
+
+    t = np.linspace(0, 2 * np.pi, 600, endpoint=False)
+    assert len(corners(Polyline(np.c_[120 * np.cos(t), 120 * np.sin(t)], closed=True))) == 0
+    assert len(corners(Polyline(np.c_[10 * np.cos(t), 10 * np.sin(t)], closed=True))) == 0  # a tight bend is no corner
+    sq = np.array([[0, 0], [100, 0], [100, 100], [0, 100]], float)
+    dense = np.vstack([np.linspace(sq[i], sq[(i + 1) % 4], 200, endpoint=False) for i in range(4)])
+    noisy = dense + np.random.default_rng(0).normal(0.0, 0.05, dense.shape)  # a vision centreline's noise
+    for curve in (Polyline(sq, closed=True), Polyline(noisy, closed=True)):
+        found = curve.point_at(corners(curve))
+        assert len(found) == 4
+        assert max(np.min(np.linalg.norm(sq - p, axis=1)) for p in found) < 1.0  # each at a vertex
+    chain = Polyline(np.array([[0, 0], [50, 0], [80, 30]], float))  # open: its ends are not corners
+    np.testing.assert_allclose(corners(chain), [50.0], atol=1.0)

@@ -72,3 +72,23 @@ def test_verdict_keys_are_checked():
         ControllerConfig(max_chatter_fraction=0.0)
     with pytest.raises(ControllerError, match="max_offset_eps"):
         ControllerConfig(max_offset_eps=-1.0)
+
+
+def test_a_tangency_zone_across_a_polygons_corner_is_not_a_completion():
+    """Polyline family #19 (a closed hexagon, exact model): a side runs along the epipolar lines;
+    the zone's interpolation agreed with the matches at both corners but was 4.5 mm off in
+    between, and the verdict said completed (p95 3.4 mm). A zone that meets a corner of the
+    contour's image now counts as unverified."""
+    from stereo_servo.episode import controller_config
+    from stereo_servo.family import make_family
+    from stereo_servo.plant import simulate
+    from stereo_servo.scene import load_scene
+
+    rigs = {"exact": (load_scene("circle").rig, load_scene("circle").model_rig)}
+    case = [c for c in make_family("polyline", 20, rigs) if c.index == 19][0]
+    assert case.description == "closed polygon, 6 corners"
+    run = simulate(*rigs["exact"], case.contour, case.r0, config=controller_config(load_scene("circle")),
+                   duration_s=60.0, seed=19)
+    assert run.final_status.value == "ambiguous"
+    assert run.controller.unverified_parts["zone_corner"] > 0.05
+    assert "meet a corner" in run.controller.ambiguous_reason

@@ -34,11 +34,16 @@ UNVERIFIED_CAUSES = {
     "zone_extrapolated": "tangency zones with no well-conditioned pair in reach ahead",
     "zone_evidence": "tangency zones whose exit jump or drift exceeded controller.max_exit_jump_mm",
     "zone_long": "tangency zones longer than controller.max_zone_fraction of the image",
+    "zone_corner": "tangency zones that meet a corner of the contour's image (the map they interpolate is not smooth there)",
     "zone_recovery": "the way back to C past the exits of zones that showed the pairing off (as long again as the zone)",
     "bridged": "stretches hidden at t = 0 and bridged, never confirmed by a later look",
     "skipped": "arcs the falsified chain closed over without the tip's image within ε",
     "ill_conditioned": "image 1's arc below controller.min_conditioning (pairing = \"frontier\" has no evidence there)",
 }
+
+
+#: A corner of the contour's image this close to a tangency zone's end counts as in it [px].
+CORNER_MARGIN_PX = 8.0
 
 
 @dataclass
@@ -339,9 +344,32 @@ class Follower:
             key = "zone_evidence"
         elif z.length_px > c.max_zone_fraction * self.contours[0].length:
             key = "zone_long"
+        elif self._meets_corner(z):
+            key = "zone_corner"
         else:
             return []
         return [key, "zone_recovery"] if contradicted else [key]
+
+    def _meets_corner(self, z) -> bool:
+        """Whether a corner of image 1's contour (:func:`~stereo_servo.polyline.corners`) lies in
+        the zone or within :data:`CORNER_MARGIN_PX` of its ends. A zone's pairing interpolates
+        the correspondence map with the slopes of its ends' neighbourhoods; at a corner the
+        map's slope jumps, so an interpolation that agrees with the matches at both ends can
+        still be millimetres off in between (a hexagon's side along the epipolar lines, 4.5 mm
+        off mid-side, exit jump within its limit, on the plant)."""
+        cached = self.__dict__.get("_corners")
+        if cached is None:
+            from ...polyline import corners
+
+            cached = self.__dict__["_corners"] = corners(self.contours[0])
+        if not len(cached):
+            return False
+        L = self.contours[0].length
+        lo, hi = sorted((z.s1_start, z.s1_end))
+        lo, hi = lo - CORNER_MARGIN_PX, hi + CORNER_MARGIN_PX
+        if self.contours[0].closed:
+            return bool(np.any(np.mod(cached - lo, L) <= hi - lo))
+        return bool(np.any((cached >= lo) & (cached <= hi)))
 
     def _bridged_and_skipped(self) -> tuple[float, float]:
         """The larger image's fractions of contour bridged across an occluder at t = 0 and
