@@ -440,6 +440,16 @@ def headline_table() -> str:
         if cells:
             rows.append(f"| the paper's law alone against `chang` | the ablation's plant family | {'; '.join(cells)} "
                         f"([method](docs/method.md)) |")
+    real = RESULTS / "realism.json"
+    if real.exists():
+        d = json.loads(real.read_text())
+        goal = [r for r in d["rows"] if r["factor"] == "all" and r["level"] == "calibrated"
+                and r["scene"] in ("circle", "knot", "part_rim")]
+        p95 = [r["p95_mm"] for r in goal if r["status"] == "completed"]
+        rows.append(f"| lens, sensor noise, motion blur, lighting change, clutter: alone and together "
+                    f"({len(d['rows'])} episodes) | rendered, a real part (`part_rim`), a calibrated G_q | "
+                    f"**{d['false_completions']} false**; all together, calibrated: `circle`, `knot`, `part_rim` "
+                    f"p95 {min(p95):.2f}–{max(p95):.2f} mm ([realism](docs/results/realism.md)) |")
     cal = RESULTS / "calibration.json"
     if cal.exists():
         d = json.loads(cal.read_text())
@@ -589,8 +599,12 @@ def realism_table(name: str = "realism.json") -> str:
     d = json.loads(path.read_text())
     prov = check_provenance(d, str(path.relative_to(REPO_ROOT)))
     scenes = list(dict.fromkeys(r["scene"] for r in d["rows"]))
-    cells = {(r["factor"], r["level"], r["scene"]): r for r in d["rows"]}
-    order = list(dict.fromkeys((r["factor"], r["level"]) for r in d["rows"]))
+
+    def level(r):  # part_rim is cluttered already: its clutter cell takes the clutter away
+        return "on (`part_rim`: off)" if r["factor"] == "clutter" else r["level"]
+
+    cells = {(r["factor"], level(r), r["scene"]): r for r in d["rows"]}
+    order = list(dict.fromkeys((r["factor"], level(r)) for r in d["rows"]))
 
     def show(r):
         if r is None:
@@ -613,15 +627,19 @@ def realism_table(name: str = "realism.json") -> str:
              if r["factor"] in ("lens", "noise") and "step_over_two_full_renders" in r]
     fails = []
     for sc in scenes:
+        if cells[("base", "shipped", sc)]["status"] != "completed":
+            fails.append(f"`{sc}` — (it ends {cells[('base', 'shipped', sc)]['status']} without a lens too)")
+            continue
         bad = [float(lv.split()[1]) for (f, lv, s), r in cells.items()
                if s == sc and f == "lens" and (r["status"] != "completed" or r.get("false_completion"))]
         fails.append(f"`{sc}` {min(bad, key=abs):+.1f}" if bad else f"`{sc}` none")
+    speeds = ", ".join(f"`{r['scene']}` {_f(r['p95_mm'], '.3f')} mm at {_f(r['speed_mm_s'], '.1f')} mm/s" for r in goal)
     rows += ["", "p95 [mm] after contact, rendered at 1280×960 (a status where the episode did not complete), and "
              "in brackets the vision's own error: the p95 over the steps of the measured tip centre against the true "
              "tip's projection [px]. `lens` cells run a pinhole G_q (the lens is an unmodelled error).", "",
              f"**{d['false_completions']} false completions in {len(d['rows'])} episodes.** Goal (every factor at the "
              f"typical level, the calibrated model, p95 ≤ 0.5 mm at ≥ 15 mm/s on `circle`, `knot`, `part_rim`): "
-             f"{len(met)} of {len(goal)} met. A pinhole G_q stops completing at k1 (nearest zero; none: not within "
+             f"{len(met)} of {len(goal)} met ({speeds}). A pinhole G_q stops completing at k1 (nearest zero; none: not within "
              f"-0.3…+0.1): {'; '.join(fails)}. The step with a lens or sensor noise costs "
              f"{min(ratio):.2f}–{max(ratio):.2f}× two full-frame renders of the same scene (ROI kept; goal ≤ 0.5)."
              if ratio else "", "",
@@ -630,8 +648,7 @@ def realism_table(name: str = "realism.json") -> str:
     return "\n".join(rows)
 
 
-if (RESULTS / "realism.json").exists():
-    BLOCKS["realism-table"] = realism_table
+BLOCKS["realism-table"] = realism_table
 
 
 def main(argv: list[str] | None = None) -> int:
