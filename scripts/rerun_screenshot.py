@@ -73,6 +73,13 @@ def main(argv: list[str] | None = None) -> int:
     if chromium is None or not rerun.exists():
         print("rerun_screenshot: needs Debian's chromium and the viewer extra's rerun", file=sys.stderr)
         return 2
+    import socket
+
+    for port in (VIEWER_PORT, GRPC_PORT, DEVTOOLS_PORT):
+        with socket.socket() as sock:
+            if sock.connect_ex(("127.0.0.1", port)) == 0:
+                print(f"rerun_screenshot: port {port} is in use (a viewer left running?); stop it first", file=sys.stderr)
+                return 2
     with tempfile.TemporaryDirectory() as tmp:
         rrd = Path(tmp) / "episode.rrd"
         subprocess.run([sys.executable, "-m", "stereo_servo.cli", "-q", "run", args.scene, "-o", str(Path(tmp) / "run"),
@@ -80,11 +87,12 @@ def main(argv: list[str] | None = None) -> int:
                        check=False, env={**os.environ, "STEREO_SERVO_NO_VIDEO": "1"})
         server = subprocess.Popen([str(rerun), "--serve-web", str(rrd), "--web-viewer-port", str(VIEWER_PORT),
                                    "--port", str(GRPC_PORT)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                  env={**os.environ, "RERUN_ANALYTICS": "0"})
+                                  env={**os.environ, "RERUN_ANALYTICS": "0"}, start_new_session=True)
         browser = subprocess.Popen([chromium, "--headless=new", "--no-sandbox", "--use-angle=swiftshader",
                                     "--enable-unsafe-swiftshader", "--window-size=1600,1000",
                                     f"--remote-debugging-port={DEVTOOLS_PORT}", f"--user-data-dir={tmp}/chromium",
-                                    "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                                    "about:blank"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                   start_new_session=True)
         try:
             _wait_http(f"http://127.0.0.1:{VIEWER_PORT}/", 30)
             tabs = json.loads(_wait_http(f"http://127.0.0.1:{DEVTOOLS_PORT}/json", 30))
@@ -92,11 +100,20 @@ def main(argv: list[str] | None = None) -> int:
             url = f"http://127.0.0.1:{VIEWER_PORT}?url=rerun%2Bhttp%3A%2F%2Flocalhost%3A{GRPC_PORT}%2Frelay"
             args.output.parent.mkdir(parents=True, exist_ok=True)
             asyncio.run(_capture(ws_url, url, args.output, args.wait, (1600, 1000)))
-        finally:
-            browser.terminate()
-            server.terminate()
-            browser.wait(timeout=10)
-            server.wait(timeout=10)
+        finally:  # each in a session of its own: the group goes, children included (the viewer's server
+            # outlived a plain terminate() once, and the next screenshot showed its stale recording)
+            import signal
+
+            for proc in (browser, server):
+                try:
+                    os.killpg(proc.pid, signal.SIGTERM)
+                except ProcessLookupError:
+                    pass
+                try:
+                    proc.wait(timeout=10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    proc.wait(timeout=10)
     print(f"wrote {args.output}")
     return 0
 
