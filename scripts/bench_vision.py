@@ -1,11 +1,10 @@
 """Benchmark of the vision pipeline on a rendered stereo pair of a shipped scene (at its resolution).
 
-    python scripts/bench_vision.py [SCENE]
-    python scripts/bench_vision.py --accuracy      # accuracy table over every shipped scene
+    python scripts/bench_vision.py [SCENE] [-o docs/results/vision.json]
 
-Prints: tip segmentation of both frames per control step (tracked ROI, and a cold
+Writes (and prints) a JSON with its provenance: tip segmentation of both frames per control step (tracked ROI, and a cold
 whole-frame search), the t = 0 contour extraction, and a nearest-point query on a
-5,000-vertex polyline. With --accuracy: per scene, the contour polyline's vertex error against
+5,000-vertex polyline, timed on SCENE (default circle); then per shipped scene the contour polyline's vertex error against
 the true projection (p95, max) and its coverage, and the tip centre's error over 40 arm poses
 around the start (median, p95, max), both cameras pooled, at the scene's render settings.
 """
@@ -34,12 +33,11 @@ def per_call(fn, n: int) -> float:
     return (time.perf_counter() - t) / n
 
 
-def accuracy() -> None:
+def accuracy() -> dict:
     from stereo_servo.robot import SCENES_DIR
     from stereo_servo.vision import capture_contours
 
-    print("| scene | contour p95 [px] | contour max [px] | coverage | tip median [px] | tip p95 [px] | tip max [px] |")
-    print("|---|---|---|---|---|---|---|")
+    out = {}
     rng = np.random.default_rng(0)
     for path in sorted(SCENES_DIR.glob("*.toml")):
         scene = load_scene(path)
@@ -64,15 +62,14 @@ def accuracy() -> None:
                     if o.visible and not o.partial:
                         terr.append(float(np.linalg.norm(o.center_px - cam.project(world.tip_position))))
         v, t = np.array(verr), np.array(terr)
-        print(f"| {path.stem} | {np.percentile(v, 95):.3f} | {v.max():.3f} | {100 * min(cover):.1f}% | "
-              f"{np.median(t):.3f} | {np.percentile(t, 95):.3f} | {t.max():.3f} |", flush=True)
+        out[path.stem] = {"contour_p95_px": float(np.percentile(v, 95)), "contour_max_px": float(v.max()),
+                          "coverage": float(min(cover)), "tip_median_px": float(np.median(t)),
+                          "tip_p95_px": float(np.percentile(t, 95)), "tip_max_px": float(t.max()), "tip_n": int(len(t))}
+        print(path.stem, out[path.stem], flush=True)
+    return out
 
 
-def main() -> None:
-    if "--accuracy" in sys.argv:
-        accuracy()
-        return
-    name = sys.argv[1] if len(sys.argv) > 1 else "circle"
+def timings(name: str) -> dict:
     scene = load_scene(name)
     world = build_world(scene)
     with StereoRenderer(world) as r:
@@ -92,12 +89,31 @@ def main() -> None:
     qs = rng.uniform([0, 0], [640, 480], size=(2000, 2))
     it = iter(np.tile(qs, (3, 1)))
     t_nn = per_call(lambda: pl.nearest(next(it)), 2000)
-    print(f"scene {name}, {images[0].shape[1]}x{images[0].shape[0]}, {os.cpu_count()} CPUs")
-    print(f"tip, both frames per control step (tracked ROI): {t_tip * 1e3:.3f} ms")
-    print(f"tip, both frames, cold whole-frame search:      {t_cold * 1e3:.3f} ms")
-    print(f"contour extraction at t = 0, both frames:        {t_contour * 1e3:.1f} ms")
-    print(f"nearest point on a 5,000-vertex polyline:        {t_nn * 1e3:.4f} ms")
+    return {"scene": name, "resolution": [int(images[0].shape[1]), int(images[0].shape[0])],
+            "tip_tracked_ms": t_tip * 1e3, "tip_cold_ms": t_cold * 1e3, "contour_extraction_ms": t_contour * 1e3,
+            "nearest_point_ms": t_nn * 1e3}
+
+
+def main(argv: list[str] | None = None) -> int:
+    import argparse
+    from pathlib import Path
+
+    from stereo_servo.provenance import provenance
+    from stereo_servo.records import write_json
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("scene", nargs="?", default="circle")
+    ap.add_argument("-o", "--output", type=Path,
+                    default=Path(__file__).resolve().parents[1] / "docs" / "results" / "vision.json")
+    args = ap.parse_args(argv)
+    prov = provenance("python scripts/bench_vision.py " + " ".join(sys.argv[1:] if argv is None else argv))
+    t = timings(args.scene)
+    print(t, flush=True)
+    doc = {"provenance": prov, "timing": t, "accuracy": accuracy()}
+    write_json(args.output, doc)
+    print(f"wrote {args.output}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

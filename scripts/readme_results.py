@@ -11,7 +11,7 @@ geometry (tangency_gq.json, tangency_rendered_gq.json, accuracy_gq.json: their s
 `--set` learn_epipolar=false, the scene key controller.learning.enabled = false), docs/results/rigs.json
 (scripts/rig_family.py), docs/results/comparison.json
 (scripts/compare_controllers.py), docs/results/circle.json (stereo-servo bench) and
-docs/results/vision.txt (scripts/bench_vision.py --accuracy), docs/results/targets.json
+docs/results/vision.json (scripts/bench_vision.py), docs/results/targets.json
 (scripts/target_family.py; it carries its provenance, and the table refuses a file without).
 """
 
@@ -163,8 +163,32 @@ def bench_table() -> str:
     return "\n".join(rows)
 
 
-def vision_table() -> str:
-    return (BENCH / "vision.txt").read_text().strip()
+def vision_table(name: str = "vision.json") -> str:
+    """The vision bench (scripts/bench_vision.py): its timings on one scene, then per shipped
+    scene the contour's and the tip's errors against the true projection. Refuses a JSON
+    without provenance."""
+    from stereo_servo.provenance import check_provenance
+
+    path = RESULTS / name
+    d = json.loads(path.read_text())
+    prov = check_provenance(d, str(path.relative_to(REPO_ROOT)))
+    t, m = d["timing"], prov["machine"]
+    rows = [f"`{prov['command']}` at {str(prov['commit'])[:10]} on {m['cpu']} ({m['cores']} cores, load "
+            f"{m.get('load_average')}), {prov['date'][:10]}: scene `{t['scene']}` at {t['resolution'][0]}×"
+            f"{t['resolution'][1]}", "",
+            "| what | time |", "|---|---|",
+            f"| tip, both frames per control step (tracked window) | {t['tip_tracked_ms']:.3f} ms |",
+            f"| tip, both frames, cold whole-frame search | {t['tip_cold_ms']:.3f} ms |",
+            f"| contour extraction at t = 0, both frames | {t['contour_extraction_ms']:.1f} ms |",
+            f"| nearest point on a 5,000-vertex polyline | {t['nearest_point_ms']:.4f} ms |", "",
+            "Errors against the true projection, both cameras pooled (coverage: the worse camera; the tip: 40 arm "
+            "poses around the start, whole disks only):", "",
+            "| scene | contour p95 [px] | contour max [px] | coverage | tip median [px] | tip p95 [px] | tip max [px] |",
+            "|---|---|---|---|---|---|---|"]
+    for sc, a in d["accuracy"].items():
+        rows.append(f"| {sc} | {a['contour_p95_px']:.3f} | {a['contour_max_px']:.3f} | {100 * a['coverage']:.1f}% | "
+                    f"{a['tip_median_px']:.3f} | {a['tip_p95_px']:.3f} | {a['tip_max_px']:.3f} |")
+    return "\n".join(rows)
 
 
 BLOCKS = {"paper-table": paper_table, "accuracy-table": accuracy_table, "tangency-table": tangency_table, "bench-table": bench_table, "vision-table": vision_table}

@@ -32,7 +32,7 @@ __all__ = ["Approach", "TargetEvidence", "TARGET_EVIDENCE_M", "TARGET_BAND_UNSTA
 TARGET_EVIDENCE_M = 3.5e-4
 #: The images' cross-contour uncertainty where the sensor states no noise (the rendered
 #: vision) [px]: its measured contour and tip p95 at 1280×960 are 0.08 and 0.07 px
-#: (docs/results/vision.txt), about 0.1 px together.
+#: (docs/results/vision.json), about 0.1 px together.
 TARGET_BAND_UNSTATED_PX = 0.1
 #: Its floor where the sensor states its noise σ (the band is then 2σ) [px]: the ideal
 #: sensor's polylines are exact projections resampled every ~1 px, a few thousandths off.
