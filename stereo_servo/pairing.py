@@ -76,7 +76,7 @@ controller can refuse to call a traversal ``completed`` on evidence the images d
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -91,6 +91,16 @@ __all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker", "Wh
 #: matches trusted down to the sine σ / MATCH_TOLERANCE_PX (0.2 for the rendered vision's
 #: 0.05 px: ``controller.min_conditioning``'s default).
 MATCH_TOLERANCE_PX = 0.25
+#: The tip's own evidence of a zone (:attr:`Zone.tip_deviation_px`) covers the zone and the
+#: stretch past its exit this many zone lengths long (at least :data:`TIP_EVIDENCE_MIN_PX`):
+#: a tip off C at the exit comes back slowly (the law weights errors along the contour's
+#: images by ``tangent_weight``), so the way back is where the deviation shows.
+TIP_EVIDENCE_MARGIN = 2.0
+#: ... and at least this [px].
+TIP_EVIDENCE_MIN_PX = 10.0
+#: The running median's length [samples] over which the tip's deviation is taken: one frame's
+#: foot, off by the vision's noise, does not make a zone.
+TIP_EVIDENCE_MEDIAN = 5
 
 
 def matching_conditioning(min_conditioning: float, floor: float, noise_px: float | None) -> float:
@@ -456,6 +466,14 @@ class Zone:
         inconsistency_px: the most the interpolation strayed from the weak (ill-conditioned)
             matches inside the zone beyond twice their expected error (``noise_px`` over the
             conditioning) [px along image 2].
+        tip_deviation_px: how far the tip itself was off the map while it crossed the zone and
+            the stretch past it (:data:`TIP_EVIDENCE_MARGIN` zone lengths): its own pixels
+            (the two feet of one point) against the set-point pairs with the exit's correction
+            blended in [px along image 2], the largest of a running median of
+            :data:`TIP_EVIDENCE_MEDIAN` samples; NaN until the tip has crossed it (or where no
+            sample was taken).
+        tip_samples: that deviation along the way, ((s1 [px, image 1], deviation [px],
+            deviation [mm] in depth, NaN where the caller gave no scale), ...).
     """
 
     s1_start: float
@@ -465,6 +483,8 @@ class Zone:
     drift_px: float = 0.0
     unanchored: bool = False
     inconsistency_px: float = 0.0
+    tip_deviation_px: float = math.nan
+    tip_samples: tuple = ()
 
     @property
     def evidence_px(self) -> float:
@@ -554,9 +574,14 @@ class CorrespondenceTracker:
         self.zones: list[Zone] = []
         self._last_exit: tuple[float, float, float] | None = None
         self._zone: dict | None = None
+        # Closed zones the tip has not yet crossed (with the stretch past them): their pairs,
+        # the tip's feet, and where their evidence ends (:meth:`observe_feet`).
+        self._pending: list[dict] = []
 
     def start(self, s1: float, s2: float, directions: tuple[int, int]) -> None:
         """Begin a pass at the corresponding pair (s1, s2) (the tip's feet at contact)."""
+        for p in list(self._pending):  # the previous pass's zones: judged on what was seen
+            self._finish(p)
         self.dirs = (int(directions[0]), int(directions[1]))
         self.last = (float(s1), float(s2))
         m = self._slope_ratio(s1, s2)
@@ -607,6 +632,71 @@ class CorrespondenceTracker:
             n = self.max_history
         self._n_hist = n
         return self.delta_at(s1)
+
+    def observe_feet(self, s1: float, s2: float, mm_per_px: float = math.nan) -> None:
+        """Record the tip's feet on both image contours [px] (the two images of one point) for
+        the tip's own evidence of the zones it is crossing (:attr:`Zone.tip_deviation_px`);
+        ``mm_per_px``: what a pixel of image-2 shift along the epipolar line costs in depth
+        there [mm] (NaN: not known)."""
+        if self.last is None:
+            return
+        s1, s2 = self._unwrap(0, s1, self.last[0]), self._unwrap(1, s2, self.last[1])
+        sample = (s1, s2, float(mm_per_px))
+        if self._zone is not None:
+            self._zone.setdefault("tip", []).append(sample)
+        for p in list(self._pending):
+            p["tip"].append(sample)
+            if p["d1"] * (s1 - p["s1_end"]) > p["margin"]:
+                self._finish(p)
+
+    def _unwrap(self, i: int, s: float, ref: float) -> float:
+        c = self.coord.contours[i]
+        s = float(s)
+        return s + c.length * round((ref - s) / c.length) if c.closed else s
+
+    def _tip_deviation(self, p: dict) -> tuple[float, tuple]:
+        """The tip's largest deviation [px along image 2] from the zone's map and its samples
+        (see :attr:`Zone.tip_deviation_px`) on the samples taken so far."""
+        if not p["tip"]:
+            return math.nan, ()
+        P = np.asarray(p["pairs"], dtype=float)
+        T = np.asarray(p["tip"], dtype=float)
+        d1, a1 = p["d1"], p["s1_start"]
+        X = d1 * (p["s1_end"] - a1)
+        x = d1 * (P[:, 0] - a1)
+        # The interpolated pairs corrected by the exit's jump, blended in along the zone; the
+        # matched ones (the exit and past it) as they are.
+        u = np.clip(x / X, 0.0, 1.0) if X > 1e-9 else np.ones_like(x)
+        m2 = P[:, 1] + np.where(P[:, 2] > 0, p["jump"] * u, 0.0)
+        order = np.argsort(x, kind="stable")
+        x, m2 = x[order], m2[order]
+        xt = d1 * (T[:, 0] - a1)
+        keep = (xt >= x[0]) & (xt <= x[-1]) & (xt <= X + p["margin"])
+        if not keep.any():
+            return math.nan, ()
+        s1, mmpp = T[keep, 0], T[keep, 2]
+        dev = np.abs(T[keep, 1] - np.interp(xt[keep], x, m2))
+        k = TIP_EVIDENCE_MEDIAN
+        if len(dev) >= k:
+            dev = np.median(np.lib.stride_tricks.sliding_window_view(dev, k), axis=1)
+            s1, mmpp = s1[k // 2 : k // 2 + len(dev)], mmpp[k // 2 : k // 2 + len(dev)]
+        return float(dev.max()), tuple(zip(s1.tolist(), dev.tolist(), (dev * mmpp).tolist()))
+
+    def _judged(self, p: dict) -> Zone:
+        dev, samples = self._tip_deviation(p)
+        return replace(self.zones[p["index"]], tip_deviation_px=dev, tip_samples=samples)
+
+    def _finish(self, p: dict) -> None:
+        self._pending.remove(p)
+        self.zones[p["index"]] = self._judged(p)
+
+    def judged_zones(self) -> list[Zone]:
+        """The closed zones, each with the tip's evidence so far (a zone the tip is still
+        crossing, or the stretch past it, judged on the samples taken until now)."""
+        zones = list(self.zones)
+        for p in self._pending:
+            zones[p["index"]] = self._judged(p)
+        return zones
 
     def delta_model(self) -> tuple[float, float, float, float]:
         """Cached :meth:`_delta_model` (one fit per new δ sample)."""
@@ -885,9 +975,12 @@ class CorrespondenceTracker:
         bookkeeping: see :class:`Zone`)."""
         prev = self.last
         pr = self._partner(s1)
+        for p in self._pending:  # the map past a closed zone, where its tip evidence goes on
+            p["pairs"].append((float(s1), float(pr.s2), 0.0))
         if pr.mode != "matched":
             if self._zone is None:
                 self._zone = {"s1_start": float(s1), "extrapolated": False}
+            self._zone.setdefault("pairs", []).append((float(s1), float(pr.s2), 1.0))
             self._zone["extrapolated"] |= pr.mode in ("extrapolated", "end")
             self._zone["pred"] = (float(s1), pr.s2)
             if pr.mode == "interpolated" and self._last_exit is not None:
@@ -927,6 +1020,13 @@ class CorrespondenceTracker:
             self.zones.append(Zone(self._zone["s1_start"], float(s1), float(pr.s2 - pred), self._zone["extrapolated"],
                                    float(drift), bool(self._zone.get("unanchored", False)),
                                    float(self._zone.get("inconsistency", 0.0))))
+            length = abs(float(s1) - self._zone["s1_start"])
+            self._pending.append({
+                "index": len(self.zones) - 1, "d1": d1, "s1_start": self._zone["s1_start"], "s1_end": float(s1),
+                "jump": float(pr.s2 - pred),
+                "pairs": self._zone.get("pairs", []) + [(float(s1), float(pr.s2), 0.0)],
+                "tip": list(self._zone.get("tip", [])),
+                "margin": max(TIP_EVIDENCE_MARGIN * length, TIP_EVIDENCE_MIN_PX)})
             self._zone = None
         return pr
 

@@ -58,8 +58,9 @@ def test_figures_positive_and_consistent(tiny):
         assert all(v >= 0 for v in parts.values()), parts
         assert parts["render"] > 0 and parts["physics"] > 0
         # the median of the sums against the sum of the medians: a step that reads windows is
-        # short and each of its parts swings with the load
-        assert sum(parts.values()) == pytest.approx(r[step], rel=0.25)
+        # short and each of its parts swings with the load (a busy machine put them 29% apart
+        # in a CI run); a phase left out of the split would still show as half the step or less
+        assert sum(parts.values()) == pytest.approx(r[step], rel=0.5)
     assert r["overhead_ratio"] == pytest.approx(r["step_ms"] / r["render2_ms"])
     assert r["speedup"] == pytest.approx(r["step_full_ms"] / r["step_ms"])
     assert r["parallel_speedup"] == pytest.approx(r["step_serial_ms"] / r["step_ms"])

@@ -50,7 +50,7 @@ RENAMED: dict[str, str] = {
     "integral_gain": "controller.integral.enabled and controller.integral.gain_per_s",
     "max_unverified_fraction": "controller.verdict.max_unverified_fraction",
     "min_epipolar_angle_deg": f"the constant {_CONST}.verdict.MIN_EPIPOLAR_ANGLE_DEG (controller.verdict.enabled switches the tests)",
-    "max_exit_jump_mm": f"the constant {_CONST}.verdict.MAX_EXIT_JUMP_MM (controller.verdict.enabled switches the tests)",
+    "max_exit_jump_mm": f"the constant {_CONST}.verdict.MAX_TIP_DEVIATION_MM (a zone is judged by the tip's own images now; controller.verdict.enabled switches the tests)",
     "max_zone_fraction": f"the constant {_CONST}.verdict.MAX_ZONE_FRACTION (controller.verdict.enabled switches the tests)",
     "max_offset_eps": f"the constant {_CONST}.verdict.MAX_OFFSET_EPS (controller.verdict.enabled switches the tests)",
     "max_chatter_fraction": f"the constant {_CONST}.verdict.MAX_CHATTER_FRACTION (controller.verdict.enabled switches the tests)",
