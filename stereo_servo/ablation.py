@@ -91,7 +91,7 @@ def plant_row(variant: Variant, case, rigs, config, duration_s: float = 60.0) ->
 
     settings = {k: dict(v) for k, v in variant.layers.items()}
     r = run_case(case, rigs, config, duration_s=duration_s, controller=variant.kind, settings=settings)
-    return variant_row(case, r["status"], r)
+    return variant_row(case, r["status"], r, unverified=r.get("unverified"), ambiguous_reason=r.get("ambiguous_reason"))
 
 
 def rendered_row(variant: Variant, case) -> dict[str, Any]:
@@ -105,7 +105,9 @@ def rendered_row(variant: Variant, case) -> dict[str, Any]:
     fe = m.get("following_error_mm") or {}
     stats = {"p95_mm": fe.get("p95"), "max_mm": fe.get("max"), "speed_mm_s": m.get("mean_speed_mm_s"),
              "coverage": m.get("coverage")}
-    return variant_row(case, r.status, stats, wall_s=m.get("wall_s"))
+    return variant_row(case, r.status, stats, wall_s=m.get("wall_s"),
+                       unverified={k: v for k, v in (m.get("unverified") or {}).items() if v},
+                       ambiguous_reason=m.get("ambiguous_reason"))
 
 
 def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:

@@ -98,6 +98,10 @@ MATCH_TOLERANCE_PX = 0.25
 TIP_EVIDENCE_MARGIN = 2.0
 #: ... and at least this [px].
 TIP_EVIDENCE_MIN_PX = 10.0
+#: How many of the last matched pairs a zone's evidence keeps from before its entry: the map
+#: where the tip still is when its set-point enters the zone (a set-point leads by at most a
+#: window, a pair a step).
+TIP_EVIDENCE_RECENT = 64
 #: The running median's length [samples] over which the tip's deviation is taken: one frame's
 #: foot, off by the vision's noise, does not make a zone.
 TIP_EVIDENCE_MEDIAN = 5
@@ -577,6 +581,7 @@ class CorrespondenceTracker:
         # Closed zones the tip has not yet crossed (with the stretch past them): their pairs,
         # the tip's feet, and where their evidence ends (:meth:`observe_feet`).
         self._pending: list[dict] = []
+        self._recent: list[tuple[float, float, float]] = []  # the last matched pairs
 
     def start(self, s1: float, s2: float, directions: tuple[int, int]) -> None:
         """Begin a pass at the corresponding pair (s1, s2) (the tip's feet at contact)."""
@@ -979,7 +984,10 @@ class CorrespondenceTracker:
             p["pairs"].append((float(s1), float(pr.s2), 0.0))
         if pr.mode != "matched":
             if self._zone is None:
-                self._zone = {"s1_start": float(s1), "extrapolated": False}
+                # The map behind the zone too: the tip lags its set-point, and a tip the zone's
+                # pairs pull off C leaves it before its own feet reach the zone.
+                self._zone = {"s1_start": float(s1), "extrapolated": False, "pairs": list(self._recent)}
+                self._recent = []
             self._zone.setdefault("pairs", []).append((float(s1), float(pr.s2), 1.0))
             self._zone["extrapolated"] |= pr.mode in ("extrapolated", "end")
             self._zone["pred"] = (float(s1), pr.s2)
@@ -1028,6 +1036,9 @@ class CorrespondenceTracker:
                 "tip": list(self._zone.get("tip", [])),
                 "margin": max(TIP_EVIDENCE_MARGIN * length, TIP_EVIDENCE_MIN_PX)})
             self._zone = None
+        if pr.mode == "matched":
+            self._recent.append((float(s1), float(pr.s2), 0.0))
+            del self._recent[: -TIP_EVIDENCE_RECENT]
         return pr
 
     def open_zone(self) -> Zone | None:

@@ -22,8 +22,9 @@ class Status(str, Enum):
         cannot locate it; u = 0.
     AMBIGUOUS: M(t) was exhausted, but over more than ``max_unverified_fraction`` of the
         contour the images could not confirm the pairing of the two set-points (epipolar
-        tangency zones that the map crossed without a conditioned match, or where the tip's own
-        two images put it more than ``max_tip_deviation_mm`` off C), or the chain skipped arcs the tip's
+        tangency zones that the map crossed without a conditioned match, or whose observed
+        pairing uncertainty exceeded ``max_exit_jump_mm`` while the tip's own two images put it
+        more than ``max_tip_deviation_mm`` off), or the chain skipped arcs the tip's
         image never came within ε of (the tip cut across them): the traversal may have left the
         contour there, so it is not reported as ``completed``; u = 0. Or, at a set-point chosen
         in one image and held, the tip is on both set-points but the other image cannot place

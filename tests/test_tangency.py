@@ -674,13 +674,13 @@ def test_arcs_the_chain_closes_over_are_counted_as_skipped():
 
 
 @pytest.mark.slow
-def test_zones_are_judged_by_the_tips_own_images():
-    """The verdict's unverified arc: a zone where the tip's own images kept it within
-    max_tip_deviation_mm counts nothing, whatever its set-point's exit jump; an unconfirmed one
-    (too long) its length; one where the tip was off the arc it was off; one the tip left still
-    off that arc and its length again (the way back, unseen); one without a sample of the tip
-    its length; and the parts by cause add up to the total."""
-    from stereo_servo.pairing import CorrespondenceTracker, Zone
+def test_a_zone_whose_exit_showed_the_pair_off_counts_twice_unless_the_tip_stayed_on_c():
+    """The verdict's unverified arc: a zone verified by its exit counts nothing, an unconfirmed
+    one (too long) its length, one whose exit jump exceeds MAX_EXIT_JUMP_MM its length twice
+    (the zone and the tip's way back to C), unless the tip's own images kept it within
+    max_tip_deviation_mm (then nothing), and the parts by cause add up to the total. In the
+    run itself every closed zone was judged on samples of the tip."""
+    from stereo_servo.pairing import Zone
 
     sc = load_scene("circle")
     cfg = controller_config(sc)
@@ -689,33 +689,28 @@ def test_zones_are_judged_by_the_tips_own_images():
     run = simulate(sc.rig, sc.model_rig, sc.contour, r0, controller=ctrl, duration_s=60.0)
     assert run.final_status is Status.COMPLETED
     fol = ctrl.follower
-    # every zone of the run was judged on the tip's samples, each within the limit
     judged = [z for z in fol.state.tracker.judged_zones() if not z.unanchored]
     assert judged and all(z.tip_samples and math.isfinite(z.tip_deviation_px) for z in judged)
-    assert max(dev_mm for z in judged for _, _, dev_mm in z.tip_samples) <= cfg.max_tip_deviation_mm
     L = fol.contours[0].length
     y = run.y[-1]
+    fol.depth_per_px = lambda y: 1e-3  # 1 mm of depth per pixel: evidence in px reads as mm
     lim = cfg.max_tip_deviation_mm
 
-    def samples(s0, devs_mm):  # one sample a pixel along image 1, deviations in mm (NaN: no scale)
-        return tuple((s0 + k, d, d) for k, d in enumerate(devs_mm))
+    def tip(dev_mm):  # twenty samples of the tip, deviations in px and in mm
+        return tuple((float(k), dev_mm, dev_mm) for k in range(20))
 
     long_px = cfg.max_zone_fraction * L + 5.0
     tr = CorrespondenceTracker(fol.epipolar)
-    tr.zones = [
-        Zone(0.0, 20.0, 9.0, False, tip_samples=samples(0.0, [0.2] * 40)),  # exit jump 9 px, tip on C: verified
-        Zone(30.0, 30.0 + long_px, 0.2, False, tip_samples=samples(30.0, [0.1] * 10)),  # too long
-        Zone(400.0, 410.0, -2.0, False, tip_samples=samples(400.0, [0.2] * 3 + [2 * lim] * 6 + [0.2] * 11)),
-        Zone(500.0, 512.0, 1.0, False, tip_samples=samples(500.0, [0.2] * 20 + [2 * lim] * 4)),  # still off
-        Zone(600.0, 608.0, 0.0, False),  # no sample of the tip
-    ]
+    tr.zones = [Zone(0.0, 20.0, 1.0, False, tip_samples=tip(0.1)),  # verified: 1 mm < 1.5 mm
+                Zone(30.0, 30.0 + long_px, 0.2, False, tip_samples=tip(0.1)),  # too long
+                Zone(300.0, 310.0, 4.0, False, tip_samples=tip(0.5 * lim)),  # pair off, tip on C
+                Zone(400.0, 410.0, -2.0, False, tip_samples=tip(2.0 * lim)),  # pair and tip off
+                Zone(500.0, 506.0, 3.0, False)]  # pair off, the tip never seen
     fol.state.tracker = tr
-    # off arcs: 6 samples a pixel apart, and 4; the zone left off once more (12 px); 8 px unseen
-    assert fol.unverified_px(y) == pytest.approx(long_px + 6.0 + (4.0 + 12.0) + 8.0)
+    assert fol.unverified_px(y) == pytest.approx(long_px + 2 * 10.0 + 2 * 6.0)
     parts = fol.unverified_parts(y)
     assert parts["zone_long"] == pytest.approx(long_px / L)
-    assert parts["zone_evidence"] == pytest.approx((6.0 + 4.0 + 8.0) / L)
-    assert parts["zone_recovery"] == pytest.approx(12.0 / L)
+    assert parts["zone_evidence"] == pytest.approx(16.0 / L) and parts["zone_recovery"] == pytest.approx(16.0 / L)
     assert sum(parts.values()) == pytest.approx(fol.unverified_px(y) / L)
 
 
@@ -831,21 +826,26 @@ def test_a_low_conditioned_match_anchors_the_map_only_with_a_plausible_slope(rig
 
 
 @pytest.mark.slow
-def test_the_tips_own_images_measure_its_excursion_in_a_zone(rigs, config):
-    """Family spline #7 (exact model): where its image runs along the epipolar lines (a 6-px
-    zone) the set-point pair's exit jump was 4.6 px, and the exit-jump rule said ``ambiguous``
-    (8.9% unverified) although the tip followed at p95 0.16 mm. The tip's own two images see
-    its real excursion there (about 0.8 mm, over a few per cent of the contour), and measure it
-    no smaller than it was (the verdict's bound is conservative): ``completed``."""
-    case = [c for c in make_family("spline", 10, rigs) if c.index == 7 and c.model == "exact"][0]
+def test_a_pair_off_at_the_exit_with_the_tip_on_c_is_verified(rigs, config):
+    """Family spline #5 (exact model): where its image runs along the epipolar lines the
+    set-point pair's exit showed it more than MAX_EXIT_JUMP_MM off, and the exit-jump rule
+    alone said ``ambiguous`` (23% unverified) although the tip followed at p95 0.34 mm. The
+    tip's own two images kept it within max_tip_deviation_mm there, measured no smaller than
+    its true distance to C: ``completed``."""
+    from stereo_servo.controllers.chang.layers.verdict import MAX_EXIT_JUMP_MM
+
+    case = [c for c in make_family("spline", 10, rigs) if c.index == 5 and c.model == "exact"][0]
     true_rig, model_rig = rigs["exact"]
     ctrl = StereoServoController(model_rig, config=config)
     run = simulate(true_rig, model_rig, case.contour, case.r0, controller=ctrl, duration_s=60.0, seed=case.index)
     st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
     assert st["p95_mm"] <= 0.5 and st["coverage"] >= 0.99
-    zones = [z for z in ctrl.follower.state.tracker.judged_zones() if z.tip_samples]
-    measured = max(dev_mm for z in zones for _, _, dev_mm in z.tip_samples)
+    fol = ctrl.follower
+    mm_per_px = fol.depth_per_px(run.y[-1]) * 1e3
+    off = [z for z in fol.state.tracker.judged_zones()
+           if math.isfinite(z.evidence_px) and z.evidence_px * mm_per_px > MAX_EXIT_JUMP_MM]
+    assert off and all(z.tip_samples for z in off)  # the pair was off at an exit ...
+    measured = max(dev_mm for z in off for _, _, dev_mm in z.tip_samples)
     true_max = 1e3 * float(np.max(np.asarray(run.distance)[run.contact_index():]))
-    assert true_max > 0.5  # the excursion is real ...
-    assert measured >= true_max  # ... and measured no smaller
-    assert run.final_status is Status.COMPLETED  # and short: within max_unverified_fraction
+    assert true_max <= measured <= config.max_tip_deviation_mm  # ... the tip was not, measured conservatively
+    assert run.final_status is Status.COMPLETED

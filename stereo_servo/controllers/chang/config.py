@@ -85,11 +85,16 @@ class ControllerConfig:
             ``min_conditioning``, in (0, 1)
             (:func:`~stereo_servo.pairing.matching_conditioning`). At or above
             ``min_conditioning``: the threshold is fixed.
-        max_tip_deviation_mm: inside a tangency zone and on the stretch past it, the arc where
-            the tip's own two images (its feet on both contour images) put it farther than
-            this [mm], > 0, off the zone's map re-fitted with its exit match (G_q's depth per
-            pixel of image-2 shift at the tip) counts as followed unverified
-            (:attr:`~stereo_servo.pairing.Zone.tip_samples`).
+        max_exit_jump_mm: a tangency zone whose observed pairing uncertainty exceeds this [mm],
+            > 0 (the largest of the exit jump, the drift and the inconsistency with the weak
+            in-zone matches, :class:`~stereo_servo.pairing.Zone`, converted with G_q's depth per
+            pixel at the tip) showed its map off: it counts twice (the zone and the tip's way
+            back) unless the tip's own images kept it within ``max_tip_deviation_mm``.
+        max_tip_deviation_mm: a zone whose exit showed its pair off is verified all the same
+            where the tip's own two images (its feet on both contour images, against the zone's
+            map re-fitted with its exit match, :attr:`~stereo_servo.pairing.Zone.tip_samples`)
+            kept the tip within this [mm], > 0, in depth (G_q's depth per pixel of image-2
+            shift at the tip) through the zone and past it.
         max_unverified_fraction: the largest fraction of image 1's contour followed through
             unverified zones, plus the largest fraction of either image skipped (arcs the chain
             closed over without the tip's image within ε), that still ends ``completed``
@@ -168,6 +173,7 @@ class ControllerConfig:
     pairing: Literal["epipolar", "frontier"] = "epipolar"
     min_conditioning: float = 0.2
     min_conditioning_floor: float = 0.1
+    max_exit_jump_mm: float = 1.5  # [mm]
     max_tip_deviation_mm: float = 1.0  # [mm]
     max_unverified_fraction: float = 0.05
     max_zone_fraction: float = 0.15
@@ -209,6 +215,8 @@ class ControllerConfig:
              "a number in (0, 1]")
         need("max_condition", self.max_condition > 1, "a number > 1")
         need("pairing", self.pairing in ("epipolar", "frontier"), "'epipolar' or 'frontier'")
+        need("max_exit_jump_mm", isinstance(self.max_exit_jump_mm, (int, float)) and self.max_exit_jump_mm > 0,
+             "a number > 0 [mm]")
         need("max_tip_deviation_mm", isinstance(self.max_tip_deviation_mm, (int, float))
              and self.max_tip_deviation_mm > 0, "a number > 0 [mm]")
         need("max_unverified_fraction", isinstance(self.max_unverified_fraction, (int, float))

@@ -211,6 +211,9 @@ class StereoServoController:
         self.integral = CrossTrackIntegral(self.config.integral_gain, INTEGRAL_LIMIT_EPS * self.config.epsilon_px)
         self.follower = self._make_follower(self.geometry, self.falsifier, self.stall)
         self.follower.measurement_noise_px = self._noise_px
+        # the images' measure of G_q's scale (1 / ρ, or 1 with the loop_gain layer off): a
+        # depth G_q makes too long by ρ is that much shorter on the plant
+        self.follower.depth_scale = lambda: self.loop_gain.factor
         self.follower.learner = (EpipolarLearner(self.rig, self.contours)
                                  if self.config.learn_epipolar and self.config.pairing == "epipolar" else None)
         self._phase = Status.APPROACHING

@@ -32,10 +32,10 @@ __all__ = ["FollowState", "Follower"]
 UNVERIFIED_CAUSES = {
     "zone_unanchored": "tangency zones the pass began in (their entry never confirmed)",
     "zone_extrapolated": "tangency zones with no well-conditioned pair in reach ahead",
-    "zone_evidence": "tangency zones where the tip's own images put it off C (or never saw it)",
+    "zone_evidence": "tangency zones whose exit jump or drift exceeded the verdict's MAX_EXIT_JUMP_MM, the tip's own images putting it off too",
     "zone_long": "tangency zones longer than controller.max_zone_fraction of the image",
     "zone_corner": "tangency zones that meet a corner of the contour's image (the map they interpolate is not smooth there)",
-    "zone_recovery": "the way back to C past the exits of zones the tip left still off C (as long again as the zone)",
+    "zone_recovery": "the way back to C past the exits of zones that showed the pairing off (as long again as the zone)",
     "bridged": "stretches hidden at t = 0 and bridged, never confirmed by a later look",
     "skipped": "arcs the falsified chain closed over without the tip's image within ε",
     "ill_conditioned": "image 1's arc below controller.min_conditioning (pairing = \"frontier\" has no evidence there)",
@@ -105,6 +105,9 @@ class Follower:
         self.epipolar = geom.epipolar
         self.learner = None  # the controller's EpipolarLearner (controller.learn_epipolar), or None
         self.measurement_noise_px: float | None = None  # the sensor's stated noise (the controller's)
+        #: The factor in (0, 1] on G_q's depth per pixel where the tip's images measure its
+        #: depth off C: 1 / ρ, the loop gain measured from the images (the controller sets it).
+        self.depth_scale = lambda: 1.0
 
     def contact(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint, t: float, last_u: np.ndarray) -> Status:
         """First time within ε in both images: check the pair, start the chain, pick a heading
@@ -297,27 +300,28 @@ class Follower:
         """Image-1 arc length [px] followed without the images confirming the pairing.
 
         ``"epipolar"`` pairing: the tangency zones that were extrapolated, are still open, began
-        at contact (entry unconfirmed), are longer than ``max_zone_fraction`` of the contour or
-        meet a corner, whole; of the others, the arc where the tip's own images put it more
-        than ``max_tip_deviation_mm`` off C (:meth:`_zone_causes`). ``"frontier"`` pairing has
-        no evidence at all where the contour is ill-conditioned: all of image 1 below
+        at contact (entry unconfirmed), are longer than ``max_zone_fraction`` of the contour,
+        meet a corner, or whose evidence (:attr:`~stereo_servo.pairing.Zone.evidence_px`,
+        converted by G_q's depth per pixel of image-2 shift at the tip y) exceeds
+        ``max_exit_jump_mm`` while the tip's own images put it more than
+        ``max_tip_deviation_mm`` off (:meth:`_zone_causes`). ``"frontier"`` pairing has no
+        evidence at all where the contour is ill-conditioned: all of image 1 below
         ``min_conditioning`` counts.
 
-        Why the tip's images and not the set-point pair's exit jump: near a tangency a depth
-        error moves the tip's images along the contour's images, the components the law
-        weights by ``tangent_weight`` (0.1), so a pair that is off moves the tip little. The
-        exit jump (1.5 mm) said ``ambiguous`` on 9 of 184 family episodes whose tip had stayed
-        on C (p95 ≤ 0.5 mm); the tip's own deviation on 5, with no false completion. The
-        same slowness makes the way back long: the evidence runs on past the exit
-        (:data:`~stereo_servo.pairing.TIP_EVIDENCE_MARGIN`), and a tip still off at its end
-        counts the zone once more (a rendered circle's 28-px zone that exited 2.5 mm off left
-        the tip more than 1 mm off C over 6.5% of its length)."""
+        A zone whose evidence exceeds ``max_exit_jump_mm`` (and whose tip went off) is not
+        merely unconfirmed: its exit showed the pair off, so the tip was off C there, and it
+        counts twice, the second time for the tip's way back to C past the exit. Near a
+        tangency a depth error moves the tip's images along the contour's images, the
+        components the law weights by ``tangent_weight`` (0.1), so the recovery is slow: a
+        rendered circle's 28-px zone (4.7% of its image) that exited 2.5 mm off left the tip
+        more than 1 mm off C over 6.5% of its length, and with the zone counted once the
+        episode said ``completed`` at p95 1.16 mm."""
         c = self.config
         if self.state.tracker is None:
             cond = self.epipolar.conditioning(0, np.linspace(0.0, self.contours[0].length, 2000))
             return float(np.mean(cond < c.min_conditioning) * self.contours[0].length)
         mm_per_px = self.depth_per_px(y) * 1e3
-        return float(sum(px for z in self._zones() for _, px in self._zone_causes(z, mm_per_px)))
+        return float(sum(z.length_px for z in self._zones() for _ in self._zone_causes(z, mm_per_px)))
 
     def _zones(self) -> list:
         """The tracker's closed zones and its open one, if any."""
@@ -327,40 +331,38 @@ class Follower:
             zones.append(oz)
         return zones
 
-    def _zone_causes(self, z, mm_per_px: float) -> list[tuple[str, float]]:
-        """What the zone adds to the unverified arc: (cause, image-1 arc [px]) pairs
-        (:data:`UNVERIFIED_CAUSES`); empty for a verified zone.
+    def _zone_causes(self, z, mm_per_px: float) -> list[str]:
+        """Why the zone counts as unverified (:data:`UNVERIFIED_CAUSES`): its first cause in
+        that order, and ``zone_recovery`` too when its exit showed the pairing off by more than
+        ``max_exit_jump_mm`` (the zone counts twice: it and the tip's way back to C); empty for
+        a verified zone.
 
-        A zone the pass began in, one with no conditioned pair ahead, one longer than
-        ``max_zone_fraction`` or one that meets a corner counts whole, under the first of
-        those causes. Otherwise the tip's own images judge it (:attr:`~stereo_servo.pairing.Zone.tip_samples`:
-        its two feet, one point's two images, against the map re-fitted with the exit's match):
-        the arc where they put the tip more than ``max_tip_deviation_mm`` off the map (G_q's
-        depth per pixel of image-2 shift) counts as ``zone_evidence``, and the zone's length
-        once more as ``zone_recovery`` when the tip was still that far off at the end of the
-        evidence (past the exit: its way back to C was not seen). A zone without a sample of
-        the tip counts whole as ``zone_evidence``."""
+        A zone whose exit showed its set-point pair off is forgiven where the tip's own images
+        (:attr:`~stereo_servo.pairing.Zone.tip_samples`: its feet on both contour images, one
+        point's two images, against the zone's map re-fitted with the exit match) kept the tip
+        within ``max_tip_deviation_mm`` through the zone and past it: the law weights the
+        pair's error along the contour's images by ``tangent_weight``, so a pair off need not
+        take the tip off (9 family episodes whose tip followed within 0.5 mm said
+        ``ambiguous`` for their pair's exit jump alone)."""
         c = self.config
+        contradicted = math.isfinite(z.evidence_px) and z.evidence_px * mm_per_px > c.max_exit_jump_mm
+        if contradicted and z.tip_samples:
+            S = np.asarray(z.tip_samples, dtype=float)
+            dev_mm = np.where(np.isfinite(S[:, 2]), S[:, 2], S[:, 1] * mm_per_px)
+            contradicted = float(np.max(dev_mm)) > c.max_tip_deviation_mm
         if z.unanchored:
-            return [("zone_unanchored", z.length_px)]
-        if z.extrapolated:
-            return [("zone_extrapolated", z.length_px)]
-        if z.length_px > c.max_zone_fraction * self.contours[0].length:
-            return [("zone_long", z.length_px)]
-        if self._meets_corner(z):
-            return [("zone_corner", z.length_px)]
-        if not z.tip_samples or not math.isfinite(z.exit_jump_px):
-            return [("zone_evidence", z.length_px)]
-        S = np.asarray(z.tip_samples, dtype=float)
-        dev_mm = np.where(np.isfinite(S[:, 2]), S[:, 2], S[:, 1] * mm_per_px)
-        off = dev_mm > c.max_tip_deviation_mm
-        if not off.any():
+            key = "zone_unanchored"
+        elif z.extrapolated:
+            key = "zone_extrapolated"
+        elif not math.isfinite(z.evidence_px) or contradicted:
+            key = "zone_evidence"
+        elif z.length_px > c.max_zone_fraction * self.contours[0].length:
+            key = "zone_long"
+        elif self._meets_corner(z):
+            key = "zone_corner"
+        else:
             return []
-        step = np.abs(np.diff(S[:, 0], prepend=S[0, 0]))
-        out = [("zone_evidence", float(min(np.sum(step[off]), 2.0 * z.length_px + 1.0)))]
-        if off[-1]:
-            out.append(("zone_recovery", z.length_px))
-        return out
+        return [key, "zone_recovery"] if contradicted else [key]
 
     def _meets_corner(self, z) -> bool:
         """Whether a corner of image 1's contour (:func:`~stereo_servo.polyline.corners`) lies in
@@ -399,8 +401,8 @@ class Follower:
         if self.state.tracker is not None:
             mm_per_px = self.depth_per_px(y) * 1e3
             for z in self._zones():
-                for key, px in self._zone_causes(z, mm_per_px):
-                    parts[key] += px / L
+                for key in self._zone_causes(z, mm_per_px):
+                    parts[key] += z.length_px / L
         else:
             parts["ill_conditioned"] = self.unverified_px(y) / L  # "frontier" pairing
         parts["bridged"], parts["skipped"] = self._bridged_and_skipped()
@@ -410,18 +412,23 @@ class Follower:
         """How far [m] G_q's triangulation moves when image 2's point shifts 1 px along its
         epipolar line (image 1 fixed), at the tip's pixels y: the depth that a pairing error
         of 1 px costs inside a tangency zone, where the contour runs along the epipolar lines."""
+        d = self._depth_move(y)
+        return math.inf if d is None else float(np.linalg.norm(d))
+
+    def _depth_move(self, y: np.ndarray) -> np.ndarray | None:
+        """G_q's triangulation's move [m] (3,) for :meth:`depth_per_px`, or None."""
         th = self.epipolar.theta_pixel
         g = np.array([th(1, y[2:] + [0.5, 0.0]) - th(1, y[2:] - [0.5, 0.0]),
                       th(1, y[2:] + [0.0, 0.5]) - th(1, y[2:] - [0.0, 0.5])])
         if not np.linalg.norm(g) > 0:
-            return math.inf
+            return None
         t2 = np.array([-g[1], g[0]]) / np.linalg.norm(g)
         try:
             a = model_left_inverse(self.rig, y)
             b = model_left_inverse(self.rig, np.concatenate([y[:2], y[2:] + t2]))
         except ModelError:
-            return math.inf
-        return float(np.linalg.norm(b - a))
+            return None
+        return b - a
 
     def verdict(self, y: np.ndarray) -> Status:
         """M(t) is exhausted: COMPLETED when the pairing was confirmed over enough of the
@@ -480,7 +487,8 @@ class Follower:
             tr.start(*(ch[i][1] if dirs[i] > 0 else ch[i][0] for i in range(2)), dirs)
         if self.state.feet is not None:
             tr.observe_tip(y, self.state.feet[0][1])
-            tr.observe_feet(self.state.feet[0][1], self.state.feet[1][1], self.depth_per_px(y) * 1e3)
+            tr.observe_feet(self.state.feet[0][1], self.state.feet[1][1],
+                            self.depth_per_px(y) * 1e3 * self.depth_scale())
         c1, c2 = self.contours
         s1 = self.unwrap(0, self.state.sd[0], windows[0][0]) if c1.closed else float(self.state.sd[0])
         pr = tr.partner(s1)

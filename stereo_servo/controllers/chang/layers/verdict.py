@@ -10,8 +10,9 @@ support:
   than a fifth ahead ends ``ghost``;
 - with M(t) exhausted, ``ambiguous`` when more than ``max_unverified_fraction`` of the contour was
   followed through tangency zones whose pairing the images did not confirm (zones longer than
-  :data:`MAX_ZONE_FRACTION` of the contour, and the arcs of the others where the tip's own two
-  images put it more than :data:`MAX_TIP_DEVIATION_MM` off C), across occluded stretches, or over arcs the chain skipped; when the
+  :data:`MAX_ZONE_FRACTION` of the contour, or whose exit jump or drift exceeds
+  :data:`MAX_EXIT_JUMP_MM` while the tip's own images put it more than
+  :data:`MAX_TIP_DEVIATION_MM` off), across occluded stretches, or over arcs the chain skipped; when the
   tip's images stayed off the contour's images (median above :data:`MAX_OFFSET_EPS` ε and
   0.25 px); when the law chattered (more than :data:`MAX_CHATTER_FRACTION` of the commands
   reversed the previous one);
@@ -31,20 +32,24 @@ from typing import Any, ClassVar
 
 from . import Layer, finite_in, setting
 
-__all__ = ["Verdict", "MIN_EPIPOLAR_ANGLE_DEG", "MAX_TIP_DEVIATION_MM", "MAX_ZONE_FRACTION", "MAX_OFFSET_EPS",
+__all__ = ["Verdict", "MIN_EPIPOLAR_ANGLE_DEG", "MAX_EXIT_JUMP_MM", "MAX_TIP_DEVIATION_MM", "MAX_ZONE_FRACTION", "MAX_OFFSET_EPS",
            "MAX_CHATTER_FRACTION"]
 
 #: A contact closer than this to an epipolar plane ends ``degenerate`` [deg]: below it the two
 #: back-projected tangent planes meet at less than the measured images' angular noise.
 MIN_EPIPOLAR_ANGLE_DEG = 5.0
-#: Inside a tangency zone (and past its exit) the tip's own images (the feet of one point on both
-#: contour images, against the zone's map re-fitted with its exit match) measure its depth off C;
-#: the arc where they put it farther than this [mm] counts as unverified. It is the bound of a
-#: false completion (p95 > 1 mm): the measure is conservative (a depth along the ray, at G_q's
-#: scale; 1.4–2.6× the true distance in the family's cases), so at most
-#: ``max_unverified_fraction`` of the contour can be off by more. It replaced the set-point's
-#: exit jump (1.5 mm), which cried wolf where ``tangent_weight`` kept the tip on C while its pair
-#: was off: 9 → 5 false alarms in 184 family episodes, no false completion.
+#: A tangency zone is verified when its observed pairing uncertainty stays below this [mm]
+#: (exit jump, drift or in-zone inconsistency of the set-point pair, at G_q's depth per
+#: pixel); beyond it the zone counts twice (the zone and the tip's way back to C) ...
+MAX_EXIT_JUMP_MM = 1.5
+#: ... unless the tip's own two images (its feet on both contour images, against the zone's map
+#: re-fitted with its exit match, through the zone and as far again past it, at G_q's depth per
+#: pixel over the loop gain ρ the images measure) kept it within this [mm] in depth: the law weights the pair's error along the contour's images by
+#: ``tangent_weight``, so a pair off need not take the tip off. The bound of a false completion
+#: (p95 > 1 mm); the measure is a depth along camera 1's ray at G_q's scale, 1.4–2.6× the true
+#: distance in the plant cases looked at, 0.7× in a rendered one whose tip had left C before
+#: the zone (which stays ``ambiguous`` all the same, its tip measured past the bound). Family:
+#: false alarms 9 → 5 of 184, no false completion.
 MAX_TIP_DEVIATION_MM = 1.0
 #: A tangency zone longer than this fraction of the contour's image is unverified whatever its
 #: exit evidence: an 87 × 44 mm ellipse at 55° hugs the epipolar planes over 23% and ended
@@ -70,6 +75,6 @@ class Verdict(Layer):
 
     def overrides(self) -> dict[str, Any]:
         return {"verdict": self.enabled, "max_unverified_fraction": self.max_unverified_fraction,
-                "min_epipolar_angle_deg": MIN_EPIPOLAR_ANGLE_DEG, "max_tip_deviation_mm": MAX_TIP_DEVIATION_MM,
+                "min_epipolar_angle_deg": MIN_EPIPOLAR_ANGLE_DEG, "max_exit_jump_mm": MAX_EXIT_JUMP_MM, "max_tip_deviation_mm": MAX_TIP_DEVIATION_MM,
                 "max_zone_fraction": MAX_ZONE_FRACTION, "max_offset_eps": MAX_OFFSET_EPS,
                 "max_chatter_fraction": MAX_CHATTER_FRACTION}
