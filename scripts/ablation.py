@@ -99,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--line", type=int, default=20)
     ap.add_argument("--spline", type=int, default=10)
     ap.add_argument("--held-out", type=int, default=26, help="contours per model of the held-out draw (seed 1)")
-    ap.add_argument("--rendered", type=int, default=6, help="rendered contours per model")
+    ap.add_argument("--rendered", type=int, default=20,
+                    help="rendered contours per model (half closed curves, a third lines, the rest splines)")
     ap.add_argument("--variants", nargs="*", default=None, help="variant names (default: all)")
     ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 2))
     ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "results" / "ablation.json")
