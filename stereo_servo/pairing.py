@@ -638,6 +638,12 @@ class CorrespondenceTracker:
         self._n_hist = n
         return self.delta_at(s1)
 
+    @property
+    def wants_feet(self) -> bool:
+        """Whether :meth:`observe_feet` would record anything now: a zone is open, or the tip
+        has not yet crossed a closed one and the stretch past it."""
+        return self.last is not None and (self._zone is not None or bool(self._pending))
+
     def observe_feet(self, s1: float, s2: float, mm_per_px: float = math.nan) -> None:
         """Record the tip's feet on both image contours [px] (the two images of one point) for
         the tip's own evidence of the zones it is crossing (:attr:`Zone.tip_deviation_px`);

@@ -412,23 +412,18 @@ class Follower:
         """How far [m] G_q's triangulation moves when image 2's point shifts 1 px along its
         epipolar line (image 1 fixed), at the tip's pixels y: the depth that a pairing error
         of 1 px costs inside a tangency zone, where the contour runs along the epipolar lines."""
-        d = self._depth_move(y)
-        return math.inf if d is None else float(np.linalg.norm(d))
-
-    def _depth_move(self, y: np.ndarray) -> np.ndarray | None:
-        """G_q's triangulation's move [m] (3,) for :meth:`depth_per_px`, or None."""
         th = self.epipolar.theta_pixel
         g = np.array([th(1, y[2:] + [0.5, 0.0]) - th(1, y[2:] - [0.5, 0.0]),
                       th(1, y[2:] + [0.0, 0.5]) - th(1, y[2:] - [0.0, 0.5])])
         if not np.linalg.norm(g) > 0:
-            return None
+            return math.inf
         t2 = np.array([-g[1], g[0]]) / np.linalg.norm(g)
         try:
             a = model_left_inverse(self.rig, y)
             b = model_left_inverse(self.rig, np.concatenate([y[:2], y[2:] + t2]))
         except ModelError:
-            return None
-        return b - a
+            return math.inf
+        return float(np.linalg.norm(b - a))
 
     def verdict(self, y: np.ndarray) -> Status:
         """M(t) is exhausted: COMPLETED when the pairing was confirmed over enough of the
@@ -487,8 +482,9 @@ class Follower:
             tr.start(*(ch[i][1] if dirs[i] > 0 else ch[i][0] for i in range(2)), dirs)
         if self.state.feet is not None:
             tr.observe_tip(y, self.state.feet[0][1])
-            tr.observe_feet(self.state.feet[0][1], self.state.feet[1][1],
-                            self.depth_per_px(y) * 1e3 * self.depth_scale())
+            if tr.wants_feet:  # G_q's depth per pixel only where a zone's evidence is being taken
+                tr.observe_feet(self.state.feet[0][1], self.state.feet[1][1],
+                                self.depth_per_px(y) * 1e3 * self.depth_scale())
         c1, c2 = self.contours
         s1 = self.unwrap(0, self.state.sd[0], windows[0][0]) if c1.closed else float(self.state.sd[0])
         pr = tr.partner(s1)
