@@ -12,9 +12,10 @@ each step corrected across the tube by the centroid of the weight profile along 
 then refined by a moving least-squares fit (offset across = a + b·s + c·s²) to the weighted
 pixel centres within ±``contour_fit_half_window_px`` along the tube, using only pixels that
 belong to that stretch of the curve (pixels shared with another stretch at a crossing are left
-out, and vertices without support are filled by a cubic through their neighbours). Open ends
-are trimmed by the tube's half-width (the rendered cap extends that far past the curve's end)
-and the result is resampled at ``vertex_spacing_px``.
+out, and vertices without support are filled by a cubic through their neighbours). An open
+end is put where the tube's mass across it, sampled out along its last tangent, falls to half
+its own, less half the reach of the tube's flat cap seen at an angle (:func:`_end_offset`), and
+the result is resampled at ``vertex_spacing_px``.
 
 Conventions and settings: see :mod:`stereo_servo.vision_base` (:class:`VisionConfig`, the
 ``contour_*`` fields). This module imports numpy, scipy and OpenCV; never MuJoCo.
@@ -316,19 +317,75 @@ def _tangents(v: np.ndarray, closed: bool, k: int = 3) -> np.ndarray:
     return a / np.maximum(nrm, 1e-12)
 
 
-def _trim(v: np.ndarray, amount: float) -> np.ndarray:
-    """Remove ``amount`` px of arc length from both ends of an open polyline."""
-    if amount <= 0 or len(v) < 2:
-        return v
+def _end_offset(wp: np.ndarray, v: np.ndarray, width: float, cfg: VisionConfig) -> float:
+    """Where the tube ends past the last vertex of the tracked polyline ``v`` [px, along its
+    last tangent; negative: before it]. The mass across the tube, sampled out along the
+    tangent, falls to ``contour_end_level`` of the tube's own (the median 2–4 widths back) at
+    the edge of the mask; the flat cap seen at an angle reaches 0 to 0.43 widths past the
+    curve's end at that level, and half of that is taken off. 0 where no fall is seen within
+    ``contour_end_search_widths`` (the tube goes on: tracking stopped at a bend or a crossing)."""
     seg = np.linalg.norm(np.diff(v, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     L = s[-1]
-    if L <= 2 * amount:
+    back = min(1.5 * width, L)
+    if back <= 0:
+        return 0.0
+    j = int(np.searchsorted(s, L - back, side="right")) - 1
+    t = v[-1] - v[max(j, 0)]
+    nt = np.linalg.norm(t)
+    if nt < 1e-9:
+        return 0.0
+    t = t / nt
+    n = np.array([-t[1], t[0]])
+    step = cfg.contour_profile_step_px
+    reach = cfg.contour_end_search_widths * width
+    ds = np.arange(-max(4.0 * width, reach), reach + 1e-9, step)
+    offs = np.arange(-(width / 2 + cfg.contour_band_margin_px), width / 2 + cfg.contour_band_margin_px + 1e-9, step)
+    pts = v[-1][None, None, :] + ds[:, None, None] * t + offs[None, :, None] * n
+    mass = _bilinear(wp, pts[..., 0], pts[..., 1]).sum(axis=1) * step
+    inside = (ds >= -4.0 * width) & (ds <= -2.0 * width) & (ds >= -L)
+    if not inside.any():
+        return 0.0
+    ref = float(np.median(mass[inside]))
+    if ref <= 1e-9:
+        return 0.0
+    r = mass / ref
+    lvl = cfg.contour_end_level
+    win = ds >= -reach
+    falls = np.nonzero(win[:-1] & (r[:-1] >= lvl) & (r[1:] < lvl))[0]
+    if falls.size == 0:
+        return 0.0
+    k = falls[-1]
+    d = ds[k] + (r[k] - lvl) / (r[k] - r[k + 1]) * step
+    return float(d - cfg.contour_end_cap_widths * width)
+
+
+def _moved_end(v: np.ndarray, d: float) -> np.ndarray:
+    """The open polyline ``v`` with its last end moved ``d`` px along its path (cut back) or
+    past it (extended along its last segment)."""
+    if d >= 0:
+        t = v[-1] - v[-2]
+        return np.vstack([v, v[-1] + d * t / np.linalg.norm(t)]) if d > 1e-6 else v
+    seg = np.linalg.norm(np.diff(v, axis=0), axis=1)
+    s = np.concatenate([[0.0], np.cumsum(seg)])
+    cut = s[-1] + d
+    if cut <= 0:
         return v[:0]
-    keep = (s > amount) & (s < L - amount)
-    a = np.array([np.interp(amount, s, v[:, 0]), np.interp(amount, s, v[:, 1])])
-    b = np.array([np.interp(L - amount, s, v[:, 0]), np.interp(L - amount, s, v[:, 1])])
-    return np.vstack([a, v[keep], b])
+    keep = s < cut
+    b = np.array([np.interp(cut, s, v[:, 0]), np.interp(cut, s, v[:, 1])])
+    return np.vstack([v[keep], b])
+
+
+def _open_ends(v: np.ndarray, wp: np.ndarray, width: float, cfg: VisionConfig) -> np.ndarray:
+    """Both ends of an open polyline put where the tube ends (:func:`_end_offset`)."""
+    if len(v) < 2:
+        return v
+    v = _moved_end(v, _end_offset(wp, v, width, cfg))
+    if len(v) < 2:
+        return v
+    v = v[::-1]
+    v = _moved_end(v, _end_offset(wp, v, width, cfg))
+    return v[::-1]
 
 
 def _away_from(v: np.ndarray, closed: bool, clearance: np.ndarray | None, min_px: float):
@@ -642,14 +699,16 @@ def _closed_as_hinted(p: np.ndarray, c: bool, width: float, closed_hint: bool | 
     return p, c
 
 
-def _pieces(paths, width: float, closed_hint: bool | None, tip_clear, cfg: VisionConfig) -> list[ContourPiece]:
-    """The output pieces, longest first: open ends trimmed, resampled, the stretches near
-    the tip dropped, short ones dropped."""
+def _pieces(paths, width: float, closed_hint: bool | None, tip_clear, w: np.ndarray,
+            cfg: VisionConfig) -> list[ContourPiece]:
+    """The output pieces, longest first: open ends put where the tube ends, resampled, the
+    stretches near the tip dropped, short ones dropped."""
     pieces = []
+    wp = np.pad(w, _PAD)
     for p, c in paths:
         p, c = _closed_as_hinted(p, c, width, closed_hint, cfg)
         if not c:
-            p = _trim(p, cfg.contour_end_trim_widths * width)
+            p = _open_ends(p, wp, width, cfg)
         if len(p) < 2:
             continue
         v = _resample(p, c, cfg.vertex_spacing_px)
@@ -703,7 +762,7 @@ def extract_contour(
     # resample to ~1 px, refine, trim open ends, resample to the output spacing
     paths = [(_resample(p, c, config.contour_track_spacing_px), c) for p, c in paths]
     paths = _refine(paths, w, width, config)
-    pieces = _pieces(paths, width, closed_hint, _tip_clearance(hsv, config), config)
+    pieces = _pieces(paths, width, closed_hint, _tip_clearance(hsv, config), w, config)
     return ContourObservation(
         pieces=tuple(pieces), width_px=width, mask_area_px=area, touches_border=touches, camera=camera
     )

@@ -212,8 +212,14 @@ class VisionConfig:
         contour_close_gap_widths: with ``closed_hint``, a piece whose ends are closer than
             this many widths (or the floor below) is closed [×width].
         contour_close_gap_min_px: … floor of that gap [px].
-        contour_end_trim_widths: open ends are trimmed by this many widths (the rendered cap
-            extends half a width past the curve's end) [×width].
+        contour_end_level: an open end is found where the tube's mass across, sampled out
+            along its last tangent, falls below this share of the tube's own [0–1] ...
+        contour_end_cap_widths: ... less this many widths. A flat cap seen at an angle
+            extends the mask past the curve's end by a half-ellipse of 0 to a half-width
+            along the tube; its mass falls to half at 0.87 of that, 0 to 0.43 widths. The
+            midpoint leaves at most ±0.22 widths (±1 px at 4.7 px) [×width].
+        contour_end_search_widths: the end is looked for this many widths either side of
+            the tracked end; where the mass does not fall there the tracked end stays [×width].
         contour_tip_clearance_widths: the centreline is dropped within this many widths of
             the tip sphere's pixels (there the tube mixes with the sphere) [×width].
         vertex_spacing_px: spacing of the output polyline vertices [px].
@@ -306,7 +312,9 @@ class VisionConfig:
     contour_close_min_vertices: int = 10
     contour_close_gap_widths: float = 2.0
     contour_close_gap_min_px: float = 4.0
-    contour_end_trim_widths: float = 0.5
+    contour_end_level: float = 0.5
+    contour_end_cap_widths: float = 0.2165  # √3/8: half of the cap's 0–0.43 widths
+    contour_end_search_widths: float = 2.0
     contour_tip_clearance_widths: float = 3.0
     vertex_spacing_px: float = 1.0
 

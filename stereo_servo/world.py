@@ -131,7 +131,15 @@ TUBE_SIDES = 12  # polygon sides of the tube's cross-section
 def tube_mesh(points: np.ndarray, radius: float, closed: bool, sides: int = TUBE_SIDES) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (n·sides (+2), 3) and triangles (m, 3) of a tube of ``radius`` swept along the
     ordered ``points`` (a polygon cross-section carried by parallel transport, so the tube does
-    not twist; flat caps on an open curve)."""
+    not twist; flat caps on an open curve).
+
+    The walls face inward: MuJoCo culls back faces, so each camera sees only the tube's far
+    half, and the tip touching the curve is never hidden by the near wall (the contour is a
+    marker, like a painted line, which cannot hide a tool on it). The caps face both ways,
+    so an open end's silhouette is its whole cap from either side: the mask reaches 0 to a
+    half-width past the curve's end whichever way the end faces (the vision's end model,
+    ``contour_end_cap_widths``). With one-sided caps an end facing away from a camera showed
+    the far wall only and ended up to a half-width short."""
     P = np.asarray(points, float)
     n = len(P)
     T = (np.roll(P, -1, 0) - np.roll(P, 1, 0)) if closed else np.gradient(P, axis=0)
@@ -158,7 +166,7 @@ def tube_mesh(points: np.ndarray, radius: float, closed: bool, sides: int = TUBE
         k = np.arange(sides)
         caps0 = np.stack([np.full(sides, c0), (k + 1) % sides, k], -1)
         caps1 = np.stack([np.full(sides, c1), (n - 1) * sides + k, (n - 1) * sides + (k + 1) % sides], -1)
-        F = np.concatenate([F, caps0, caps1])
+        F = np.concatenate([F, caps0, caps1, caps0[:, ::-1], caps1[:, ::-1]])
     return V, F
 
 

@@ -89,3 +89,25 @@ def test_a_zone_that_exited_off_counts_with_the_way_back_and_is_no_false_complet
     assert m["unverified"]["zone_recovery"] > 0.03 and m["unverified_fraction"] > 0.05
     assert r.status == "ambiguous" and not m["false_completion"]
     assert "way back to C" in m["ambiguous_reason"]
+
+
+def test_a_rendered_line_is_followed_to_both_of_its_ends():
+    """The ablation's rendered family line #3 (86 mm, exact model): its ends were the tracked
+    ends trimmed by a fixed half-width, 2.7–4.3 px short of the true ends' projections, and the
+    episode said ``completed`` 1.4 mm short of one end and 2.4 mm of the other (coverage 94%,
+    a false completion). The ends found where the tube's mass falls to half, less half a flat
+    cap's reach, lie within ±0.22 widths + 0.3 px of the truth, and the tip covers the line
+    to within about ε of each end (measured 98.8%: one 1-mm bin of 86 short)."""
+    import os
+
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from stereo_servo.ablation import SCENES
+    from stereo_servo.episode import run_episode
+    from stereo_servo.family import case_scene
+
+    rigs = {m: (load_scene(s).rig, load_scene(s).model_rig) for m, s in SCENES.items()}
+    case = next(c for c in make_family("line", 28, rigs) if c.index == 3 and c.model == "exact")
+    r = run_episode(case_scene(case, SCENES["exact"]), video=False, figure=False)
+    m = r.metrics
+    assert r.status == "completed" and not m["false_completion"]
+    assert m["coverage"] >= 0.98 and m["following_error_mm"]["p95"] <= 0.5, (m["coverage"], m["following_error_mm"])

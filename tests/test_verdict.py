@@ -92,3 +92,33 @@ def test_a_tangency_zone_across_a_polygons_corner_is_not_a_completion():
     assert run.final_status.value == "ambiguous"
     assert run.controller.unverified_parts["zone_corner"] > 0.05
     assert "meet a corner" in run.controller.ambiguous_reason
+
+
+def test_an_open_chain_ending_along_one_cameras_rays_is_followed_to_its_end():
+    """Polyline family #22 (an open chain of 3 segments, exact model): its last segment runs
+    nearly along the right camera's rays, 5.6 mm that project to about 1 px there and 4 px
+    in the left image. The right image's chain reached its end first, and a 2ε slack on
+    the left's remainder (in pixels) let the verdict say `completed` 5.6 mm short of the end
+    (coverage 95%). The remainder is now let go only where it holds under 1 mm of contour,
+    at the tip's own G_q length per pixel there (1.4 mm/px): the follower finishes the left
+    image with the right one's set-point held at its end, to within ε of it (2 mm here)."""
+    from stereo_servo.episode import controller_config
+    from stereo_servo.family import make_family
+    from stereo_servo.metrics import following_stats
+    from stereo_servo.plant import simulate
+    from stereo_servo.scene import load_scene
+
+    rigs = {m: (load_scene(s).rig, load_scene(s).model_rig) for m, s in (("exact", "circle"), ("rotated", "circle_rotated"))}
+    case = [c for c in make_family("polyline", 30, rigs) if c.index == 22 and c.model == "exact"][0]
+    assert case.description == "open polyline, 3 segments"
+    cfg = controller_config(load_scene("circle"))
+    # the trap is still there: the last 5 mm foreshortened to under ε in one image, over 2ε in the other
+    rig = rigs["exact"][0]
+    c = case.contour
+    tail = [np.linalg.norm(cam.project(c.point(c.length)) - cam.project(c.point(c.length - 0.005))) for cam in rig.cameras]
+    assert min(tail) < cfg.epsilon_px and max(tail) > 2.0 * cfg.epsilon_px, tail
+    run = simulate(*rigs["exact"], c, case.r0, config=cfg, duration_s=60.0, seed=22)
+    stats = following_stats(c, run.t, run.r, run.distance, run.s_contour)
+    assert run.final_status is Status.COMPLETED
+    assert stats["coverage"] >= 0.97 and stats["p95_mm"] <= 0.5, stats
+    assert c.length - run.s_contour.max() < 3e-3  # the tip reached the chain's end, to within ε

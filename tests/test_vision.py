@@ -21,9 +21,11 @@ def dense_curve(pts, spacing=0.05, closed=False):
     n=int(s[-1]/spacing)+2; ss=np.linspace(0,s[-1],n)
     return np.column_stack([np.interp(ss,s,pts[:,0]),np.interp(ss,s,pts[:,1])])
 
-def render(W=640,H=480,tip=None,curve=None,tube_r=1.2,ss=1,noise=0.0,tip_front=True,occluders=(),rng=None,bg=BG):
+def render(W=640,H=480,tip=None,curve=None,tube_r=1.2,ss=1,noise=0.0,tip_front=True,occluders=(),rng=None,bg=BG,cap=None):
     """Point-sampled (ss=1, like offsamples=0) or supersampled (ss>1) synthetic frame.
-    tip=(u,v,R); curve=dense (M,2); occluders: list of polygons (K,2) in grey drawn on top."""
+    tip=(u,v,R); curve=dense (M,2); occluders: list of polygons (K,2) in grey drawn on top.
+    cap: None draws an open curve's ends round (a hemispherical cap); a number c in [0, 1]
+    draws them as a flat cap seen at an angle, a half-ellipse reaching c·tube_r past the end."""
     acc=np.zeros((H,W,3)); 
     offs=(np.arange(ss)+0.5)/ss-0.5
     band=np.zeros((H,W),np.uint8)
@@ -37,7 +39,15 @@ def render(W=640,H=480,tip=None,curve=None,tube_r=1.2,ss=1,noise=0.0,tip_front=T
             yy,xx=np.mgrid[0:H,0:W].astype(float); xx+=ox; yy+=oy
             tube=np.zeros((H,W),bool)
             if curve is not None and bx.size:
-                d,_=tree.query(np.column_stack([bx+ox,by+oy])); tube[by[d<tube_r],bx[d<tube_r]]=True
+                q=np.column_stack([bx+ox,by+oy])
+                d,i=tree.query(q); inside=d<tube_r
+                if cap is not None:  # beyond an end: inside the half-ellipse of the flat cap
+                    for j,k in ((0,1),(len(curve)-1,len(curve)-2)):
+                        t=curve[j]-curve[k]; t/=np.linalg.norm(t)
+                        u=(q-curve[j])@t; v=(q-curve[j])@np.array([-t[1],t[0]])
+                        past=(i==j)&(u>0)
+                        inside[past]=(np.abs(v[past])<tube_r)&(u[past]<cap*tube_r*np.sqrt(np.clip(1-(v[past]/tube_r)**2,0,1)))
+                tube[by[inside],bx[inside]]=True
             disk=np.zeros((H,W),bool)
             if tip is not None:
                 disk=(xx-tip[0])**2+(yy-tip[1])**2<tip[2]**2
@@ -207,9 +217,53 @@ def test_contour_centreline(name, ss, noise, tube_r):
     curve, closed = CASES[name]
     obs = extract_contour(render(curve=curve, tube_r=tube_r, ss=ss, noise=noise), closed_hint=closed)
     truth = np.vstack([curve, curve[:1]]) if closed else curve
-    dmax, cov = evaluate(obs, truth)
     assert len(obs.pieces) == 1 and obs.pieces[0].closed == closed
-    assert dmax <= 0.5 and cov >= 0.98, (dmax, cov)
+    V = obs.pieces[0].vertices
+    if not closed:  # the ends are judged on their own (below); the rest within 0.5 px
+        s = np.r_[0, np.cumsum(np.linalg.norm(np.diff(V, axis=0), axis=1))]
+        V = V[(s > obs.width_px) & (s < s[-1] - obs.width_px)]
+    assert seg_dist(V, truth).max() <= 0.5
+    assert evaluate(obs, truth)[1] >= 0.98
+    if not closed:
+        _assert_ends_at(obs, curve, ss)
+
+
+def _end_errors(obs, curve):
+    """Signed distances [px] of the extracted piece's two ends past the curve's true ends,
+    along the curve's end tangents (negative: short of the end)."""
+    V = obs.pieces[0].vertices
+    if np.linalg.norm(V[0] - curve[0]) > np.linalg.norm(V[0] - curve[-1]):
+        V = V[::-1]
+    out = []
+    for v, j, k in ((V[0], 0, 40), (V[-1], -1, -41)):
+        t = curve[j] - curve[k]
+        out.append(float((v - curve[j]) @ (t / np.linalg.norm(t))))
+    return out
+
+
+def _assert_ends_at(obs, curve, ss):
+    """An open end is put within the bound its docstring states, ±0.22 widths (half the 0–0.43
+    widths a flat cap seen at an angle, or a round one, reaches at the mask's half-mass
+    edge), plus the edge's own error: 0.3 px anti-aliased (blur and noise), 0.75 px
+    point-sampled, where the mask's edge falls on the pixel grid."""
+    bound = 0.2165 * obs.width_px + (0.3 if ss > 1 else 0.75)
+    errs = _end_errors(obs, curve)
+    assert max(abs(e) for e in errs) <= bound, (np.round(errs, 2), bound)
+
+
+@pytest.mark.parametrize("cap", [0.0, 1.0])  # the two extremes of the reach
+@pytest.mark.parametrize("tube_r", [1.2, 2.4])
+def test_an_open_end_is_found_whatever_its_cap(cap, tube_r):
+    """The rendered tube has flat caps: seen at an angle, the mask reaches 0 to a half-width
+    past the curve's end (a round cap reaches a half-width). The end is found within the
+    stated bound for all of them; trimming a fixed half-width (the old rule) left a flat cap
+    seen side-on a half-width short, and a round cap's estimate shows no bias to one side."""
+    rng = np.random.default_rng(11)
+    for name in ("line", "line_steep", "line_horizontal"):
+        curve = CASES[name][0]
+        obs = extract_contour(render(curve=curve, tube_r=tube_r, ss=4, noise=3.0, rng=rng, cap=cap), closed_hint=False)
+        assert len(obs.pieces) == 1
+        _assert_ends_at(obs, curve, 4)
 
 
 def test_contour_with_tip_over_it():

@@ -19,7 +19,7 @@ from stereo_servo.vision import DEFAULT_VISION_CONFIG, TipTracker, colour_mask, 
 from stereo_servo.world import build_world
 
 from conftest import tip_poses_across_view
-from test_vision import evaluate
+from test_vision import evaluate, seg_dist
 
 from stereo_servo.robot import SCENES_DIR
 
@@ -67,8 +67,48 @@ def test_contour_and_masks_on_rendered_scene(name):
         iu = np.clip(np.round(uv).astype(int), 0, [img.shape[1] - 1, img.shape[0] - 1])
         visible = near[iu[:, 1], iu[:, 0]]
         obs = extract_contour(img, closed_hint=scene.contour.closed, camera=cam.name)
-        dmax, cov = evaluate(obs, uv, visible)
-        assert dmax <= 0.5 and cov >= 0.98, (cam.name, dmax, cov)
+        _assert_on_truth(obs, cam, scene, uv, visible)
+
+
+def _assert_on_truth(obs, cam, scene, uv, visible=None):
+    """The capture lies within 0.5 px of the truth ``uv`` (the contour's projection) and
+    covers 98% of it. An open contour's ends are judged on their own: within ±0.22 widths
+    (the flat cap's reach, see ``vision_base.contour_end_cap_widths``) and 0.3 px of the true
+    ends' projections."""
+    V = obs.pieces[0].vertices if obs.pieces else np.zeros((0, 2))
+    if not scene.contour.closed and len(obs.pieces) == 1:
+        ends = cam.project(np.array([scene.contour.point(0.0), scene.contour.point(scene.contour.length)]))
+        if np.linalg.norm(V[0] - ends[0]) > np.linalg.norm(V[0] - ends[1]):
+            ends = ends[::-1]
+        bound = 0.2165 * obs.width_px + 0.3
+        assert np.linalg.norm(V[0] - ends[0]) <= bound and np.linalg.norm(V[-1] - ends[1]) <= bound, (cam.name, V[[0, -1]], ends)
+        s = np.r_[0, np.cumsum(np.linalg.norm(np.diff(V, axis=0), axis=1))]
+        V = V[(s > obs.width_px) & (s < s[-1] - obs.width_px)]
+    assert seg_dist(V, uv).max() <= 0.5, cam.name
+    assert evaluate(obs, uv, visible)[1] >= 0.98, cam.name
+
+
+def test_the_tube_faces_inward_and_its_caps_both_ways():
+    """MuJoCo culls back faces. The walls face inward (a camera sees the far half only, so the
+    near wall never hides the tip touching the curve) and the caps both ways: with one-sided
+    caps, an open end facing away from a camera ended up to a cap's reach short of the
+    curve's end (4.7 px after the old fixed trim)."""
+    from stereo_servo.world import tube_mesh
+
+    for closed in (False, True):
+        t = np.linspace(0, 2 * np.pi, 600, endpoint=not closed)
+        P = np.column_stack([0.05 * np.cos(t), 0.03 * np.sin(t), 0.01 * np.sin(3 * t)])
+        V, F = tube_mesh(P, 0.002, closed)
+        A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+        normal = np.cross(B - A, C - A)
+        cap = np.isin(F, [len(V) - 2, len(V) - 1]).any(axis=1) if not closed else np.zeros(len(F), bool)
+        centre = (A + B + C) / 3
+        nearest = P[np.argmin(np.linalg.norm(centre[:, None] - P[None], axis=2), axis=1)]
+        assert np.all(np.einsum("ij,ij->i", normal[~cap], (centre - nearest)[~cap]) < 0), closed
+        if not closed:
+            for end, inward in ((len(V) - 2, P[1] - P[0]), (len(V) - 1, P[-2] - P[-1])):
+                side = np.sign(normal[cap & (F == end).any(axis=1)] @ inward)
+                assert (side > 0).sum() == (side < 0).sum() > 0
 
 
 @pytest.mark.parametrize("name", ["line", "circle_rotated"])
@@ -137,5 +177,4 @@ def test_capture_is_one_whole_curve_at_both_resolutions(name, resolution):
     for cam, img in zip(scene.rig.cameras, images):
         obs = extract_contour(img, closed_hint=scene.contour.closed, camera=cam.name)
         assert [p.closed for p in obs.pieces] == [scene.contour.closed], (cam.name, [p.length for p in obs.pieces])
-        dmax, cov = evaluate(obs, cam.project(pts))
-        assert dmax <= 0.5 and cov >= 0.98, (cam.name, dmax, cov)
+        _assert_on_truth(obs, cam, scene, cam.project(pts))

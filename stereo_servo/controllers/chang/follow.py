@@ -11,6 +11,7 @@ the contour was crossed through tangency zones the images did not confirm.
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,6 +45,15 @@ UNVERIFIED_CAUSES = {
 
 #: A corner of the contour's image this close to a tangency zone's end counts as in it [px].
 CORNER_MARGIN_PX = 8.0
+#: When one image's chain has reached an open contour's end, the other's remainder is let go
+#: only where it holds less than this much contour [m]: the false-completion bound. The images
+#: place a tube's ends to about a pixel, so the two ends need not correspond and the tip may
+#: settle within ε of neither; but where the rest of the curve runs along the first camera's
+#: rays, a pixel of the second's remainder can hold millimetres.
+END_SHORTFALL_M = 1e-3
+#: The contour's length per pixel of an image's arc at the end is the tip's own: its G_q path
+#: over its last this many pixels of progress along that image's contour [px].
+END_RATE_PX = 10.0
 
 
 @dataclass
@@ -55,6 +65,8 @@ class FollowState:
         turned: an open contour's heading has turned back (or needs no turn: end approach).
         sd: the set-points' arc lengths on each image contour [px], (2,).
         feet: the tip's local foot point on each image near the frontier, (NearestPoint, unwrapped s).
+        trail: the tip's recent feet (unwrapped s on each image) and pixels, newest last, for
+            the contour's length per pixel at an open end (:meth:`Follower._length_per_px`).
         grown: chain growth [px] since the last progress.
         tracker, pairing: the correspondence tracker and its last pairing (``pairing = "epipolar"``).
         unverified_fraction: set when M(t) is exhausted (the verdict's figure).
@@ -73,6 +85,7 @@ class FollowState:
     turned: bool = False
     sd: np.ndarray = field(default_factory=lambda: np.zeros(2))
     feet: list | None = None
+    trail: deque = field(default_factory=lambda: deque(maxlen=400))
     grown: float = 0.0
     tracker: CorrespondenceTracker | None = None
     pairing: Pairing | None = None
@@ -197,6 +210,7 @@ class Follower:
             foot = c.nearest_in_range(y[2 * i : 2 * i + 2], lo, hi)
             feet.append((foot, self.unwrap(i, foot.s, b if self.dirs()[i] > 0 else a)))
         self.state.feet = feet
+        self.state.trail.append((feet[0][1], feet[1][1], np.array(y, dtype=float)))
         self.state.cross_track_px.append(max(feet[0][0].distance, feet[1][0].distance))
         ivs = []
         for i, c in enumerate(self.contours):
@@ -264,10 +278,14 @@ class Follower:
                 if (rem[i] <= 1e-9 and rem[1 - i] > self.config.ghost_end_fraction * self.contours[1 - i].length
                         and self.config.verdict):
                     return Status.GHOST, None
-            if (self.config.pairing == "epipolar" or not self.config.verdict) and max(rem) > 2.0 * self.config.epsilon_px:
-                # One image is done, the other is not quite: the rest of the contour is
-                # foreshortened in the first (it runs along that camera's rays). Finish it with
-                # the done image's set-point held at its end; completion needs both.
+            other = 0 if rem[0] > rem[1] else 1
+            if ((self.config.pairing == "epipolar" or not self.config.verdict)
+                    and rem[other] * self._length_per_px(y, other) > END_SHORTFALL_M):
+                # One image is done, the other is not: the rest of the contour is foreshortened
+                # in the first (it runs along that camera's rays). Finish it with the done
+                # image's set-point held at its end; completion needs both. (A 2ε slack on the
+                # other image's remainder in pixels let an open chain whose last 5.6 mm project
+                # to 0.9 px and 3.7 px end `completed` 5.6 mm short, at 95% coverage.)
                 finishing = 0 if rem[0] <= 1e-9 else 1
                 break
             if self.closed or self.state.turned:
@@ -295,6 +313,24 @@ class Follower:
             self.pair_setpoints(y, yd, windows, dirs)
         self.state.windows, self.state.dirs = windows, dirs
         return Status.FOLLOWING, yd
+
+    def _length_per_px(self, y: np.ndarray, i: int) -> float:
+        """The contour's length [m] per pixel of image i's arc where the tip is: G_q's path of
+        the tip's own triangulation over its last :data:`END_RATE_PX` of progress along image
+        i's contour, scaled by the measured loop gain; inf where that cannot be measured."""
+        trail = self.state.trail
+        if not trail:
+            return math.inf
+        s_now = trail[-1][i]
+        old = next((t for t in reversed(trail) if abs(s_now - t[i]) >= END_RATE_PX), trail[0])
+        ds = abs(s_now - old[i])
+        if ds < 1e-6:
+            return math.inf
+        try:
+            path = np.linalg.norm(model_left_inverse(self.rig, y) - model_left_inverse(self.rig, old[2]))
+        except ModelError:
+            return math.inf
+        return float(path * self.depth_scale() / ds)
 
     def unverified_px(self, y: np.ndarray) -> float:
         """Image-1 arc length [px] followed without the images confirming the pairing.
