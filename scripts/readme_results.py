@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import textwrap
 import sys
 from pathlib import Path
 
@@ -412,6 +413,104 @@ def ablation_table(name: str = "ablation.json") -> str:
 
 
 BLOCKS["ablation-table"] = ablation_table
+
+
+def ablation_reading(name: str = "ablation.json") -> str:
+    """The method page's reading of the ablation table, per layer, every figure from the JSON
+    (the prose around the figures says what a layer is for; where a figure moves the other way,
+    the sentence says so)."""
+    from stereo_servo.provenance import check_provenance
+
+    path = RESULTS / name
+    d = json.loads(path.read_text())
+    check_provenance(d, str(path.relative_to(REPO_ROOT)))
+    S = d["summary"]
+    pa, ch = "chang_paper", "chang"
+
+    def g(v, grp, key):
+        return S[v][grp][key]
+
+    def off(layer):
+        return f"chang − {layer}" if f"chang − {layer}" in S else None
+
+    n_p, n_h, n_r = g(ch, "plant", "n"), g(ch, "held_out", "n"), g(ch, "rendered", "n")
+    fa = g(ch, "plant", "false_alarms") + g(ch, "held_out", "false_alarms")
+    fa_share = fa / (n_p + n_h)
+    out = [
+        f"- **The paper's law alone** completes most contours, and most of those completions are false: "
+        f"{g(pa, 'plant', 'false_completions')} of its {g(pa, 'plant', 'completed')} plant completions, "
+        f"{g(pa, 'held_out', 'false_completions')} of {g(pa, 'held_out', 'completed')} held-out and "
+        f"{g(pa, 'rendered', 'false_completions')} of {g(pa, 'rendered', 'completed')} rendered ones end with the tip "
+        f"millimetres off C while both images show it on the curves. That is eq. 7's two nearest points ceasing to "
+        f"correspond near the epipolar tangencies, which every closed curve has.",
+    ]
+    if off("pairing"):
+        v = off("pairing")
+        out.append(f"- **`pairing`** is what makes the following correct: without it `chang` completes "
+                   f"{g(v, 'plant', 'completed')} of {n_p} plant contours ({g(v, 'plant', 'false_completions')} falsely), "
+                   f"against {g(ch, 'plant', 'completed')} ({g(ch, 'plant', 'false_completions')} falsely).")
+    if off("approach"):
+        v = off("approach")
+        out.append(f"- **`approach`** removes the ghost pairs: without it {g(v, 'plant', 'false_completions')} plant, "
+                   f"{g(v, 'held_out', 'false_completions')} held-out and {g(v, 'rendered', 'false_completions')} rendered "
+                   f"completions are false (with it {g(ch, 'plant', 'false_completions')}, "
+                   f"{g(ch, 'held_out', 'false_completions')} and {g(ch, 'rendered', 'false_completions')}).")
+    if off("verdict"):
+        v = off("verdict")
+        met = "met" if fa_share <= 0.02 else "**not met**"
+        out.append(f"- **`verdict`** turns the rest of the false completions into `ambiguous`: without it "
+                   f"{g(v, 'plant', 'completed')} of {n_p} plant contours \"complete\", "
+                   f"{g(v, 'plant', 'false_completions')} of them falsely ({g(v, 'rendered', 'false_completions')} of {n_r} "
+                   f"rendered). It costs the false alarms ({g(ch, 'plant', 'false_alarms')} of {n_p} plant, "
+                   f"{g(ch, 'held_out', 'false_alarms')} of {n_h} held-out, {g(ch, 'rendered', 'false_alarms')} of {n_r} "
+                   f"rendered): the stated goal of at most 2% is {met} ({100 * fa_share:.1f}% of the plant and held-out "
+                   f"family, {100 * g(ch, 'rendered', 'false_alarms') / n_r:.1f}% rendered).")
+    if off("tangent_weight"):
+        v = off("tangent_weight")
+        out.append(f"- **`tangent_weight`** (γ = 0.1): without it the 20° plant rows complete "
+                   f"{g(v, 'plant_rotated', 'completed')} (against {g(ch, 'plant_rotated', 'completed')}), "
+                   f"{g(v, 'plant_rotated', 'false_completions')} of them falsely, and the 20° share within 0.5 mm is "
+                   f"{100 * g(v, 'plant_rotated', 'share_p95_le_0.5'):.0f}% against "
+                   f"{100 * g(ch, 'plant_rotated', 'share_p95_le_0.5'):.0f}%.")
+    if off("loop_gain"):
+        v = off("loop_gain")
+        sp = lambda var: "/".join(f"{g(var, grp, 'speed_mm_s_median'):.1f}" for grp in ("plant_rotated", "held_out", "rendered"))
+        out.append(f"- **`loop_gain`** keeps a model whose depth per pixel is too large at the design speed: the median "
+                   f"speeds (20° plant / held-out / rendered) are {sp(v)} mm/s without it against {sp(ch)} with it, "
+                   f"the commands of such a G_q being 1.4–1.5× too long.")
+    if off("gain_guard"):
+        v = off("gain_guard")
+        keys = ("completed", "false_completions", "false_alarms", "share_p95_le_0.5", "p95_mm_median")
+        same = all(S[v][grp][k] == S[ch][grp][k] for grp in ("plant", "held_out") for k in keys)
+        moved = ("moves no plant figure of this family (its plant rows equal `chang`'s)" if same else
+                 f"moves the plant rows little (20° median p95 {g(v, 'plant_rotated', 'p95_mm_median'):.3f} against "
+                 f"{g(ch, 'plant_rotated', 'p95_mm_median'):.3f} mm)")
+        out.append(f"- **`gain_guard`** {moved}: the family's 20° model is a 20° rotation of parallel cameras. It "
+                   f"answers the cameras verged 7–17° inwards under a parallel G_q, where the depth gain is tens of times "
+                   f"too high: on the shipped `line_rotated` verged 10° (rendered, 40 s) the tip follows within 1 mm "
+                   f"with it (p95 0.58 mm, too slowly to finish: `timeout`) and more than 1 mm off without, where the "
+                   f"verdict says `ambiguous` (`tests/test_episode.py` defends both). That band is not in the "
+                   f"ablation's family; adding it is the comparison's rotation band.")
+    if off("learning"):
+        v = off("learning")
+        out.append(f"- **`learning`** moves the family's figures little (20° plant median p95 "
+                   f"{g(ch, 'plant_rotated', 'p95_mm_median'):.3f} mm with it, {g(v, 'plant_rotated', 'p95_mm_median'):.3f} "
+                   f"without; rendered {g(ch, 'rendered', 'completed')} against {g(v, 'rendered', 'completed')} completed). "
+                   f"It is kept for what the shipped rendered `circle_rotated` shows: it ends `completed` because its far "
+                   f"pairs come from the epipolar geometry learnt from the tip's pixel pairs, and `ambiguous` without "
+                   f"(`tests/test_episode.py`).")
+    if "chang + integral" in S:
+        v = "chang + integral"
+        out.append(f"- **`integral`** (off by default) moves the 20° median p95 from "
+                   f"{g(ch, 'plant_rotated', 'p95_mm_median'):.3f} to {g(v, 'plant_rotated', 'p95_mm_median'):.3f} mm "
+                   f"(held-out {g(ch, 'held_out', 'p95_mm_median'):.3f} → {g(v, 'held_out', 'p95_mm_median'):.3f} mm), "
+                   f"with {g(v, 'plant', 'false_alarms') + g(v, 'held_out', 'false_alarms')} false alarms against {fa}; "
+                   f"it stays an option.")
+    return "\n".join(textwrap.fill(b, width=95, subsequent_indent="  ", break_on_hyphens=False,
+                                    break_long_words=False) for b in out)
+
+
+BLOCKS["ablation-reading"] = ablation_reading
 
 
 
