@@ -317,24 +317,28 @@ def _tangents(v: np.ndarray, closed: bool, k: int = 3) -> np.ndarray:
     return a / np.maximum(nrm, 1e-12)
 
 
-def _end_offset(wp: np.ndarray, v: np.ndarray, width: float, cfg: VisionConfig) -> float:
+def _end_offset(wp: np.ndarray, v: np.ndarray, width: float, cfg: VisionConfig) -> tuple[float, np.ndarray | None]:
     """Where the tube ends past the last vertex of the tracked polyline ``v`` [px, along its
-    last tangent; negative: before it]. The mass across the tube, sampled out along the
+    last tangent; negative: before it], and that tangent (the chord over its last 1.5
+    widths; None where it has no length). The mass across the tube, sampled out along the
     tangent, falls to ``contour_end_level`` of the tube's own (the median 2–4 widths back) at
-    the edge of the mask; the flat cap seen at an angle reaches 0 to 0.43 widths past the
-    curve's end at that level, and half of that is taken off. 0 where no fall is seen within
-    ``contour_end_search_widths`` (the tube goes on: tracking stopped at a bend or a crossing)."""
+    the edge of the mask: the fall nearest the tracked end, so another strand just past it is
+    not taken. The flat cap seen at an angle reaches 0 to 0.43 widths past the curve's end at
+    that level, and half of that is taken off. 0 where no fall is seen within
+    ``contour_end_search_widths`` (the tube goes on: tracking stopped at a bend or a crossing);
+    a piece too short to measure the tube's own mass on is trimmed by the cap's full reach
+    less half, as if its cap were round (a half-width less that)."""
     seg = np.linalg.norm(np.diff(v, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     L = s[-1]
     back = min(1.5 * width, L)
     if back <= 0:
-        return 0.0
+        return 0.0, None
     j = int(np.searchsorted(s, L - back, side="right")) - 1
     t = v[-1] - v[max(j, 0)]
     nt = np.linalg.norm(t)
     if nt < 1e-9:
-        return 0.0
+        return 0.0, None
     t = t / nt
     n = np.array([-t[1], t[0]])
     step = cfg.contour_profile_step_px
@@ -344,28 +348,25 @@ def _end_offset(wp: np.ndarray, v: np.ndarray, width: float, cfg: VisionConfig) 
     pts = v[-1][None, None, :] + ds[:, None, None] * t + offs[None, :, None] * n
     mass = _bilinear(wp, pts[..., 0], pts[..., 1]).sum(axis=1) * step
     inside = (ds >= -4.0 * width) & (ds <= -2.0 * width) & (ds >= -L)
-    if not inside.any():
-        return 0.0
-    ref = float(np.median(mass[inside]))
+    ref = float(np.median(mass[inside])) if inside.any() else 0.0
     if ref <= 1e-9:
-        return 0.0
+        return -(0.5 - cfg.contour_end_cap_widths) * width, t
     r = mass / ref
     lvl = cfg.contour_end_level
     win = ds >= -reach
     falls = np.nonzero(win[:-1] & (r[:-1] >= lvl) & (r[1:] < lvl))[0]
     if falls.size == 0:
-        return 0.0
-    k = falls[-1]
+        return 0.0, t
+    k = falls[np.argmin(np.abs(ds[falls]))]
     d = ds[k] + (r[k] - lvl) / (r[k] - r[k + 1]) * step
-    return float(d - cfg.contour_end_cap_widths * width)
+    return float(d - cfg.contour_end_cap_widths * width), t
 
 
-def _moved_end(v: np.ndarray, d: float) -> np.ndarray:
+def _moved_end(v: np.ndarray, d: float, t: np.ndarray | None) -> np.ndarray:
     """The open polyline ``v`` with its last end moved ``d`` px along its path (cut back) or
-    past it (extended along its last segment)."""
+    past it (extended along its end tangent ``t``)."""
     if d >= 0:
-        t = v[-1] - v[-2]
-        return np.vstack([v, v[-1] + d * t / np.linalg.norm(t)]) if d > 1e-6 else v
+        return np.vstack([v, v[-1] + d * t]) if d > 1e-6 and t is not None else v
     seg = np.linalg.norm(np.diff(v, axis=0), axis=1)
     s = np.concatenate([[0.0], np.cumsum(seg)])
     cut = s[-1] + d
@@ -380,11 +381,11 @@ def _open_ends(v: np.ndarray, wp: np.ndarray, width: float, cfg: VisionConfig) -
     """Both ends of an open polyline put where the tube ends (:func:`_end_offset`)."""
     if len(v) < 2:
         return v
-    v = _moved_end(v, _end_offset(wp, v, width, cfg))
+    v = _moved_end(v, *_end_offset(wp, v, width, cfg))
     if len(v) < 2:
         return v
     v = v[::-1]
-    v = _moved_end(v, _end_offset(wp, v, width, cfg))
+    v = _moved_end(v, *_end_offset(wp, v, width, cfg))
     return v[::-1]
 
 

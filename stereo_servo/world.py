@@ -134,8 +134,9 @@ def tube_mesh(points: np.ndarray, radius: float, closed: bool, sides: int = TUBE
     not twist; flat caps on an open curve).
 
     The walls face inward: MuJoCo culls back faces, so each camera sees only the tube's far
-    half, and the tip touching the curve is never hidden by the near wall (the contour is a
-    marker, like a painted line, which cannot hide a tool on it). The caps face both ways,
+    half, and the tip touching the curve is not hidden by the near wall (the contour is a
+    marker, like a painted line, which cannot hide a tool on it; only a cap, past an open
+    end, can hide a part of a tip beyond that end). The caps face both ways,
     so an open end's silhouette is its whole cap from either side: the mask reaches 0 to a
     half-width past the curve's end whichever way the end faces (the vision's end model,
     ``contour_end_cap_widths``). With one-sided caps an end facing away from a camera showed

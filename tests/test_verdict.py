@@ -101,7 +101,8 @@ def test_an_open_chain_ending_along_one_cameras_rays_is_followed_to_its_end():
     the left's remainder (in pixels) let the verdict say `completed` 5.6 mm short of the end
     (coverage 95%). The remainder is now let go only where it holds under 1 mm of contour,
     at the tip's own G_q length per pixel there (1.4 mm/px): the follower finishes the left
-    image with the right one's set-point held at its end, to within ε of it (2 mm here)."""
+    image with the right one's set-point held at its end, to within about ε of it (2 mm
+    here; the test allows 3)."""
     from stereo_servo.episode import controller_config
     from stereo_servo.family import make_family
     from stereo_servo.metrics import following_stats

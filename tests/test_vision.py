@@ -228,16 +228,19 @@ def test_contour_centreline(name, ss, noise, tube_r):
         _assert_ends_at(obs, curve, ss)
 
 
-def _end_errors(obs, curve):
+def _end_errors(obs, curve, across_px):
     """Signed distances [px] of the extracted piece's two ends past the curve's true ends,
-    along the curve's end tangents (negative: short of the end)."""
+    along the curve's end tangents (negative: short of the end); the ends' offsets across
+    the tangents are within ``across_px``."""
     V = obs.pieces[0].vertices
     if np.linalg.norm(V[0] - curve[0]) > np.linalg.norm(V[0] - curve[-1]):
         V = V[::-1]
     out = []
     for v, j, k in ((V[0], 0, 40), (V[-1], -1, -41)):
         t = curve[j] - curve[k]
-        out.append(float((v - curve[j]) @ (t / np.linalg.norm(t))))
+        t = t / np.linalg.norm(t)
+        out.append(float((v - curve[j]) @ t))
+        assert abs((v - curve[j]) @ np.array([-t[1], t[0]])) <= across_px, (v, curve[j])
     return out
 
 
@@ -245,9 +248,11 @@ def _assert_ends_at(obs, curve, ss):
     """An open end is put within the bound its docstring states, ±0.22 widths (half the 0–0.43
     widths a flat cap seen at an angle, or a round one, reaches at the mask's half-mass
     edge), plus the edge's own error: 0.3 px anti-aliased (blur and noise), 0.75 px
-    point-sampled, where the mask's edge falls on the pixel grid."""
+    point-sampled, where the mask's edge falls on the pixel grid. Across the tangent an end
+    lies within 0.5 px, as the rest of the centreline does (0.75 px point-sampled: the end
+    is carried along its last chord, whose direction the grid tilts)."""
     bound = 0.2165 * obs.width_px + (0.3 if ss > 1 else 0.75)
-    errs = _end_errors(obs, curve)
+    errs = _end_errors(obs, curve, 0.5 if ss > 1 else 0.75)
     assert max(abs(e) for e in errs) <= bound, (np.round(errs, 2), bound)
 
 

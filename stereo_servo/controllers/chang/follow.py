@@ -54,6 +54,11 @@ END_SHORTFALL_M = 1e-3
 #: The contour's length per pixel of an image's arc at the end is the tip's own: its G_q path
 #: over its last this many pixels of progress along that image's contour [px].
 END_RATE_PX = 10.0
+#: Finishing an end that the tip cannot reach (the two images' ends do not correspond) is let
+#: go within 2ε once the remainder has not shrunk by this much [px] ...
+FINISH_PROGRESS_PX = 0.05
+#: ... for this many control steps (1 s at 30 Hz).
+FINISH_SETTLE_STEPS = 30
 
 
 @dataclass
@@ -65,8 +70,11 @@ class FollowState:
         turned: an open contour's heading has turned back (or needs no turn: end approach).
         sd: the set-points' arc lengths on each image contour [px], (2,).
         feet: the tip's local foot point on each image near the frontier, (NearestPoint, unwrapped s).
-        trail: the tip's recent feet (unwrapped s on each image) and pixels, newest last, for
-            the contour's length per pixel at an open end (:meth:`Follower._length_per_px`).
+        trail: the tip's recent feet (unwrapped s on each image) and pixels while within ε of
+            both curves, newest last, for the contour's length per pixel at an open end
+            (:meth:`Follower._length_per_px`); cleared when the heading turns.
+        finish_best, finish_idle: while an open end is finished, the smallest remainder seen
+            [px] and the steps since it last shrank (:meth:`Follower._end_let_go`).
         grown: chain growth [px] since the last progress.
         tracker, pairing: the correspondence tracker and its last pairing (``pairing = "epipolar"``).
         unverified_fraction: set when M(t) is exhausted (the verdict's figure).
@@ -86,6 +94,8 @@ class FollowState:
     sd: np.ndarray = field(default_factory=lambda: np.zeros(2))
     feet: list | None = None
     trail: deque = field(default_factory=lambda: deque(maxlen=400))
+    finish_best: float = math.inf
+    finish_idle: int = 0
     grown: float = 0.0
     tracker: CorrespondenceTracker | None = None
     pairing: Pairing | None = None
@@ -210,7 +220,8 @@ class Follower:
             foot = c.nearest_in_range(y[2 * i : 2 * i + 2], lo, hi)
             feet.append((foot, self.unwrap(i, foot.s, b if self.dirs()[i] > 0 else a)))
         self.state.feet = feet
-        self.state.trail.append((feet[0][1], feet[1][1], np.array(y, dtype=float)))
+        if max(feet[0][0].distance, feet[1][0].distance) < eps:  # the tip on both curves: its own rate
+            self.state.trail.append((feet[0][1], feet[1][1], np.array(y, dtype=float)))
         self.state.cross_track_px.append(max(feet[0][0].distance, feet[1][0].distance))
         ivs = []
         for i, c in enumerate(self.contours):
@@ -279,19 +290,21 @@ class Follower:
                         and self.config.verdict):
                     return Status.GHOST, None
             other = 0 if rem[0] > rem[1] else 1
-            if ((self.config.pairing == "epipolar" or not self.config.verdict)
-                    and rem[other] * self._length_per_px(y, other) > END_SHORTFALL_M):
+            if ((self.config.pairing == "epipolar" or not self.config.verdict) and rem[other] > 1e-9
+                    and not self._end_let_go(y, other, rem[other])):
                 # One image is done, the other is not: the rest of the contour is foreshortened
                 # in the first (it runs along that camera's rays). Finish it with the done
                 # image's set-point held at its end; completion needs both. (A 2ε slack on the
                 # other image's remainder in pixels let an open chain whose last 5.6 mm project
                 # to 0.9 px and 3.7 px end `completed` 5.6 mm short, at 95% coverage.)
-                finishing = 0 if rem[0] <= 1e-9 else 1
+                finishing = 1 - other
                 break
             if self.closed or self.state.turned:
                 return self.verdict(y), None
             self.state.heading = -self.state.heading
             self.state.turned = True
+            self.state.trail.clear()
+            self.state.finish_best, self.state.finish_idle = math.inf, 0
             self.stall.best_err = math.inf
         else:
             return self.verdict(y), None
@@ -313,6 +326,20 @@ class Follower:
             self.pair_setpoints(y, yd, windows, dirs)
         self.state.windows, self.state.dirs = windows, dirs
         return Status.FOLLOWING, yd
+
+    def _end_let_go(self, y: np.ndarray, i: int, rem: float) -> bool:
+        """Whether image i's remainder ``rem`` [px] at an open end (the other image done) may be
+        let go: it holds at most :data:`END_SHORTFALL_M` of contour at the tip's own length per
+        pixel, or it is within the 2ε slack and finishing has stopped shrinking it (the two
+        images' ends do not quite correspond: the tip settles within ε of neither)."""
+        st = self.state
+        if rem < st.finish_best - FINISH_PROGRESS_PX:
+            st.finish_best, st.finish_idle = rem, 0
+        else:
+            st.finish_idle += 1
+        if rem <= 2.0 * self.config.epsilon_px and st.finish_idle >= FINISH_SETTLE_STEPS:
+            return True
+        return bool(rem * self._length_per_px(y, i) <= END_SHORTFALL_M)
 
     def _length_per_px(self, y: np.ndarray, i: int) -> float:
         """The contour's length [m] per pixel of image i's arc where the tip is: G_q's path of
