@@ -705,10 +705,11 @@ def _pieces(paths, width: float, closed_hint: bool | None, tip_clear, w: np.ndar
     """The output pieces, longest first: open ends put where the tube ends, resampled, the
     stretches near the tip dropped, short ones dropped."""
     pieces = []
-    wp = np.pad(w, _PAD)
+    wp = None  # the padded weights, made once and only where a piece is open
     for p, c in paths:
         p, c = _closed_as_hinted(p, c, width, closed_hint, cfg)
         if not c:
+            wp = np.pad(w, _PAD) if wp is None else wp
             p = _open_ends(p, wp, width, cfg)
         if len(p) < 2:
             continue
@@ -760,7 +761,7 @@ def extract_contour(
     if not paths:
         return ContourObservation(pieces=(), mask_area_px=area, touches_border=touches, camera=camera)
     width = float(np.median(masses))
-    # resample to ~1 px, refine, trim open ends, resample to the output spacing
+    # resample to ~1 px, refine, put open ends where the tube ends, resample to the output spacing
     paths = [(_resample(p, c, config.contour_track_spacing_px), c) for p, c in paths]
     paths = _refine(paths, w, width, config)
     pieces = _pieces(paths, width, closed_hint, _tip_clearance(hsv, config), w, config)
