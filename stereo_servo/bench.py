@@ -28,7 +28,8 @@ One run, one scene, one resolution (issue 6):
   (the scene's contour projected into both cameras and resampled to 500 … 20,000 vertices),
   driven in closed loop on the kinematic plant ṙ = u, with the fitted growth exponent.
 - peak resident memory of a 10-s and a 60-s episode with video on, each in its own
-  subprocess (``VmHWM`` of the Python process; the ffmpeg encoder's peak separately).
+  subprocess (``VmHWM`` of the control process; the video process's and its ffmpeg encoder's
+  peaks separately).
 
 Per-step times come from the real :func:`run_episode` code path: while it runs, its
 collaborators (renderer, trackers, controller, IK, video writer, ``mujoco.mj_step``) are
@@ -85,6 +86,7 @@ from .loop import PHASES  # noqa: E402  (one definition: the loop's phases)
 TARGETS = {
     "overhead_ratio_max": 0.35,  # step_ms / render2_ms, video off (issue 6: 1.2 with full frames)
     "video_ratio_max": 0.5,  # step_video_ms / render2_ms
+    "video_step_ratio_max": 1.5,  # step_video_ms / step_ms (issue 31: 2.8 with the video in a thread)
     "realtime_factor_min": 3.0,  # video off
     "vision_ms_max": 1.0,  # [ms] both tips (the step's vision phase)
     "control_ms_max": 0.3,  # [ms] the controller step in the episode
@@ -330,17 +332,22 @@ def measure_steps(
 
 
 def measure_episode(scene: str | Path, *, overrides: Sequence[str] = (), warmup: int = 3,
-                    duration_s: float | None = None) -> dict[str, Any]:
-    """One whole episode of ``scene`` as a user runs it (video off, to its own end, or to
-    ``duration_s`` when given): the **mean** step and phases [ms] over its steps after
-    ``warmup``, next to their medians. A mean counts the rare costly steps a median hides (the
-    learnt epipolar geometry's refits, fall-back full frames), which grow with the episode."""
+                    duration_s: float | None = None, video: bool = False) -> dict[str, Any]:
+    """One whole episode of ``scene`` as a user runs it (video off unless ``video``, to its own
+    end, or to ``duration_s`` when given): the **mean** step and phases [ms] over its steps
+    after ``warmup``, next to their medians, and the wall time of the whole
+    :func:`run_episode` call (``run_wall_s``: with video, until the file is finished). A mean
+    counts the rare costly steps a median hides (the learnt epipolar geometry's refits,
+    fall-back full frames), which grow with the episode."""
     from .episode import run_episode
     from .scene import load_scene
 
     ov = list(overrides) + ([] if duration_s is None else [f"episode.duration_s={duration_s:g}"])
     sc = load_scene(scene, ov)
-    res = run_episode(sc, out_dir=None, video=False, figure=False)
+    with tempfile.TemporaryDirectory(prefix="stereo_servo_bench_") as tmp, _video_env(video):
+        t0 = time.perf_counter()
+        res = run_episode(sc, out_dir=tmp if video else None, video=video, figure=False)
+        run_wall_s = time.perf_counter() - t0
     _raise_if_failed(res)
     steps = _per_step(res.log["step_time_s"], warmup)
     if len(steps["step"]) == 0:
@@ -364,6 +371,9 @@ def measure_episode(scene: str | Path, *, overrides: Sequence[str] = (), warmup:
         "refits": learn.get("refits"),
         "unfitted_refits": learn.get("unfitted_refits"),
         "roi": res.metrics.get("roi"),
+        "video": video,
+        "run_wall_s": run_wall_s,
+        "video_close_wait_s": (res.metrics.get("video") or {}).get("close_wait_s"),
     }
 
 
@@ -526,48 +536,60 @@ def controller_scaling(
 
 # --- memory -------------------------------------------------------------------------------------
 class _ChildPeaks:
-    """The peak resident memory of this process's child processes after their ``exec`` (the
-    video encoder), sampled from ``/proc`` every ``period_s`` until :meth:`stop`.
+    """The peak resident memory of this process's descendants after their ``exec`` (the video
+    process and its ffmpeg encoder), sampled from ``/proc`` every ``period_s`` until :meth:`stop`.
 
     Not ``getrusage(RUSAGE_CHILDREN).ru_maxrss``: imageio-ffmpeg starts ffmpeg with a
     ``preexec_fn`` (its own process group), so Python forks rather than vforks, and the kernel
     keeps the forked child's high-water mark from before its ``exec``, when it still mapped
     every page of the Python process (copy-on-write, shared, not a byte more in use). That
-    counted the Python process twice: 397 MiB for an encoder whose own peak is 50 MiB."""
+    counted the Python process twice: 397 MiB for an encoder whose own peak is 50 MiB. A
+    descendant whose command line is still this process's has not exec'd yet and is skipped."""
 
     def __init__(self, period_s: float = 0.05) -> None:
         self.available = os.path.isdir(f"/proc/{os.getpid()}")
         self._peaks: dict[int, int] = {}  # pid → VmHWM [kB], after exec
+        self._names: dict[int, str] = {}
         self._period = period_s
         self._stop = threading.Event()
+        try:
+            self._own_cmdline = Path(f"/proc/{os.getpid()}/cmdline").read_bytes() if self.available else b""
+        except OSError:
+            self._own_cmdline = b""
         self._thread = threading.Thread(target=self._run, daemon=True) if self.available else None
         if self._thread is not None:
             self._thread.start()
 
-    def _children(self) -> list[int]:
-        me, out = str(os.getpid()), []
+    def _descendants(self) -> list[int]:
+        parent: dict[int, int] = {}
         for pid in os.listdir("/proc"):
             if pid.isdigit():
                 try:
                     stat = Path(f"/proc/{pid}/stat").read_text()
                 except OSError:
                     continue
-                if stat[stat.rindex(")") + 2:].split()[1] == me:  # field 4, ppid (the name may hold spaces)
-                    out.append(int(pid))
-        return out
+                parent[int(pid)] = int(stat[stat.rindex(")") + 2:].split()[1])  # field 4, ppid (the name may hold spaces)
+        mine, frontier = [], [os.getpid()]
+        while frontier:
+            p = frontier.pop()
+            kids = [c for c, pp in parent.items() if pp == p]
+            mine += kids
+            frontier += kids
+        return mine
 
     def _sample(self) -> None:
-        for pid in self._children():
+        for pid in self._descendants():
             try:
-                exe = os.path.realpath(f"/proc/{pid}/exe")
+                cmdline = Path(f"/proc/{pid}/cmdline").read_bytes()
                 status = Path(f"/proc/{pid}/status").read_text()
             except OSError:
                 continue
-            if os.path.realpath(sys.executable) == exe:
-                continue  # forked, not yet exec'd: its pages are Python's
+            if cmdline == self._own_cmdline:
+                continue  # forked, not yet exec'd: its pages are this process's
             for line in status.splitlines():
                 if line.startswith("VmHWM:"):
                     self._peaks[pid] = max(self._peaks.get(pid, 0), int(line.split()[1]))
+                    self._names[pid] = b" ".join(cmdline.rstrip(b"\0").split(b"\0")).decode(errors="replace")[:160]
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -575,12 +597,19 @@ class _ChildPeaks:
             self._stop.wait(self._period)
 
     def stop(self) -> float | None:
-        """The largest child's peak [MiB] (None: not measurable here, or no child seen)."""
+        """The descendants' peaks added [MiB] (an upper bound of their joint footprint; None:
+        not measurable here, or none seen). :attr:`processes` has each one's."""
         if self._thread is None:
             return None
         self._stop.set()
         self._thread.join()
-        return max(self._peaks.values()) / 1024 if self._peaks else None
+        return sum(self._peaks.values()) / 1024 if self._peaks else None
+
+    @property
+    def processes(self) -> list[dict[str, Any]]:
+        """Each descendant seen: its command line (160 characters at most) and its peak [MiB]."""
+        return [{"pid": pid, "name": self._names.get(pid, "?"), "peak_rss_mib": kb / 1024}
+                for pid, kb in sorted(self._peaks.items())]
 
 
 _CHILD = r"""
@@ -595,7 +624,7 @@ kids = _ChildPeaks()
 with tempfile.TemporaryDirectory(prefix="stereo_servo_mem_") as tmp:
     res = run_episode(scene, overrides=overrides, out_dir=tmp, video=True, figure=False, stop_on=stop_on)
     size = os.path.getsize(os.path.join(tmp, "video.mp4")) if os.path.exists(os.path.join(tmp, "video.mp4")) else 0
-encoder = kids.stop()
+video_procs = kids.stop()
 from stereo_servo.status import Status
 idx = int(res.log["status"][-1]) if len(res.log["status"]) else None
 last = None if idx is None else (list(Status)[idx].value if idx >= 0 else "tip not seen")
@@ -608,7 +637,8 @@ for line in open("/proc/self/status"):
 print("BENCH_JSON " + json.dumps({
     "peak_rss_mib": (hwm if hwm is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss) / 1024,
     "final_rss_mib": rss / 1024 if rss is not None else None,
-    "encoder_peak_rss_mib": encoder,
+    "video_peak_rss_mib": video_procs,
+    "video_processes": kids.processes,
     "children_maxrss_mib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
     "steps": res.metrics["steps"], "simulated_s": (res.metrics["steps"] - 1) / res.metrics["control_rate_hz"],
     "status": res.status, "last_controller_status": last,
@@ -642,15 +672,16 @@ def peak_memory(
             out = json.loads(line[len("BENCH_JSON "):])
             out["duration_s"] = duration_s
             out["full_length"] = bool(out["simulated_s"] >= duration_s - 1.0 / out["control_rate_hz"] - 1e-9) if out["steps"] else False
-            # Upper bound of the episode's footprint: Python process and encoder peaks added. Where
-            # the encoder's own peak could not be sampled (no /proc), the children's ru_maxrss
-            # stands in: an overestimate, it counts the pages a child shared with Python at fork.
-            if out["encoder_peak_rss_mib"] is None:
-                out["encoder_peak_rss_mib"] = out["children_maxrss_mib"]
-                out["encoder_peak_source"] = "ru_maxrss of the children (an upper bound)"
+            # Upper bound of the episode's footprint: the control process's peak and the video's
+            # processes' (the video process and its encoder) added. Where those could not be
+            # sampled (no /proc), the children's ru_maxrss stands in: an overestimate, it counts
+            # the pages a child shared with Python at fork.
+            if out["video_peak_rss_mib"] is None:
+                out["video_peak_rss_mib"] = out["children_maxrss_mib"]
+                out["video_peak_source"] = "ru_maxrss of the children (an upper bound)"
             else:
-                out["encoder_peak_source"] = "VmHWM of the ffmpeg process, sampled"
-            out["total_peak_mib"] = out["peak_rss_mib"] + out["encoder_peak_rss_mib"]
+                out["video_peak_source"] = "VmHWM of the video process and of ffmpeg, sampled and added"
+            out["total_peak_mib"] = out["peak_rss_mib"] + out["video_peak_rss_mib"]
             return out
     raise RuntimeError(f"memory episode ({duration_s} s) failed (exit {p.returncode}):\n{p.stderr[-3000:]}")
 
@@ -738,8 +769,9 @@ def run_bench(
                 "video_bytes": sum(r["video_bytes"] for r in runs)}
 
     off, on, full, serial = pooled(off_runs), pooled(on_runs), pooled(full_runs), pooled(serial_runs)
-    say(f"one whole episode of {sc.name} (video off) …")
+    say(f"one whole episode of {sc.name}, video off and on …")
     whole = measure_episode(scene, overrides=overrides, duration_s=episode_s)
+    whole_video = measure_episode(scene, overrides=overrides, duration_s=episode_s, video=True)
     nf = max(5, frames // 4) if scaling_frames is None else int(scaling_frames)
     roi_scal = roi_scaling(scene, roi_sizes, frames=nf, overrides=overrides, log=say) if roi_sizes else None
     res_scal = resolution_scaling(scene, resolutions, frames=nf, overrides=overrides, log=say) if resolutions else None
@@ -775,6 +807,10 @@ def run_bench(
                 "video_scale": sc.settings["render"]["video_scale"],
                 "parallel": whole["roi"]["parallel"]},  # as the whole episode ran
         "episode": whole,
+        "episode_video": whole_video,
+        # the whole run_episode call, the video's file finished, against the same without video
+        "episode_wall_ratio": whole_video["run_wall_s"] / whole["run_wall_s"],
+        "video_step_ratio": on["step_ms"] / off["step_ms"],
         "timed_steps": off["timed_steps"],
         "timed_steps_video": on["timed_steps"],
         "split_ms": off["split_ms"],
@@ -817,6 +853,8 @@ def _check_targets(r: dict[str, Any]) -> dict[str, dict[str, Any]]:
     rows = {
         "overhead_ratio": (r["overhead_ratio"], f"≤ {T['overhead_ratio_max']}", r["overhead_ratio"] <= T["overhead_ratio_max"]),
         "video_ratio": (r["video_ratio"], f"≤ {T['video_ratio_max']}", r["video_ratio"] <= T["video_ratio_max"]),
+        "video_step_ratio": (r["video_step_ratio"], f"≤ {T['video_step_ratio_max']}",
+                             r["video_step_ratio"] <= T["video_step_ratio_max"]),
         "realtime_factor": (r["realtime_factor"], f"≥ {T['realtime_factor_min']:g}",
                             r["realtime_factor"] >= T["realtime_factor_min"]),
         "vision_ms": (r["split_ms"]["vision"], f"≤ {T['vision_ms_max']:g} ms", r["split_ms"]["vision"] <= T["vision_ms_max"]),
@@ -875,6 +913,11 @@ def format_table(r: dict[str, Any]) -> str:
         ]
         lines += [f"{'  ' + k:24}{ep['split_mean_ms'][k]:12.2f}{ep['split_median_ms'][k]:12.2f}" for k in PHASES]
         lines.append(f"{'realtime_factor (mean)':24}{ep['realtime_factor']:12.2f}")
+    epv = r.get("episode_video")
+    if ep and epv:
+        lines.append(f"{'whole run_episode wall':24}{ep['run_wall_s']:11.2f}s{epv['run_wall_s']:11.2f}s   (video off / on, "
+                     f"the file finished: {r['episode_wall_ratio']:.2f}×; {epv['video_close_wait_s']:.2f} s of it "
+                     f"after the loop)")
     lines += [
         "",
         f"{'vertices/image':>16}{'follow ms':>11}{'p90 ms':>9}{'approach ms':>13}{'nearest µs':>12}",
@@ -892,12 +935,12 @@ def format_table(r: dict[str, Any]) -> str:
     mem = r["memory"]
     lines += [
         "",
-        f"{'peak RSS (video on)':24}{'python MiB':>12}{'ffmpeg MiB':>12}{'sum MiB':>10}{'steps':>8}{'sim s':>8}",
+        f"{'peak RSS (video on)':24}{'control MiB':>12}{'video MiB':>12}{'sum MiB':>10}{'steps':>8}{'sim s':>8}",
     ]
     for key in ("short", "long"):
         e = mem[key]
         lines.append(f"{'  ' + format(e['duration_s'], 'g') + '-s episode':24}{e['peak_rss_mib']:12.1f}"
-                     f"{e['encoder_peak_rss_mib']:12.1f}{e['total_peak_mib']:10.1f}{e['steps']:8d}"
+                     f"{e['video_peak_rss_mib']:12.1f}{e['total_peak_mib']:10.1f}{e['steps']:8d}"
                      f"{e['simulated_s']:8.2f}" + ("" if e["full_length"] else "  (ended early)"))
     lines.append(f"{'  growth long vs short':24}{mem['growth']:12.1%}")
     if r.get("roi_scaling"):

@@ -208,7 +208,7 @@ def run(
 
             rec.rerun = RerunRecording(world, rerun, scale=scene.config.render.video_scale, spawn=rerun_spawn,
                                        controller=controller)
-        if video:  # composed, rendered (render.video_scale) and encoded in a worker thread
+        if video:  # rendered (render.video_scale), composed and encoded in a process of its own
             from .video import VideoPipeline
 
             rec.writer = VideoPipeline(world, out / "video.mp4", fps=rate, scale=scene.config.render.video_scale,

@@ -353,6 +353,17 @@ class Scene:
     check_reach: bool = field(default=True, repr=False)  # resolve_start also checks the contour's reach
     _start: StartPose | None = field(default=None, init=False, repr=False, compare=False)
 
+    def __getstate__(self) -> dict[str, Any]:
+        # the typed view's classes are built per key set (settings.table_class) and cannot be
+        # pickled by name: it is rebuilt from the resolved settings on load (a video process)
+        state = dict(self.__dict__)
+        state["config"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self.config = _typed(self.settings)
+
     @property
     def start(self) -> "StartPose":
         """The start configuration, resolved once by :func:`resolve_start` (IK from

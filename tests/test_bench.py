@@ -36,7 +36,7 @@ def test_json_written_with_all_keys(tiny):
                 "realtime_factor", "realtime_factor_video", "controller_scaling", "memory", "machine", "targets",
                 "step_full_ms", "roi_render2_ms", "speedup", "video_ratio", "split_full_ms", "roi_scaling",
                 "resolution_scaling", "roi_render2_serial_ms", "step_serial_ms", "split_serial_ms",
-                "parallel_speedup", "episode"):
+                "parallel_speedup", "episode", "episode_video", "episode_wall_ratio", "video_step_ratio"):
         assert key in data, key
     assert set(data["split_ms"]) == set(PHASES) == set(data["split_video_ms"])
     for key in ("cpu", "cores", "mujoco", "numpy", "MUJOCO_GL"):
@@ -45,7 +45,7 @@ def test_json_written_with_all_keys(tiny):
     assert set(data["targets"]) == {"overhead_ratio", "video_ratio", "realtime_factor", "vision_ms", "control_ms",
                                     "controller_follow_ms_at_5000",
                                     "controller_approach_ms_at_5000", "controller_exponent", "memory_growth",
-                                    "memory_peak_mib"}
+                                    "memory_peak_mib", "video_step_ratio"}
     assert all(isinstance(t["met"], bool) for t in data["targets"].values())
 
 
@@ -67,6 +67,11 @@ def test_figures_positive_and_consistent(tiny):
     assert r["roi_render2_serial_ms"] > 0 and set(r["split_serial_ms"]) == set(PHASES)
     assert r["roi"]["parallel"] is True  # render.parallel = auto under MUJOCO_GL=egl
     assert {e["timed_steps"] for e in r["episodes"]["serial"]} and sum(e["timed_steps"] for e in r["episodes"]["serial"]) == 8
+    assert r["video_step_ratio"] == pytest.approx(r["step_video_ms"] / r["step_ms"])
+    epv = r["episode_video"]  # the same whole episode with video, its wall until the file is finished
+    assert epv["video"] is True and r["episode"]["video"] is False and epv["steps"] == r["episode"]["steps"]
+    assert epv["run_wall_s"] > epv["video_close_wait_s"] >= 0 and r["episode"]["video_close_wait_s"] is None
+    assert r["episode_wall_ratio"] == pytest.approx(epv["run_wall_s"] / r["episode"]["run_wall_s"])
     ep = r["episode"]  # the whole (here 0.5-s) episode: 15 steps after the 3 warm-up ones
     assert ep["steps"] == 16 and ep["timed_steps"] == 12 and ep["simulated_s"] == pytest.approx(16 / r["control_rate_hz"])
     assert set(ep["split_mean_ms"]) == set(PHASES) == set(ep["split_median_ms"])
@@ -88,10 +93,12 @@ def test_figures_positive_and_consistent(tiny):
     for key in ("short", "long"):
         assert mem[key]["peak_rss_mib"] > 0 and mem[key]["steps"] > 1
         assert mem[key]["status"] != "error", mem[key].get("error")
-        # the encoder's own peak, sampled while it ran: far below the Python process's
-        assert mem[key]["encoder_peak_source"].startswith("VmHWM")
-        assert 0 < mem[key]["encoder_peak_rss_mib"] < 0.5 * mem[key]["peak_rss_mib"]
-        assert mem[key]["total_peak_mib"] == pytest.approx(mem[key]["peak_rss_mib"] + mem[key]["encoder_peak_rss_mib"])
+        # the video's processes' own peaks, sampled while they ran: the video process and ffmpeg
+        assert mem[key]["video_peak_source"].startswith("VmHWM")
+        names = [p["name"] for p in mem[key]["video_processes"]]
+        assert any("stereo_servo._video_process" in n for n in names) and any("ffmpeg" in n for n in names), names
+        assert 0 < mem[key]["video_peak_rss_mib"] == pytest.approx(sum(p["peak_rss_mib"] for p in mem[key]["video_processes"]))
+        assert mem[key]["total_peak_mib"] == pytest.approx(mem[key]["peak_rss_mib"] + mem[key]["video_peak_rss_mib"])
     assert mem["long"]["steps"] > mem["short"]["steps"]
 
 

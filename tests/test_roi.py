@@ -198,22 +198,65 @@ def test_video_worker_writes_every_frame_and_waits_instead_of_dropping(tmp_path)
 
 
 def test_a_failing_video_worker_stops_the_episode_and_says_so(tmp_path):
+    """The video process fails on a state it cannot render (here joint positions of the wrong
+    length): the next submit after the failure is known raises with the process's own error,
+    and close() reports it and what was written."""
+    import time
+
     from stereo_servo.video import VideoPipeline
 
     world = build_world(load_scene("line"))
     pipe = VideoPipeline(world, tmp_path / "v.mp4", fps=30, scale=0.25, queue_size=2)
-
-    def broken(frame):
-        raise OSError("disk full")
-
-    pipe._writer.add = broken
     none = (TipObservation.not_found(),) * 2
-    with pytest.raises(StereoServoError, match="video worker failed: OSError: disk full"):
-        for k in range(20):
-            pipe.submit(world.data.qpos, none, None, (), k / 30, 0.0)
+    deadline = time.monotonic() + 60.0
+    with pytest.raises(StereoServoError, match=r"video worker failed: ValueError: could not broadcast"):
+        k = 0
+        while time.monotonic() < deadline:  # the process starts, reads the state and fails
+            pipe.submit(world.data.qpos[:3], none, None, (), k / 30, 0.0)
+            k += 1
+            time.sleep(0.01)
     with pytest.warns(RuntimeWarning, match="frames not written"):
         stats = pipe.close()
-    assert stats["error"] == "OSError: disk full" and stats["frames_written"] == 0
+    assert stats["error"].startswith("ValueError") and stats["frames_written"] == 0
+    assert stats["frames_submitted"] >= 1
+
+
+def test_the_video_process_makes_the_threads_video_and_runs_below_the_loop(tmp_path):
+    """The video rendered in its own process (lowest priority) holds the frames the loop's
+    thread would have drawn: the views the process rendered equal ViewRenderer's in this
+    process, frame by frame, within the encoder's loss."""
+    import os
+
+    from stereo_servo.overlay import VideoComposer
+    from stereo_servo.records import read_video
+    from stereo_servo.video import VIDEO_NICE, VideoPipeline, ViewRenderer
+
+    scene = load_scene("line")
+    world = build_world(scene)
+    pipe = VideoPipeline(world, tmp_path / "v.mp4", fps=30, scale=0.25)
+    none = (TipObservation.not_found(),) * 2
+    q0 = world.data.qpos.copy()
+    poses = [q0 + 0.02 * k * np.array([1, -1, 1, 0, 1, 0])[: len(q0)] for k in range(6)]
+    for k, q in enumerate(poses):
+        pipe.submit(q, none, None, (), k / 30, 0.0)
+    stats = pipe.close()
+    assert stats["error"] is None and stats["frames_written"] == stats["frames_rendered"] == 6
+    assert stats["nice"] == min(19, os.nice(0) + VIDEO_NICE)
+    frames, _ = read_video(tmp_path / "v.mp4")
+    views = ViewRenderer(world, 0.25)
+    comp = VideoComposer(scene, view_size=views.size)
+    try:
+        here = [comp.frame(views.render(q), none, None, (), k / 30, 0.0) for k, q in enumerate(poses)]
+    finally:
+        views.close()
+    assert frames.shape[0] == 6
+    for got, want in zip(frames, here):
+        h, w = want.shape[:2]
+        err = np.abs(got[:h, :w].astype(int) - want.astype(int))
+        assert err.mean() < 2.0  # H.264 at crf 20
+    # the poses differ: a frame compared with the next one is farther off than with its own
+    assert np.abs(frames[0].astype(int) - frames[5].astype(int)).mean() > \
+        np.abs(frames[0][:h, :w].astype(int) - here[0].astype(int)).mean()
 
 
 @pytest.mark.parametrize("key, value, msg", [("render.roi_px", 8, "render.roi_px"), ("render.roi_px", 1000, "render.roi_px"),

@@ -64,3 +64,17 @@ def test_an_unreachable_start_is_a_scene_error_at_the_start_step_naming_the_key(
     sc = load_scene("circle", ["arm.initial_tip_m=[3.0, 0.0, 0.5]"])  # loads: no IK yet
     with pytest.raises(SceneError, match=r"circle\.toml: arm\.initial_tip_m: the UR5 cannot reach it"):
         sc.start
+
+
+def test_a_scene_pickles_with_its_typed_view_rebuilt():
+    """The video process gets the scene pickled: the typed view (classes built per key set)
+    is rebuilt from the resolved settings, equal to the original's."""
+    import pickle
+
+    scene = load_scene("helix_rotated", ["controller.k=0.8"])
+    back = pickle.loads(pickle.dumps(scene))
+    assert back.settings == scene.settings and back.name == scene.name
+    assert dataclasses.asdict(back.config) == dataclasses.asdict(scene.config)
+    assert back.config.controller.k == 0.8
+    np.testing.assert_array_equal(back.rig.cameras[1].project(np.array([0.4, 0.1, 0.3])),
+                                  scene.rig.cameras[1].project(np.array([0.4, 0.1, 0.3])))
