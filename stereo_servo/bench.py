@@ -704,6 +704,7 @@ def run_bench(
     episode_s: float | None = None,
     quiet: bool = False,
     log: Callable[[str], Any] | None = None,
+    command: str | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark on ``scene`` and write the JSON to ``output`` (``None``: don't write).
 
@@ -725,6 +726,8 @@ def run_bench(
             end), whose mean step is ``episode``.
         quiet: don't log the progress lines (logger ``stereo_servo.bench``, level INFO); the
             table is :func:`format_table` of the result (``stereo-servo bench`` prints it).
+        command: the command line recorded in the result's ``provenance`` (default: the
+            equivalent ``stereo-servo bench`` call).
     """
     from .roi import roi_size
     from .scene import load_scene
@@ -837,6 +840,12 @@ def run_bench(
     result["machine"]["load_average_end"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     result["bench_wall_s"] = time.perf_counter() - t_start
     result["targets"] = _check_targets(result)
+    from .provenance import provenance
+
+    if command is None:
+        command = f"stereo-servo bench {scene}" + "".join(f" --set {o}" for o in overrides) + \
+            (f" -o {output}" if output is not None else "")
+    result["provenance"] = provenance(command)
     if output is not None:
         write_json(output, result)
     if not quiet:

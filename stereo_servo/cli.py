@@ -237,7 +237,11 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
     from .bench import format_table
 
-    result = run_bench(args.scene, output=args.output, frames=args.frames, overrides=args.set, quiet=args.quiet)
+    import shlex
+
+    command = "stereo-servo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    result = run_bench(args.scene, output=args.output, frames=args.frames, overrides=args.set, quiet=args.quiet,
+                       command=command)
     print(format_table(result))
     print(f"wrote {args.output}")
     return 0
