@@ -152,7 +152,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
         "max_weak_tip_fraction": ("float", 0.2, "more of the following steps than this with a weak tip measurement in either image turns `completed` into `ambiguous` (a persistently half-hidden tip biases the fit; brief ones, where the tube crosses in front of the tip, average out: 8% on `knot`)"),
     },
     "episode": {
-        "duration_s": ("float", 30.0, "maximum episode length [s]"),
+        "duration_s": ("float_auto", "auto", "maximum episode length [s], or `auto`: the start tip's distance to the contour plus the contour's length, at 10 mm/s, plus 5 s (a controller that approaches and follows at 10 mm/s or faster finishes; resolved at load, the number is in metrics.json's settings)"),
         "control_rate_hz": ("float", 30.0, "camera and controller rate [Hz]"),
         "physics_dt_s": ("float", 0.002, "physics step [s]"),
         "tip_lost_timeout_s": ("float", 0.5, "how long the tip may stay unseen before `tip_lost` [s]"),
@@ -219,6 +219,12 @@ def _coerce(path: str, key: str, typ: str, value: Any) -> Any:
     if typ == "float":
         if not number(value) or not np.isfinite(value):
             raise bad("a finite number")
+        return float(value)
+    if typ == "float_auto":
+        if value == "auto":
+            return value
+        if not number(value) or not np.isfinite(value):
+            raise bad('a finite number or "auto"')
         return float(value)
     if typ == "int":
         if not isinstance(value, int) or isinstance(value, bool):
@@ -762,7 +768,7 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     for key, msg in (kind.check(settings["controller"]) if kind.check is not None else ()):
         raise _err(path, f"controller.{key}", f"{msg} (controller.kind = {kind.name!r})")
     for key in ("duration_s", "control_rate_hz", "physics_dt_s"):
-        if e[key] <= 0:
+        if e[key] != "auto" and e[key] <= 0:
             raise _err(path, f"episode.{key}", f"must be > 0, got {e[key]}")
     if not 0 <= e["seed"] < 2**63:
         raise _err(path, "episode.seed", f"must be in [0, 2^63), got {e['seed']}")
@@ -880,6 +886,8 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         except ModelError as exc:
             raise _err(path, "model_error", str(exc)) from None
     contour = _make_contour(path, settings["contour"])
+    if e["duration_s"] == "auto":
+        e["duration_s"] = auto_duration_s(contour, _start_tip(settings))
     settings["prop"] = _check_props(path, raw.get("prop", []))
     _check_part(path, settings["part"], contour)
     if tc:
@@ -898,6 +906,33 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     scene.config = _typed(settings)
     scene.check_reach = check_reach
     return scene
+
+
+#: ``episode.duration_s = "auto"``: the slowest approach and following a controller may take
+#: and still finish (two thirds of the 15 mm/s the README claims for following) [m/s] …
+AUTO_DURATION_SPEED_M_S = 0.010
+#: … and the time on top: the start-up, the settling at contact, the finishing of the ends [s].
+AUTO_DURATION_MARGIN_S = 5.0
+
+
+def auto_duration_s(contour: Contour, start_tip_m: np.ndarray) -> float:
+    """``episode.duration_s = "auto"``: (the start tip's distance to ``contour`` + its length)
+    at :data:`AUTO_DURATION_SPEED_M_S`, plus :data:`AUTO_DURATION_MARGIN_S`, rounded up to
+    the second. A one-image target needs less; the bound is the same, it only ends a failing
+    episode later."""
+    d = float(contour.distance(np.asarray(start_tip_m, float).reshape(1, 3))[0])
+    return float(np.ceil((d + contour.length) / AUTO_DURATION_SPEED_M_S + AUTO_DURATION_MARGIN_S))
+
+
+def _start_tip(settings: dict[str, Any]) -> np.ndarray:
+    """The start tip [m]: ``arm.initial_tip_m``, or the forward kinematics of ``arm.initial_q_rad``
+    (the arm's model is loaded for that only)."""
+    arm = settings["arm"]
+    if arm["initial_tip_m"] is not None:
+        return np.array(arm["initial_tip_m"], float)
+    from .robot import load_pinocchio_arm
+
+    return np.asarray(load_pinocchio_arm(robot=arm["robot"]).tip_position(np.array(arm["initial_q_rad"], float)))
 
 
 def _typed_controller(c: dict[str, Any]):

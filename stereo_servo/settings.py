@@ -16,7 +16,7 @@ from typing import Any, Mapping
 
 __all__ = ["SceneSettings", "table_class", "freeze_table"]
 
-_TYPES = {"float": float, "int": int, "str": str, "bool": bool, "vec3": tuple, "vec2": tuple, "ivec2": tuple,
+_TYPES = {"float": float, "float_auto": float, "int": int, "str": str, "bool": bool, "vec3": tuple, "vec2": tuple, "ivec2": tuple,
           "vecn": tuple, "vec3list": tuple}
 _CLASSES: dict[tuple[str, tuple[tuple[str, str], ...]], type] = {}
 

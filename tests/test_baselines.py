@@ -66,9 +66,10 @@ def test_pbvs_follows_at_its_follow_speed_key():
 def test_baseline_rendered_episode_on_the_circle(kind):
     from stereo_servo.episode import run_episode
 
-    # pbvs follows at exactly 15 mm/s: one lap of the 440 mm circle takes 29 s after contact,
-    # longer than the scene's 30 s episode, hence 45 s.
-    res = run_episode("circle", overrides=[f"controller.kind={kind}", "episode.duration_s=45"], video=False, figure=False)
+    # pbvs follows at exactly 15 mm/s: one lap of the 440 mm circle takes 29 s after contact;
+    # the scene's own duration ("auto": 56 s) leaves it the time, with no override
+    res = run_episode("circle", overrides=[f"controller.kind={kind}"], video=False, figure=False)
+    assert res.metrics["settings"]["episode"]["duration_s"] == load_scene("circle").config.episode.duration_s
     assert res.status == "completed", res.metrics.get("error")
     fe = res.metrics["following_error_mm"]
     assert fe["p95"] < 1.5 and fe["max"] < 3.0, fe
@@ -76,6 +77,25 @@ def test_baseline_rendered_episode_on_the_circle(kind):
     assert np.all(np.isfinite(res.log["u"]))
     yd = res.log["yd"]
     assert np.isfinite(yd).all(axis=1).mean() > 0.9  # the overlay has a set-point to draw
+
+
+@pytest.mark.slow
+def test_pbvs_finishes_the_shipped_line_from_the_command_line(tmp_path):
+    """Issue 28: with the line's old fixed 20 s, `stereo-servo run line --set controller.kind=pbvs`
+    ended `timeout` at 67% coverage (pbvs takes 25.5 s at 15 mm/s). The duration now follows
+    from the contour (`episode.duration_s = "auto"`), and the run completes: exit 0."""
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "STEREO_SERVO_NO_VIDEO": "1"}
+    p = subprocess.run([sys.executable, "-m", "stereo_servo.cli", "run", "line", "--set", "controller.kind=pbvs",
+                        "--no-video", "-o", str(tmp_path / "run")], env=env, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    m = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    assert m["status"] == "completed" and m["coverage"] >= 0.99
+    assert 20.0 < m["steps"] / m["control_rate_hz"] < m["settings"]["episode"]["duration_s"]  # past the old 20 s
 
 
 # --- model error: the correspondences break, Chang's law does not need them ------------------

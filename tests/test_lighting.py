@@ -84,7 +84,9 @@ def test_the_lighting_changes_slowly_from_start_to_end():
 def test_the_line_completes_while_its_light_dims_by_half():
     from stereo_servo.episode import run_episode
 
-    m = run_episode("line", overrides={"render.light_level_end": 0.5, "render.light_direction_end": [0.3, 0.8, -0.4]},
+    # the light's change is scheduled over episode.duration_s: 20 s, about the line's episode
+    m = run_episode("line", overrides={"render.light_level_end": 0.5, "render.light_direction_end": [0.3, 0.8, -0.4],
+                                       "episode.duration_s": 20.0},
                     video=False, figure=False).metrics
     assert m["status"] == "completed", m.get("ambiguous_reason")
     assert m["following_error_mm"]["p95"] < 0.5

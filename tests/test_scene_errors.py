@@ -44,8 +44,11 @@ def test_unknown_top_level_table(tmp_path):
 def test_wrong_type(tmp_path):
     expect(tmp_path, BASE.replace("resolution = [1280, 960]", 'resolution = "1280x960"'),
            r"rig\.resolution", r"expected a list of 2 numbers")
-    expect(tmp_path, BASE.replace("duration_s = 20.0", "duration_s = true"),
-           r"episode\.duration_s", r"expected a finite number")
+    assert 'duration_s = "auto"' in BASE
+    expect(tmp_path, BASE.replace('duration_s = "auto"', "duration_s = true"),
+           r"episode\.duration_s", r'expected a finite number or "auto"')
+    expect(tmp_path, BASE.replace('duration_s = "auto"', 'duration_s = "long"'),
+           r"episode\.duration_s", r'expected a finite number or "auto"')
 
 
 def test_unknown_contour_kind_lists_the_kinds(tmp_path):

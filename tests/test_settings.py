@@ -78,3 +78,41 @@ def test_a_scene_pickles_with_its_typed_view_rebuilt():
     assert back.config.controller.k == 0.8
     np.testing.assert_array_equal(back.rig.cameras[1].project(np.array([0.4, 0.1, 0.3])),
                                   scene.rig.cameras[1].project(np.array([0.4, 0.1, 0.3])))
+
+
+def test_an_auto_duration_follows_from_the_start_and_the_contour():
+    """``episode.duration_s = "auto"`` (every shipped scene): the start tip's distance to the
+    contour plus its length at 10 mm/s, plus 5 s, resolved at load; a number stays as given."""
+    import tomllib
+
+    from stereo_servo.robot import SCENES_DIR
+    from stereo_servo.scene import AUTO_DURATION_MARGIN_S, AUTO_DURATION_SPEED_M_S
+
+    assert AUTO_DURATION_SPEED_M_S == 0.010 and AUTO_DURATION_MARGIN_S == 5.0
+    seen = set()
+    for name in ("line", "circle", "knot"):
+        raw = tomllib.loads((SCENES_DIR / f"{name}.toml").read_text())
+        assert raw["episode"]["duration_s"] == "auto"
+        s = load_scene(name)
+        tip = np.array(s.settings["arm"]["initial_tip_m"])
+        d = float(np.min(np.linalg.norm(s.contour.point(np.linspace(0, s.contour.length, 40001)) - tip, axis=1)))
+        want = np.ceil((d + s.contour.length) / 0.010 + 5.0)
+        assert s.config.episode.duration_s == want == s.settings["episode"]["duration_s"]
+        seen.add(want)
+    assert len(seen) == 3  # each contour its own
+    assert load_scene("line", ["episode.duration_s=12"]).config.episode.duration_s == 12.0
+    assert load_scene("line", ["episode.duration_s=auto"]).config.episode.duration_s == load_scene("line").config.episode.duration_s
+
+
+def test_an_auto_duration_from_a_start_in_joint_angles_is_the_same_as_from_its_tip():
+    import tomllib
+
+    from stereo_servo.robot import SCENES_DIR
+
+    scene = load_scene("line")
+    raw = tomllib.loads((SCENES_DIR / "line.toml").read_text())
+    del raw["arm"]["initial_tip_m"]
+    raw["arm"]["initial_q_rad"] = [float(v) for v in scene.start.q]
+    by_q = load_scene(raw)
+    np.testing.assert_allclose(by_q.start.tip_m, scene.start.tip_m, atol=1e-6)
+    assert by_q.config.episode.duration_s == scene.config.episode.duration_s
