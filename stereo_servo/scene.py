@@ -600,7 +600,6 @@ def _check_view(path: str, scene: Scene, margin_px: float) -> None:
     not folded onto itself."""
     pts = scene.contour.dense(2e-3)
     W, H = scene.resolution
-    _check_image_shape(path, scene)
     for cam in scene.rig.cameras:
         z = cam.depth(pts)
         if np.any(z <= 0.05):
@@ -619,6 +618,8 @@ def _check_view(path: str, scene: Scene, margin_px: float) -> None:
                 f"near {np.round(pts[i], 3).tolist()} m ({100 * s:.0f}% along the curve); "
                 f"image {W}×{H}, projected at ({uv[i, 0]:.1f}, {uv[i, 1]:.1f}) px",
             )
+    # after the view: a camera 1e300 m off projected the curve to values scipy's tree overflows on
+    _check_image_shape(path, scene)
 
 
 def _check_image_shape(path: str, scene: Scene) -> None:
@@ -888,6 +889,12 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
     contour = _make_contour(path, settings["contour"])
     if e["duration_s"] == "auto":
         e["duration_s"] = auto_duration_s(contour, _start_tip(settings))
+        if not e["duration_s"] < MAX_AUTO_DURATION_S:
+            key = "arm.initial_tip_m" if settings["arm"]["initial_tip_m"] is not None else "arm.initial_q_rad"
+            raise _err(path, key, f"the start is {e['duration_s'] * AUTO_DURATION_SPEED_M_S:.3g} m of approach and "
+                       f"contour away, which episode.duration_s = \"auto\" would give {e['duration_s']:.3g} s; "
+                       f"allowed: a start from which the auto duration is under {MAX_AUTO_DURATION_S:g} s, or a "
+                       "number for episode.duration_s")
     settings["prop"] = _check_props(path, raw.get("prop", []))
     _check_part(path, settings["part"], contour)
     if tc:
@@ -915,12 +922,20 @@ AUTO_DURATION_SPEED_M_S = 0.010
 AUTO_DURATION_MARGIN_S = 5.0
 
 
+#: An auto duration this long or longer is a start no arm approaches from (a day) [s].
+MAX_AUTO_DURATION_S = 86400.0
+
+
 def auto_duration_s(contour: Contour, start_tip_m: np.ndarray) -> float:
     """``episode.duration_s = "auto"``: (the start tip's distance to ``contour`` + its length)
     at :data:`AUTO_DURATION_SPEED_M_S`, plus :data:`AUTO_DURATION_MARGIN_S`, rounded up to
     the second. A one-image target needs less; the bound is the same, it only ends a failing
-    episode later."""
-    d = float(contour.distance(np.asarray(start_tip_m, float).reshape(1, 3))[0])
+    episode later. The distance is to the curve sampled every 0.1 mm, overflow-safe (a start
+    1e154 m off is a finite, absurd duration, which the loader refuses)."""
+    tip = np.asarray(start_tip_m, float).reshape(3)
+    pts = contour.point(np.linspace(0.0, contour.length, max(2, int(np.ceil(contour.length / 1e-4)) + 1)))
+    diff = pts - tip
+    d = float(np.min(np.hypot(np.hypot(diff[:, 0], diff[:, 1]), diff[:, 2])))
     return float(np.ceil((d + contour.length) / AUTO_DURATION_SPEED_M_S + AUTO_DURATION_MARGIN_S))
 
 

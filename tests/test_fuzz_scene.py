@@ -275,6 +275,23 @@ def test_non_finite_spline_points_are_refused(tmp_path):
     assert info.value.key == "contour.points_m" and "nan_points.toml" in info.value.path, info.value
 
 
+def test_a_start_far_beyond_any_arm_is_refused_for_its_auto_duration():
+    """Found by the fuzzer: arm.initial_tip_m with 1.3e154 made the auto duration's distance to
+    the contour overflow in the polyline's nearest point (ModelError, not a SceneError)."""
+    with pytest.raises(SceneError, match=r"auto") as info:
+        load_scene("circle_rotated", ["arm.initial_tip_m=[1.34e154, 0.12, 0.42]"])
+    assert info.value.key == "arm.initial_tip_m", info.value
+    assert load_scene("circle_rotated", ["arm.initial_tip_m=[1.34e154, 0.12, 0.42]", "episode.duration_s=30"])
+
+
+def test_a_camera_1e300_m_off_is_refused_as_out_of_view():
+    """Found by the fuzzer: a camera at z = 1e300 m projected the contour to values that
+    overflowed scipy's tree in the image-shape check (ValueError); the view check comes first."""
+    with pytest.raises(SceneError, match=r"leaves camera 'right'") as info:
+        load_scene("circle_rotated", ["rig.camera.right.position_m=[1.45, 0.2, 1e300]"])
+    assert info.value.key == "contour", info.value
+
+
 def test_invalid_utf8_names_the_file_and_the_line(tmp_path):
     """Found by the fuzzer: invalid UTF-8 raised UnicodeDecodeError."""
     p = tmp_path / "bad.toml"
