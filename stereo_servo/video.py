@@ -212,7 +212,8 @@ class VideoPipeline:
                 any(a is not b for a, b in zip(contours, self._contours)):
             self._put(("contours", contours), 0)  # sent once, not with every step
             self._contours = contours
-        imgs = None if images is None else tuple(np.asarray(im) for im in images)
+        # copied: the process reads them seconds later, and a renderer may reuse its buffers
+        imgs = None if images is None else tuple(np.array(im, copy=True) for im in images)
         nbytes = sum(im.nbytes for im in imgs) if imgs else 0
         self._put(("frame", np.array(qpos, float), imgs, tuple(tips), step, float(t), float(distance_m)), nbytes)
         self.submitted += 1

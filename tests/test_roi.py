@@ -356,3 +356,24 @@ def test_a_stale_answer_is_never_returned_and_a_dropped_renderer_stops_its_threa
         pass
     with pytest.raises(StereoServoError, match="renderer is closed"):
         r.render_windows([(0, 0, 32, 32), None])
+
+
+@pytest.mark.slow
+def test_whole_camera_frames_go_to_the_video_process_as_they_were_seen(tmp_path, monkeypatch):
+    """Full frames at the video's size (``render.roi = false``, ``render.video_scale = 1``) are
+    handed over as images, not re-rendered: the video process renders none, writes one frame
+    per step, and each frame shows the cameras' views (the green tube in both halves)."""
+    from stereo_servo.episode import run_episode
+    from stereo_servo.records import read_video
+
+    monkeypatch.delenv("STEREO_SERVO_NO_VIDEO", raising=False)
+    r = run_episode("circle", overrides=["render.roi=false", "render.video_scale=1", "rig.resolution=[320,240]",
+                                         "episode.duration_s=1.0"], out_dir=tmp_path / "run", video=True, figure=False)
+    v = r.metrics["video"]
+    assert v["error"] is None and v["frames_rendered"] == 0 and v["frames_written"] == r.metrics["steps"] > 20
+    frames, _ = read_video(tmp_path / "run" / "video.mp4")
+    assert len(frames) == r.metrics["steps"]
+    for f in (frames[0], frames[-1]):
+        for half in (f[:240, :320], f[:240, 320:640]):
+            green = (half[..., 1] > 120) & (half[..., 0] < 100) & (half[..., 2] < 100)
+            assert green.sum() > 50, green.sum()  # a tube ~2 px wide at 320×240
