@@ -240,6 +240,7 @@ def test_the_target_family_has_no_false_reached():
     assert s["near_tangency"]["statuses"].get("ambiguous", 0) >= 5
 
 
+@pytest.mark.slow  # a rendered episode
 def test_rendered_episode_reports_target_error(tmp_path):
     """A target a click off the circle's image, held: metrics.json has target_error_mm and
     false_reached, and the CLI exits 0 on `reached`."""
@@ -257,6 +258,7 @@ def test_rendered_episode_reports_target_error(tmp_path):
     assert json.loads(json.dumps(load_scene("circle").settings))["controller"]["target_camera"] == ""
 
 
+@pytest.mark.slow  # a rendered episode
 def test_rendered_target_at_the_tangency_is_ambiguous_not_reached(tmp_path):
     """The issue's case: the top of the circle in the left image, rendered. It was `reached`
     1.40 mm off; the images cannot confirm it, so it is `ambiguous` with the reason, exit 1."""
