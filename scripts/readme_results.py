@@ -106,12 +106,11 @@ def _bench_main_rows(b: dict) -> list[str]:
         rows.append(f"| · {k} | {split_full[k]:.2f} ms | {split_off[k]:.2f} ms | {split_on[k]:.2f} ms | |")
     t = b["targets"]
 
-    if "video_step_ratio" in b:  # the video in a process of its own (issue 31)
-        epv, ep0 = b["episode_video"], b["episode"]
-        rows += [f"| step, video on / off | | | {b['video_step_ratio']:.2f}× | ≤ 1.5×: {_verdict(t, 'video_step_ratio')} |",
-                 f"| whole episode's wall, the video file finished | | {ep0['run_wall_s']:.1f} s | "
-                 f"{epv['run_wall_s']:.1f} s ({b['episode_wall_ratio']:.2f}×; {epv['video_close_wait_s']:.1f} s after "
-                 f"the loop) | |"]
+    epv, ep0 = b["episode_video"], b["episode"]  # the video in a process of its own (issue 31)
+    rows += [f"| step, video on / off | | | {b['video_step_ratio']:.2f}× | ≤ 1.5×: {_verdict(t, 'video_step_ratio')} |",
+             f"| whole episode's wall, the video file finished | | {ep0['run_wall_s']:.1f} s | "
+             f"{epv['run_wall_s']:.1f} s ({b['episode_wall_ratio']:.2f}×; {epv['video_close_wait_s']:.1f} s after "
+             f"the loop) | |"]
     rows += [f"| step / two full renders | {b['full_overhead_ratio']:.3f} | {b['overhead_ratio']:.3f} | "
              f"{b['video_ratio']:.3f} | ≤ 0.35 off: {_verdict(t, 'overhead_ratio')}, ≤ 0.5 on: {_verdict(t, 'video_ratio')} |",
              f"| speedup over full frames | | {b['speedup']:.2f}× | | |",
@@ -164,8 +163,7 @@ def bench_table() -> str:
     rows.append(f"| target at 5,000 | ≤ 0.5 ms: {_verdict(t, 'controller_follow_ms_at_5000')} | ≤ 0.5 ms: "
                 f"{_verdict(t, 'controller_approach_ms_at_5000')} | |")
     mem = b["memory"]
-    who = "control process + video process + ffmpeg" if "video_peak_rss_mib" in mem["short"] else "Python + ffmpeg"
-    rows += ["", f"Peak memory with video on ({who}): 10-s episode {mem['short']['total_peak_mib']:.0f} MiB, "
+    rows += ["", f"Peak memory with video on (control process + video process + ffmpeg): 10-s episode {mem['short']['total_peak_mib']:.0f} MiB, "
              f"60-s episode {mem['long']['total_peak_mib']:.0f} MiB ({100 * mem['growth']:+.1f}%; targets ≤ 10% and "
              f"< 1 GiB: {_verdict(t, 'memory_growth')}, {_verdict(t, 'memory_peak_mib')})."]
     return "\n".join(rows)

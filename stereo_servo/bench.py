@@ -561,18 +561,18 @@ class _ChildPeaks:
             self._thread.start()
 
     def _descendants(self) -> list[int]:
-        parent: dict[int, int] = {}
+        children: dict[int, list[int]] = {}
         for pid in os.listdir("/proc"):
             if pid.isdigit():
                 try:
                     stat = Path(f"/proc/{pid}/stat").read_text()
                 except OSError:
                     continue
-                parent[int(pid)] = int(stat[stat.rindex(")") + 2:].split()[1])  # field 4, ppid (the name may hold spaces)
+                ppid = int(stat[stat.rindex(")") + 2:].split()[1])  # field 4 (the name may hold spaces)
+                children.setdefault(ppid, []).append(int(pid))
         mine, frontier = [], [os.getpid()]
         while frontier:
-            p = frontier.pop()
-            kids = [c for c, pp in parent.items() if pp == p]
+            kids = children.get(frontier.pop(), [])
             mine += kids
             frontier += kids
         return mine

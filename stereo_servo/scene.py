@@ -216,15 +216,11 @@ def _coerce(path: str, key: str, typ: str, value: Any) -> Any:
     def number(v: Any) -> bool:
         return isinstance(v, (int, float)) and not isinstance(v, bool)
 
-    if typ == "float":
-        if not number(value) or not np.isfinite(value):
-            raise bad("a finite number")
-        return float(value)
-    if typ == "float_auto":
-        if value == "auto":
+    if typ in ("float", "float_auto"):
+        if typ == "float_auto" and value == "auto":
             return value
         if not number(value) or not np.isfinite(value):
-            raise bad('a finite number or "auto"')
+            raise bad("a finite number" + (' or "auto"' if typ == "float_auto" else ""))
         return float(value)
     if typ == "int":
         if not isinstance(value, int) or isinstance(value, bool):
@@ -891,10 +887,9 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         e["duration_s"] = auto_duration_s(contour, _start_tip(settings))
         if not e["duration_s"] < MAX_AUTO_DURATION_S:
             key = "arm.initial_tip_m" if settings["arm"]["initial_tip_m"] is not None else "arm.initial_q_rad"
-            raise _err(path, key, f"the start is {e['duration_s'] * AUTO_DURATION_SPEED_M_S:.3g} m of approach and "
-                       f"contour away, which episode.duration_s = \"auto\" would give {e['duration_s']:.3g} s; "
-                       f"allowed: a start from which the auto duration is under {MAX_AUTO_DURATION_S:g} s, or a "
-                       "number for episode.duration_s")
+            raise _err(path, key, f"the start is so far from the contour that episode.duration_s = \"auto\" would "
+                       f"give {e['duration_s']:.3g} s; allowed: a start from which the auto duration is under "
+                       f"{MAX_AUTO_DURATION_S:g} s, or a number for episode.duration_s")
     settings["prop"] = _check_props(path, raw.get("prop", []))
     _check_part(path, settings["part"], contour)
     if tc:
@@ -920,8 +915,6 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
 AUTO_DURATION_SPEED_M_S = 0.010
 #: … and the time on top: the start-up, the settling at contact, the finishing of the ends [s].
 AUTO_DURATION_MARGIN_S = 5.0
-
-
 #: An auto duration this long or longer is a start no arm approaches from (a day) [s].
 MAX_AUTO_DURATION_S = 86400.0
 
@@ -930,12 +923,12 @@ def auto_duration_s(contour: Contour, start_tip_m: np.ndarray) -> float:
     """``episode.duration_s = "auto"``: (the start tip's distance to ``contour`` + its length)
     at :data:`AUTO_DURATION_SPEED_M_S`, plus :data:`AUTO_DURATION_MARGIN_S`, rounded up to
     the second. A one-image target needs less; the bound is the same, it only ends a failing
-    episode later. The distance is to the curve sampled every 0.1 mm, overflow-safe (a start
-    1e154 m off is a finite, absurd duration, which the loader refuses)."""
-    tip = np.asarray(start_tip_m, float).reshape(3)
-    pts = contour.point(np.linspace(0.0, contour.length, max(2, int(np.ceil(contour.length / 1e-4)) + 1)))
-    diff = pts - tip
-    d = float(np.min(np.hypot(np.hypot(diff[:, 0], diff[:, 1]), diff[:, 2])))
+    episode later. A start too far off to measure (its squared norm overflows: 1e154 m) gives
+    infinity, which the loader refuses."""
+    try:
+        d = float(contour.distance(np.asarray(start_tip_m, float).reshape(1, 3))[0])
+    except ModelError:  # the nearest-point query refuses a point whose squared norm is not finite
+        return float(np.inf)
     return float(np.ceil((d + contour.length) / AUTO_DURATION_SPEED_M_S + AUTO_DURATION_MARGIN_S))
 
 

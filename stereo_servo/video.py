@@ -358,7 +358,7 @@ def serve(inp, out) -> int:
         contours: tuple = ()
         while True:
             msg = _read_msg(inp)
-            if msg is _EOF or msg[0] == "stop":
+            if msg is _EOF:  # the control process closed the pipe: the last state is in
                 break
             if msg[0] == "contours":
                 contours = msg[1]
@@ -368,12 +368,12 @@ def serve(inp, out) -> int:
                 images = views.render(qpos)
                 report["frames_rendered"] += 1
             writer.add(composer.frame(images, tips, step, contours, t, dist))
-            report["frames_written"] = writer.frames
     except BaseException as exc:  # noqa: BLE001 - reported to the control process
         report["error"] = f"{type(exc).__name__}: {exc}"
         report["traceback"] = traceback.format_exc()
     try:
         if writer is not None:
+            report["frames_written"] = writer.frames
             writer.close()  # the frames written so far make a valid file
     except Exception as exc:  # noqa: BLE001
         report["error"] = report["error"] or f"{type(exc).__name__}: {exc}"
