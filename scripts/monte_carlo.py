@@ -49,16 +49,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 2))
     ap.add_argument("--work", type=Path, default=Path("sweeps") / "monte_carlo")
     ap.add_argument("--resume", action="store_true")
+    ap.add_argument("--note", default=None,
+                    help="a line stored with the provenance: with --resume, say where the rows it kept were run "
+                         "(their commit) and why they still hold")
     ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "results" / "monte_carlo.json")
     ap.add_argument("--figures", type=Path, default=REPO_ROOT / "docs" / "figures")
     args = ap.parse_args(argv)
     prov = provenance("python scripts/monte_carlo.py" + "".join(f" {a}" for a in (sys.argv[1:] if argv is None else argv)))
+    if args.note:
+        prov["note"] = args.note
     t0 = time.time()
     parts = {"plant": spec(args.samples, controllers=args.controllers)}
     if args.rendered:
         parts["rendered"] = spec(args.rendered, controllers=args.rendered_controllers, rendered=True)
     doc = {"provenance": prov, "magnitudes": {k: {"bound": b, "what": w} for k, (b, w) in MAGNITUDES.items()},
-           "scenes": list(SCENES), "specs": parts, "summary": {}, "rows": {}, "wall_s": {}}
+           "scenes": list(SCENES), "specs": parts, "summary": {}, "rows": {}, "wall_s": {}, "ran": {}}
     args.figures.mkdir(parents=True, exist_ok=True)
     for part, sp in parts.items():
         t = time.time()
@@ -71,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
         doc["rows"][part] = rows
         doc["summary"][part] = {k: summarize(v) for k, v in by.items()}
         doc["wall_s"][part] = time.time() - t
+        # per controller, how many of its rows this run ran (the rest a --resume kept)
+        ran = set(df.attrs.get("ran", [])) & ids
+        doc["ran"][part] = {k: sum(r["episode_id"] in ran for r in v) for k, v in by.items()}
         n = sp["random"]["samples"] * len(sp["scenes"])
         ecdf_figure(by, args.figures / f"monte_carlo_ecdf_{part}.png",
                     f"p95 under joint calibration errors, {part} ({n} draws per controller)")

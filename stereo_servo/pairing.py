@@ -451,6 +451,20 @@ class Pairing:
     conditioning: float
 
 
+def _refit_inconsistency(weak, d1: int, s1_start: float, s1_end: float, jump: float) -> float:
+    """The weak matches' largest excess [px] over twice their expected error, against the
+    zone's interpolated pairs corrected by the exit's ``jump`` blended in linearly from the
+    zone's start (0) to its end (1), as :meth:`CorrespondenceTracker._tip_deviation` corrects
+    them; 0 without weak matches. ``weak``: ((s1, interpolated s2, weak match s2, twice its
+    expected error), ...) [px]."""
+    if not weak:
+        return 0.0
+    W = np.asarray(weak, dtype=float)
+    X = d1 * (s1_end - s1_start)
+    u = np.clip(d1 * (W[:, 0] - s1_start) / X, 0.0, 1.0) if X > 1e-9 else np.ones(len(W))
+    return float(max(0.0, np.max(np.abs(W[:, 1] + jump * u - W[:, 2]) - W[:, 3])))
+
+
 @dataclass(frozen=True)
 class Zone:
     """A stretch of image 1 followed without a conditioned epipolar match.
@@ -478,6 +492,10 @@ class Zone:
             sample was taken).
         tip_samples: that deviation along the way, ((s1 [px, image 1], deviation [px],
             deviation [mm] in depth, NaN where the caller gave no scale), ...).
+        refit_inconsistency_px: :attr:`inconsistency_px` against the map re-fitted with the
+            exit's jump (blended in along the zone, the map the tip's samples are measured
+            against) [px along image 2]: where it is large, the zone's weak matches contradict
+            that map too, and the tip's samples cannot vouch for the zone.
     """
 
     s1_start: float
@@ -489,6 +507,7 @@ class Zone:
     inconsistency_px: float = 0.0
     tip_deviation_px: float = math.nan
     tip_samples: tuple = ()
+    refit_inconsistency_px: float = 0.0
 
     @property
     def evidence_px(self) -> float:
@@ -1009,6 +1028,7 @@ class CorrespondenceTracker:
                     sigma = self.noise_px / cw
                     self._zone["inconsistency"] = max(self._zone.get("inconsistency", 0.0),
                                                       abs(pr.s2 - weak) - 2.0 * sigma)
+                    self._zone.setdefault("weak", []).append((float(s1), float(pr.s2), float(weak), 2.0 * sigma))
             self._zone["slope"] = (self.anchor or self._fallback_anchor)[2]
         elif self._zone is not None and prev is not None:
             # Leaving a zone: where the map, matched again, lands against where the
@@ -1033,7 +1053,10 @@ class CorrespondenceTracker:
                     drift = max(drift, w * abs(zc - now))
             self.zones.append(Zone(self._zone["s1_start"], float(s1), float(pr.s2 - pred), self._zone["extrapolated"],
                                    float(drift), bool(self._zone.get("unanchored", False)),
-                                   float(self._zone.get("inconsistency", 0.0))))
+                                   float(self._zone.get("inconsistency", 0.0)),
+                                   refit_inconsistency_px=_refit_inconsistency(
+                                       self._zone.get("weak", ()), d1, self._zone["s1_start"], float(s1),
+                                       float(pr.s2 - pred))))
             length = abs(float(s1) - self._zone["s1_start"])
             self._pending.append({
                 "index": len(self.zones) - 1, "d1": d1, "s1_start": self._zone["s1_start"], "s1_end": float(s1),

@@ -678,7 +678,8 @@ def test_a_zone_whose_exit_showed_the_pair_off_counts_twice_unless_the_tip_staye
     """The verdict's unverified arc: a zone verified by its exit counts nothing, an unconfirmed
     one (too long) its length, one whose exit jump exceeds MAX_EXIT_JUMP_MM its length twice
     (the zone and the tip's way back to C), unless the tip's own images kept it within
-    max_tip_deviation_mm (then nothing), and the parts by cause add up to the total. In the
+    max_tip_deviation_mm (then nothing; not when the zone's own weak matches contradicted its
+    map, which the tip's samples are measured against), and the parts by cause add up to the total. In the
     run itself every closed zone was judged on samples of the tip."""
     from stereo_servo.pairing import Zone
 
@@ -705,13 +706,36 @@ def test_a_zone_whose_exit_showed_the_pair_off_counts_twice_unless_the_tip_staye
                 Zone(30.0, 30.0 + long_px, 0.2, False, tip_samples=tip(0.1)),  # too long
                 Zone(300.0, 310.0, 4.0, False, tip_samples=tip(0.5 * lim)),  # pair off, tip on C
                 Zone(400.0, 410.0, -2.0, False, tip_samples=tip(2.0 * lim)),  # pair and tip off
-                Zone(500.0, 506.0, 3.0, False)]  # pair off, the tip never seen
+                Zone(500.0, 506.0, 3.0, False),  # pair off, the tip never seen
+                # exit on the map, its weak matches inside off it: the tip's samples, measured
+                # against that map, cannot forgive it
+                Zone(600.0, 608.0, 0.5, False, inconsistency_px=3.0, tip_samples=tip(0.5 * lim),
+                     refit_inconsistency_px=2.5)]
     fol.state.tracker = tr
-    assert fol.unverified_px(y) == pytest.approx(long_px + 2 * 10.0 + 2 * 6.0)
+    assert fol.unverified_px(y) == pytest.approx(long_px + 2 * 10.0 + 2 * 6.0 + 2 * 8.0)
     parts = fol.unverified_parts(y)
     assert parts["zone_long"] == pytest.approx(long_px / L)
-    assert parts["zone_evidence"] == pytest.approx(16.0 / L) and parts["zone_recovery"] == pytest.approx(16.0 / L)
+    assert parts["zone_evidence"] == pytest.approx(24.0 / L) and parts["zone_recovery"] == pytest.approx(24.0 / L)
     assert sum(parts.values()) == pytest.approx(fol.unverified_px(y) / L)
+
+
+def test_the_refit_inconsistency_judges_weak_matches_against_the_map_the_exit_corrected():
+    """A zone's weak matches are judged against the interpolated pairs with the exit's jump
+    blended in (0 at the zone's start, all of it at its end), the map the tip's samples are
+    measured against: a match the correction explains counts nothing, one it does not counts
+    its excess over twice its expected error; either direction along image 1."""
+    from stereo_servo.pairing import _refit_inconsistency
+
+    assert _refit_inconsistency((), 1, 0.0, 10.0, 2.0) == 0.0
+    # halfway along, the correction is 1 px: a match 1 px above the interpolation is explained
+    assert _refit_inconsistency([(5.0, 100.0, 101.0, 0.2)], 1, 0.0, 10.0, 2.0) == pytest.approx(0.0)
+    # ... one 1 px below is 2 px off the corrected map, 1.8 px past its expected error
+    assert _refit_inconsistency([(5.0, 100.0, 99.0, 0.2)], 1, 0.0, 10.0, 2.0) == pytest.approx(1.8)
+    # image 1 walked backwards (d1 = -1): the zone runs from 10 down to 0, u = 0.8 at s1 = 2
+    assert _refit_inconsistency([(2.0, 50.0, 50.0, 0.0)], -1, 10.0, 0.0, 1.0) == pytest.approx(0.8)
+    # the largest of several; the jump alone (no weak match off) is not an inconsistency
+    W = [(1.0, 10.0, 10.1, 0.0), (9.0, 20.0, 21.8, 0.0)]
+    assert _refit_inconsistency(W, 1, 0.0, 10.0, 2.0) == pytest.approx(max(abs(0.2 - 0.1), abs(1.8 - 1.8)))
 
 
 # --- the matching threshold follows the sensor's stated noise (pairing.matching_conditioning) ---

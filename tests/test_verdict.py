@@ -123,3 +123,60 @@ def test_an_open_chain_ending_along_one_cameras_rays_is_followed_to_its_end():
     assert run.final_status is Status.COMPLETED
     assert stats["coverage"] >= 0.97 and stats["p95_mm"] <= 0.5, stats
     assert c.length - run.s_contour.max() < 3e-3  # the tip reached the chain's end, to within ε
+
+
+# Two draws of the Monte Carlo (scripts/monte_carlo.py at 696bc53, plant part: episodes
+# 9d7455bcca1ac236 and 746a590ac2e27d1e), the sweep's overrides of the shipped knot as recorded.
+_MC_KNOT_GHOSTS = {
+    "chang": {
+        "episode.duration_s": 80.0,
+        "controller.kind": "chang",
+        "model_error.left.rotation_deg": -0.5120649038659755,
+        "model_error.left.rotation_axis": [0.4689671435774587, 0.4222857559794997, 0.9320596866133782],
+        "model_error.left.focal_pct": -3.8506736671909483,
+        "model_error.left.principal_px": [9.160604683052377, 17.096957144982397],
+        "model_error.left.position_mm": [14.037785697739391, -14.55881085103892, 10.909202707367271],
+        "model_error.right.rotation_deg": 2.8871702403980652,
+        "model_error.right.rotation_axis": [0.9144203592219271, -0.7024719755350042, 0.972628813822955],
+        "model_error.right.focal_pct": 3.8993555572052063,
+        "model_error.right.principal_px": [12.89495310172282, -0.8004830476867113],
+        "model_error.right.position_mm": [-8.028812410820885, 9.056417361549236, 12.705904793504086],
+        "episode.plant_noise_px": 0.07983908168768777,
+    },
+    "chang_adaptive": {
+        "episode.duration_s": 80.0,
+        "controller.kind": "chang_adaptive",
+        "model_error.left.rotation_deg": -1.357612978599622,
+        "model_error.left.rotation_axis": [0.8760526392756081, -0.949534487790731, 0.18482401447839825],
+        "model_error.left.focal_pct": -2.58097028852865,
+        "model_error.left.principal_px": [9.28320333479537, 1.0467212200648603],
+        "model_error.left.position_mm": [-1.068737763178012, -8.323999836834496, 7.6940133107883355],
+        "model_error.right.rotation_deg": -2.2973615516904426,
+        "model_error.right.rotation_axis": [-0.5053175591902883, 0.6127206391499522, 0.451047464466092],
+        "model_error.right.focal_pct": 3.76817736599609,
+        "model_error.right.principal_px": [4.066564169290242, 11.581785878335282],
+        "model_error.right.position_mm": [-9.377901812126368, -5.513343969705996, -3.698818445979521],
+        "episode.plant_noise_px": 0.1482597617646104,
+    },
+}
+
+
+@pytest.mark.parametrize("kind", list(_MC_KNOT_GHOSTS))
+def test_a_tip_that_followed_a_map_its_weak_matches_contradicted_is_not_a_completion(kind):
+    """Under joint calibration errors the knot's pairing strayed 1.5–3 px inside tangency zones:
+    the weak matches there said so (in-zone inconsistency past max_exit_jump_mm) while the exit
+    match agreed. The tip followed that map onto a ghost of C 2.4 mm off, its images on both
+    contour images within 0.15 px, and its own samples, measured against the same map, stayed
+    under max_tip_deviation_mm: they forgave the zones and the episodes said ``completed`` at
+    p95 1.03 and 1.28 mm. The tip's samples no longer forgive a zone its own weak matches
+    contradict."""
+    from stereo_servo.scene import load_scene
+
+    sc = load_scene("knot", _MC_KNOT_GHOSTS[kind])
+    run = simulate_scene(sc)
+    st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
+    assert false_completion("completed", st["p95_mm"], st["coverage"])  # it really went off C (ground truth)
+    assert run.final_status is Status.AMBIGUOUS
+    parts = run.controller.unverified_parts
+    assert parts["zone_evidence"] > 0 and parts["zone_recovery"] > 0  # the zones, and the way back past them
+    assert "without the images confirming it" in run.controller.ambiguous_reason

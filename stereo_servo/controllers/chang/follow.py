@@ -33,7 +33,7 @@ __all__ = ["FollowState", "Follower"]
 UNVERIFIED_CAUSES = {
     "zone_unanchored": "tangency zones the pass began in (their entry never confirmed)",
     "zone_extrapolated": "tangency zones with no well-conditioned pair in reach ahead",
-    "zone_evidence": "tangency zones whose exit jump or drift exceeded the verdict's MAX_EXIT_JUMP_MM, the tip's own images putting it off too",
+    "zone_evidence": "tangency zones whose exit jump or drift exceeded the verdict's MAX_EXIT_JUMP_MM, the tip's own images putting it off too, or whose weak matches inside contradicted the map by as much",
     "zone_long": "tangency zones longer than controller.max_zone_fraction of the image",
     "zone_corner": "tangency zones that meet a corner of the contour's image (the map they interpolate is not smooth there)",
     "zone_recovery": "the way back to C past the exits of zones that showed the pairing off (as long again as the zone)",
@@ -406,10 +406,21 @@ class Follower:
         within ``max_tip_deviation_mm`` through the zone and past it: the law weights the
         pair's error along the contour's images by ``tangent_weight``, so a pair off need not
         take the tip off (9 family episodes whose tip followed within 0.5 mm said
-        ``ambiguous`` for their pair's exit jump alone)."""
+        ``ambiguous`` for their pair's exit jump alone). Only the exit's jump and drift are
+        forgiven so: a zone whose weak matches inside contradict even the map re-fitted with
+        the exit's jump (:attr:`~stereo_servo.pairing.Zone.refit_inconsistency_px`) beyond
+        ``max_exit_jump_mm`` stays unverified whatever the tip's samples say, for they measure
+        the tip against that map (a Monte Carlo knot whose map strayed 1.5–2 px inside two
+        zones, its exits within 1 px, rode a ghost of C 2.4 mm off with its samples under
+        1 mm, and said ``completed``)."""
         c = self.config
         contradicted = math.isfinite(z.evidence_px) and z.evidence_px * mm_per_px > c.max_exit_jump_mm
-        if contradicted and z.tip_samples:
+        # The tip's samples are measured against the map re-fitted with the exit's jump: they
+        # vouch for the zone only where the zone's weak matches agree with that re-fitted map.
+        # A tip that followed a map its own zone's matches contradicted is no evidence that it
+        # stayed on C.
+        inside = z.refit_inconsistency_px * mm_per_px > c.max_exit_jump_mm
+        if contradicted and z.tip_samples and not inside:
             S = np.asarray(z.tip_samples, dtype=float)
             dev_mm = np.where(np.isfinite(S[:, 2]), S[:, 2], S[:, 1] * mm_per_px)
             contradicted = float(np.max(dev_mm)) > c.max_tip_deviation_mm

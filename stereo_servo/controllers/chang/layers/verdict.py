@@ -12,7 +12,8 @@ support:
   followed through tangency zones whose pairing the images did not confirm (zones longer than
   :data:`MAX_ZONE_FRACTION` of the contour, or whose exit jump or drift exceeds
   :data:`MAX_EXIT_JUMP_MM` while the tip's own images put it more than
-  :data:`MAX_TIP_DEVIATION_MM` off), across occluded stretches, or over arcs the chain skipped; when the
+  :data:`MAX_TIP_DEVIATION_MM` off, or whose weak matches inside contradict the interpolated
+  map by more than :data:`MAX_EXIT_JUMP_MM`), across occluded stretches, or over arcs the chain skipped; when the
   tip's images stayed off the contour's images (median above :data:`MAX_OFFSET_EPS` ε and
   0.25 px); when the law chattered (more than :data:`MAX_CHATTER_FRACTION` of the commands
   reversed the previous one);
