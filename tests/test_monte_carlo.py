@@ -59,3 +59,32 @@ def test_the_spec_perturbs_every_part_of_both_cameras_and_loads_on_the_sweep_eng
             tuple(e.overrides["model_error.left.rotation_deg"] for _ in [0]))
     assert by["chang_paper"] == by["pbvs"]
     assert all(math.isfinite(v[0]) for v in by["pbvs"])
+
+
+@pytest.mark.slow
+def test_a_resumed_run_says_which_rows_it_ran_and_keeps_the_others(tmp_path):
+    """scripts/monte_carlo.py with --resume reruns only the episodes its work directory lacks,
+    and the JSON says so per part and controller (``ran``), with the user's --note in the
+    provenance: a reader can tell a row run at the recorded commit from one kept."""
+    import importlib.util
+    import json
+
+    from stereo_servo.robot import REPO_ROOT
+
+    s = importlib.util.spec_from_file_location("monte_carlo_script", REPO_ROOT / "scripts" / "monte_carlo.py")
+    mc = importlib.util.module_from_spec(s)
+    s.loader.exec_module(mc)
+    work, out = tmp_path / "work", tmp_path / "mc.json"
+    common = ["--samples", "1", "--rendered", "0", "--workers", "1", "--work", str(work), "--figures", str(tmp_path)]
+    assert mc.main([*common, "--controllers", "chang_paper", "-o", str(out)]) == 0
+    first = json.loads(out.read_text())
+    assert first["ran"]["plant"] == {"chang_paper": len(SCENES)} and "note" not in first["provenance"]
+    note = "chang_paper's rows kept from the first run"
+    assert mc.main([*common, "--controllers", "chang_paper", "ibvs_stereo", "--resume", "--note", note,
+                    "-o", str(out)]) == 0
+    second = json.loads(out.read_text())
+    assert second["ran"]["plant"] == {"chang_paper": 0, "ibvs_stereo": len(SCENES)}
+    assert second["provenance"]["note"] == note
+    kept = {r["episode_id"]: r for r in first["rows"]["plant"]}
+    again = [r for r in second["rows"]["plant"] if r["controller"] == "chang_paper"]
+    assert again and all(r == kept[r["episode_id"]] for r in again)  # the kept rows as they were
