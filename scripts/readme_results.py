@@ -613,10 +613,19 @@ def monte_carlo_table(name: str = "monte_carlo.json") -> str:
                         f"[{100 * lo:.0f}–{100 * hi:.0f}%] | **{g['false_completions']}** = "
                         f"{100 * g['false_completion_rate']:.1f}% [{100 * flo:.1f}–{100 * fhi:.1f}%] | {other} |")
     prov = d["provenance"]
-    rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} "
-             f"({prov['date'][:10]}), {sum(len(v) for v in d['rows'].values())} episodes, "
+    # the command without its --note (the note, a resumed run's account of the rows it kept,
+    # is said below in a sentence of its own)
+    command = prov["command"].split(" --note ")[0]
+    n_rows = sum(len(v) for v in d["rows"].values())
+    n_ran = sum(sum(v.values()) for v in d.get("ran", {}).values()) if "ran" in d else n_rows
+    kept = ""
+    if n_ran < n_rows:
+        kept = (f" This run ran {n_ran} of them and kept {n_rows - n_ran} from an earlier one in its work directory "
+                "(`ran` in the JSON, per part and controller; the provenance's `note` says why they stand).")
+    rows += ["", f"`{command}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} "
+             f"({prov['date'][:10]}), {n_rows} episodes, "
              f"{sum(r.get('wall_s') or 0.0 for v in d['rows'].values() for r in v) / 60:.0f} min of episode time "
-             "(on 2 worker processes). '—' in the p95 columns: more than that share of the episodes made no contact."]
+             f"(on 2 worker processes).{kept} '—' in the p95 columns: more than that share of the episodes made no contact."]
     return "\n".join(rows)
 
 
