@@ -617,7 +617,7 @@ def monte_carlo_table(name: str = "monte_carlo.json") -> str:
     # is said below in a sentence of its own)
     command = prov["command"].split(" --note ")[0]
     n_rows = sum(len(v) for v in d["rows"].values())
-    n_ran = sum(sum(v.values()) for v in d.get("ran", {}).values()) if "ran" in d else n_rows
+    n_ran = sum(sum(v.values()) for v in d["ran"].values())
     kept = ""
     if n_ran < n_rows:
         kept = (f" This run ran {n_ran} of them and kept {n_rows - n_ran} from an earlier one in its work directory "

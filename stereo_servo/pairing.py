@@ -451,17 +451,25 @@ class Pairing:
     conditioning: float
 
 
-def _refit_inconsistency(weak, d1: int, s1_start: float, s1_end: float, jump: float) -> float:
+def _exit_blend(s1: np.ndarray, d1: int, s1_start: float, s1_end: float) -> np.ndarray:
+    """How much of a zone's exit jump is blended into its interpolated pairs at image-1 arc
+    lengths ``s1`` [px]: linearly from 0 at the zone's start to 1 at its end (1 throughout a
+    zone of no length)."""
+    X = d1 * (s1_end - s1_start)
+    x = d1 * (np.asarray(s1, dtype=float) - s1_start)
+    return np.clip(x / X, 0.0, 1.0) if X > 1e-9 else np.ones_like(x)
+
+
+def _weak_match_excess(weak, d1: int, s1_start: float, s1_end: float, jump: float) -> float:
     """The weak matches' largest excess [px] over twice their expected error, against the
-    zone's interpolated pairs corrected by the exit's ``jump`` blended in linearly from the
-    zone's start (0) to its end (1), as :meth:`CorrespondenceTracker._tip_deviation` corrects
-    them; 0 without weak matches. ``weak``: ((s1, interpolated s2, weak match s2, twice its
-    expected error), ...) [px]."""
+    zone's interpolated pairs corrected by the exit's ``jump`` (:func:`_exit_blend`, as
+    :meth:`CorrespondenceTracker._tip_deviation` corrects them); ``jump`` 0: against the
+    interpolation itself (:attr:`Zone.inconsistency_px`). 0 without weak matches. ``weak``:
+    ((s1, interpolated s2, weak match s2, twice its expected error), ...) [px]."""
     if not weak:
         return 0.0
     W = np.asarray(weak, dtype=float)
-    X = d1 * (s1_end - s1_start)
-    u = np.clip(d1 * (W[:, 0] - s1_start) / X, 0.0, 1.0) if X > 1e-9 else np.ones(len(W))
+    u = _exit_blend(W[:, 0], d1, s1_start, s1_end)
     return float(max(0.0, np.max(np.abs(W[:, 1] + jump * u - W[:, 2]) - W[:, 3])))
 
 
@@ -696,7 +704,7 @@ class CorrespondenceTracker:
         x = d1 * (P[:, 0] - a1)
         # The interpolated pairs corrected by the exit's jump, blended in along the zone; the
         # matched ones (the exit and past it) as they are.
-        u = np.clip(x / X, 0.0, 1.0) if X > 1e-9 else np.ones_like(x)
+        u = _exit_blend(P[:, 0], d1, a1, p["s1_end"])
         m2 = P[:, 1] + np.where(P[:, 2] > 0, p["jump"] * u, 0.0)
         order = np.argsort(x, kind="stable")
         x, m2 = x[order], m2[order]
@@ -1026,8 +1034,6 @@ class CorrespondenceTracker:
                 weak = self._match(s1, pr.s2, reach=5.0, min_cond=self.sample_conditioning)
                 if weak is not None:
                     sigma = self.noise_px / cw
-                    self._zone["inconsistency"] = max(self._zone.get("inconsistency", 0.0),
-                                                      abs(pr.s2 - weak) - 2.0 * sigma)
                     self._zone.setdefault("weak", []).append((float(s1), float(pr.s2), float(weak), 2.0 * sigma))
             self._zone["slope"] = (self.anchor or self._fallback_anchor)[2]
         elif self._zone is not None and prev is not None:
@@ -1051,12 +1057,12 @@ class CorrespondenceTracker:
                 now = self._match(z1, zc, reach=5.0, coord=L)
                 if now is not None:
                     drift = max(drift, w * abs(zc - now))
-            self.zones.append(Zone(self._zone["s1_start"], float(s1), float(pr.s2 - pred), self._zone["extrapolated"],
+            weak, a1 = self._zone.get("weak", ()), self._zone["s1_start"]
+            self.zones.append(Zone(a1, float(s1), float(pr.s2 - pred), self._zone["extrapolated"],
                                    float(drift), bool(self._zone.get("unanchored", False)),
-                                   float(self._zone.get("inconsistency", 0.0)),
-                                   refit_inconsistency_px=_refit_inconsistency(
-                                       self._zone.get("weak", ()), d1, self._zone["s1_start"], float(s1),
-                                       float(pr.s2 - pred))))
+                                   _weak_match_excess(weak, d1, a1, float(s1), 0.0),
+                                   refit_inconsistency_px=_weak_match_excess(weak, d1, a1, float(s1),
+                                                                             float(pr.s2 - pred))))
             length = abs(float(s1) - self._zone["s1_start"])
             self._pending.append({
                 "index": len(self.zones) - 1, "d1": d1, "s1_start": self._zone["s1_start"], "s1_end": float(s1),

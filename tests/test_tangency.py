@@ -724,18 +724,18 @@ def test_the_refit_inconsistency_judges_weak_matches_against_the_map_the_exit_co
     blended in (0 at the zone's start, all of it at its end), the map the tip's samples are
     measured against: a match the correction explains counts nothing, one it does not counts
     its excess over twice its expected error; either direction along image 1."""
-    from stereo_servo.pairing import _refit_inconsistency
+    from stereo_servo.pairing import _weak_match_excess
 
-    assert _refit_inconsistency((), 1, 0.0, 10.0, 2.0) == 0.0
+    assert _weak_match_excess((), 1, 0.0, 10.0, 2.0) == 0.0
     # halfway along, the correction is 1 px: a match 1 px above the interpolation is explained
-    assert _refit_inconsistency([(5.0, 100.0, 101.0, 0.2)], 1, 0.0, 10.0, 2.0) == pytest.approx(0.0)
+    assert _weak_match_excess([(5.0, 100.0, 101.0, 0.2)], 1, 0.0, 10.0, 2.0) == pytest.approx(0.0)
     # ... one 1 px below is 2 px off the corrected map, 1.8 px past its expected error
-    assert _refit_inconsistency([(5.0, 100.0, 99.0, 0.2)], 1, 0.0, 10.0, 2.0) == pytest.approx(1.8)
+    assert _weak_match_excess([(5.0, 100.0, 99.0, 0.2)], 1, 0.0, 10.0, 2.0) == pytest.approx(1.8)
     # image 1 walked backwards (d1 = -1): the zone runs from 10 down to 0, u = 0.8 at s1 = 2
-    assert _refit_inconsistency([(2.0, 50.0, 50.0, 0.0)], -1, 10.0, 0.0, 1.0) == pytest.approx(0.8)
+    assert _weak_match_excess([(2.0, 50.0, 50.0, 0.0)], -1, 10.0, 0.0, 1.0) == pytest.approx(0.8)
     # the largest of several; the jump alone (no weak match off) is not an inconsistency
     W = [(1.0, 10.0, 10.1, 0.0), (9.0, 20.0, 21.8, 0.0)]
-    assert _refit_inconsistency(W, 1, 0.0, 10.0, 2.0) == pytest.approx(max(abs(0.2 - 0.1), abs(1.8 - 1.8)))
+    assert _weak_match_excess(W, 1, 0.0, 10.0, 2.0) == pytest.approx(max(abs(0.2 - 0.1), abs(1.8 - 1.8)))
 
 
 # --- the matching threshold follows the sensor's stated noise (pairing.matching_conditioning) ---
