@@ -100,26 +100,62 @@ def test_pbvs_finishes_the_shipped_line_from_the_command_line(tmp_path):
 
 # --- model error: the correspondences break, Chang's law does not need them ------------------
 @pytest.mark.slow
-def test_pbvs_error_grows_with_camera_rotation_while_changs_stays_within_1mm():
+@pytest.mark.parametrize("kind", BASELINES)
+def test_a_baseline_off_the_true_epipolar_geometry_says_ambiguous_where_changs_law_follows(kind):
+    """Issue 28's fair baselines: one model camera panned by 0-20°. The matched pairs are not
+    images of one point of C, the baseline is driven off C (centimetres at 20°), and its verdict,
+    from the tip's own images (:mod:`stereo_servo.controllers.image_evidence`), says so: never
+    ``completed`` off C. Chang's law follows the paper's 20° rigs within 1 mm, with no pairs."""
     p95 = []
     for deg in (0, 10, 20):
-        _, run, st = plant_run("pbvs", "circle", [f"model_error.left.rotation_deg={deg}"])
-        assert run.final_status is Status.COMPLETED, (deg, run.final_status)
+        _, run, st = plant_run(kind, "circle", [f"model_error.left.rotation_deg={deg}"])
         p95.append(st["p95_mm"])
-    assert p95[0] < 1.0 and p95[0] < p95[1] < p95[2], p95
-    assert p95[2] > 10.0, p95  # the triangulation of wrong pairs: centimetres off
+        if deg == 0:
+            assert run.final_status is Status.COMPLETED and st["p95_mm"] < 1.0, st
+        else:
+            assert run.final_status in (Status.AMBIGUOUS, Status.STUCK), (deg, run.final_status, st)
+            if run.final_status is Status.AMBIGUOUS:
+                assert "G_q" in run.controller.ambiguous_reason, run.controller.ambiguous_reason
+    assert p95[0] < p95[1] < p95[2] and p95[2] > 10.0, p95  # the triangulation of wrong pairs
     for name in ("circle_rotated", "line_rotated"):  # both cameras 20° off (the paper's case)
         _, run, st = plant_run("chang", name, duration_factor=1.0)
         assert run.final_status is Status.COMPLETED and st["p95_mm"] < 1.0, (name, st)
         assert st["p95_mm"] < p95[2] / 10
 
 
-def test_ibvs_stereo_cannot_reach_pairs_off_the_true_epipolar_geometry():
-    """A 10° pan of one model camera moves G_q's epipolar lines by a few px: matched pairs are not
-    images of one point, so no tip position reaches one within ε in both images."""
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", BASELINES)
+@pytest.mark.parametrize("case", [["model_error.left.rotation_deg=-3", "model_error.right.rotation_deg=3"],
+                                  ["model_error.left.rotation_deg=2"], ["model_error.right.principal_px=[5, 5]"]])
+def test_a_small_calibration_error_does_not_make_a_baseline_complete_off_the_contour(kind, case):
+    """Before the verdict, each of these ended ``completed`` 1.3-13 mm off C (a 3° verge of both
+    cameras, a 2° pan of one, a 5 px principal point): the tip's images lay within ε of both
+    contour images, but its own pixel pair was 0.3-5 px off G_q's epipolar lines."""
+    from stereo_servo.metrics import false_completion
+
+    _, run, st = plant_run(kind, "circle", case)
+    assert not false_completion(run.final_status.value, st["p95_mm"], st["coverage"]), (run.final_status, st)
+    assert run.final_status is not Status.COMPLETED or st["p95_mm"] <= 0.5, (run.final_status, st)
+
+
+def test_ibvs_stereo_advances_with_the_tips_progress_not_within_eps_of_each_pair():
+    """A 10° pan of one model camera moves G_q's epipolar lines by a few px: no tip position
+    reaches a matched pair within ε in both images. The set-point still advances with the tip
+    (it used to stall there, ``stuck``), and the verdict says the sweep proves nothing."""
     _, run, _ = plant_run("ibvs_stereo", "circle", ["model_error.left.rotation_deg=10"])
-    assert run.final_status is Status.STUCK
+    assert run.final_status is Status.AMBIGUOUS, run.final_status
+    assert run.controller.visited_fraction == 1.0  # it swept every pair
     assert np.all(np.isfinite(run.u))
+
+
+def test_pbvs_gain_guard_backs_off_in_the_verged_band_and_never_with_the_exact_model():
+    """The depth-gain guard Chang's law has (``controller.gain_guard``), on pbvs's image error to
+    its set-point: quiet with the exact model, backing k off where both cameras are verged 7°
+    more than G_q assumes (the band where G_q's depth gain is tens of times too high)."""
+    _, run, _ = plant_run("pbvs", "circle")
+    assert run.controller.gain_guard.backoffs == 0
+    _, run, _ = plant_run("pbvs", "circle", ["model_error.left.rotation_deg=-7", "model_error.right.rotation_deg=7"])
+    assert run.controller.gain_guard.backoffs > 0
 
 
 # --- bad input: every kind the same ------------------------------------------------------------

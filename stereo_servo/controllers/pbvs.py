@@ -22,6 +22,17 @@ would cancel on C; what does not cancel is the correspondence: G_q's epipolar li
 true ones, so the matched pairs are not images of one point of C, and the tip is driven onto the
 triangulation of wrong pairs. Chang's law needs no pairs and is not affected that way.
 
+The same help Chang's law gets (issue 28's fair baseline):
+- **the depth-gain guard** (:class:`~stereo_servo.controllers.chang.law.DepthGainGuard`, Chang's
+  ``gain_guard`` layer): the image error to the set-point, e = y − G_q(p), is watched along
+  J_q's weakest direction at r̂, and k is halved while it alternates from step to step (G_q's
+  depth gain too high: the verged-rig band);
+- **a verdict from both images** (:class:`~.image_evidence.OnContourEvidence`): ``completed``
+  becomes ``ambiguous``, with the reason in :attr:`PBVSController.ambiguous_reason`, when the tip's own
+  images lay farther than ε from either contour image on more than 5% of the following (the
+  tip's pixel pair is a true correspondence; G_q's matched pairs are not, where its epipolar
+  geometry is off).
+
 ``info``: ``yd`` the current Cartesian set-point p projected through G_q into both images (the
 overlay draws it), ``e = y − yd``, ``confidence`` (1 at a matched sample, 0 where the depth was
 interpolated across a tangency zone), ``falsified`` (none), ``r_model`` r̂, ``visited_fraction``.
@@ -40,7 +51,10 @@ from ..camera import StereoRig
 from ..errors import ControllerError, ModelError
 from ..polyline import Polyline
 from ..status import Status
-from .chang.law import model_left_inverse
+from .chang.law import DepthGainGuard, model_left_inverse
+from .chang.layers.gain_guard import BACKOFF
+from ..fundamental import rig_fundamental
+from .image_evidence import OnContourEvidence
 from .inputs import check_measurement
 from .stereo_match import StereoMatch, check_match_settings, match_contours
 
@@ -88,9 +102,13 @@ class PBVSConfig:
     match_spacing_px: float = 1.0
     min_conditioning: float = 0.2
     min_matched_fraction: float = 0.5
+    epsilon_px: float = 0.73  # [px] the scene's ε: how near both contour images the tip must stay
+    gain_backoff: float = BACKOFF  # the depth-gain guard's factor (1: the guard off)
 
     def __post_init__(self) -> None:
-        for name in ("k", "v_max", "follow_speed", "contact_m", "stuck_time_s", "match_spacing_px"):
+        if not (0 < self.gain_backoff <= 1):
+            raise ControllerError(f"pbvs parameter 'gain_backoff' = {self.gain_backoff!r} is invalid: allowed (0, 1]")
+        for name in ("k", "v_max", "follow_speed", "contact_m", "stuck_time_s", "match_spacing_px", "epsilon_px"):
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise ControllerError(f"pbvs parameter '{name}' = {v!r} is invalid: allowed a finite number > 0")
@@ -109,6 +127,8 @@ class PBVSController:
         self.config = config if config is not None else PBVSConfig()
         self.match: StereoMatch | None = None
         self.curve: Polyline | None = None
+        self.measurement_noise_px: float | None = None  # the sensor's stated noise (run_loop sets it)
+        self.ambiguous_reason: str | None = None
 
     # --- start --------------------------------------------------------------------------
     def start(self, contours) -> None:
@@ -116,6 +136,7 @@ class PBVSController:
         self.match = match_contours(self.rig, contours, spacing_px=c.match_spacing_px,
                                     min_conditioning=c.min_conditioning, min_matched_fraction=c.min_matched_fraction)
         self.curve = self.match.curve()
+        self._contours = tuple(contours)
         self._s_samples = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(self.match.points, axis=0), axis=1))])
         self.reset()
 
@@ -127,6 +148,10 @@ class PBVSController:
         self._t_progress: float | None = None
         self._best = math.inf
         self._last_info: dict | None = None
+        self.gain_guard = DepthGainGuard(self.config.gain_backoff, noise_px=self.measurement_noise_px or 0.0)
+        self.evidence = OnContourEvidence(self._contours, self.config.epsilon_px, self.match.orientation,
+                                          rig_fundamental(self.rig))
+        self.ambiguous_reason = None
 
     # --- helpers ------------------------------------------------------------------------
     def _confidence(self, s: float) -> float:
@@ -153,6 +178,15 @@ class PBVSController:
         if self.curve.closed:
             return self._hi - self._lo >= L - tol
         return self._lo <= tol and self._hi >= L - tol
+
+    def _guarded_gain(self, y: np.ndarray, p: np.ndarray, r_hat: np.ndarray, t: float) -> float:
+        """The depth-gain guard's factor of k this step, from the image error to the set-point."""
+        try:
+            Jq = self.rig.jacobian(r_hat)
+        except ModelError as exc:
+            raise ControllerError(f"pbvs: no image Jacobian of G_q at the tip: {exc}") from exc
+        self.gain_guard.observe(y - self.rig.project(p), Jq, t)
+        return self.gain_guard.factor
 
     # --- step ---------------------------------------------------------------------------
     def step(self, y, t: float) -> Command:
@@ -202,14 +236,18 @@ class PBVSController:
                 elif self._dir > 0 and self._sigma >= L - 1e-4:
                     self._dir = -1
             p = near.point
+            self.evidence.observe(y)
             if self._done():
-                self._phase = Status.COMPLETED
+                self.ambiguous_reason = self.evidence.reason()
+                self._phase = Status.COMPLETED if self.ambiguous_reason is None else Status.AMBIGUOUS
                 self._last_info = self._info(y, p, r_hat)
-                return Command(t, np.zeros(3), Status.COMPLETED, dict(self._last_info))
+                return Command(t, np.zeros(3), self._phase, dict(self._last_info))
+        k = c.k * self._guarded_gain(y, p, r_hat, t)
+        if self._phase is Status.FOLLOWING:
             T = self.curve.tangent_at(self._sigma % L if self.curve.closed else self._sigma)
-            u = c.follow_speed * self._dir * T + c.k * (p - r_hat)
+            u = c.follow_speed * self._dir * T + k * (p - r_hat)
         else:
-            u = c.k * (p - r_hat)
+            u = k * (p - r_hat)
         n = float(np.linalg.norm(u))
         if n > c.v_max:
             u = u * (c.v_max / n)
@@ -222,21 +260,22 @@ class PBVSController:
         return Command(t, u, status, dict(self._last_info))
 
 
-def config_from_settings(c: Mapping[str, Any]) -> PBVSConfig:
+def config_from_settings(c: Mapping[str, Any], epsilon_px: float = 0.73) -> PBVSConfig:
     return PBVSConfig(k=c["k"], v_max=c["v_max_mm_s"] * 1e-3, follow_speed=c["follow_speed_mm_s"] * 1e-3,
                       contact_m=c["contact_mm"] * 1e-3, stuck_time_s=c["stuck_time_s"],
                       match_spacing_px=c["match_spacing_px"], min_conditioning=c["min_conditioning"],
-                      min_matched_fraction=c["min_matched_fraction"])
+                      min_matched_fraction=c["min_matched_fraction"], epsilon_px=epsilon_px)
 
 
 def build(model_rig, c: Mapping[str, Any], epsilon_px: float) -> PBVSController:
-    return PBVSController(model_rig, config_from_settings(c))
+    return PBVSController(model_rig, config_from_settings(c, epsilon_px))
 
 
 KIND = ControllerKind(
     name="pbvs",
     description="Cartesian baseline with correspondences: the contour triangulated under G_q from epipolar matches, "
-                "the tip triangulated each step, a saturated path-following law",
+                "the tip triangulated each step, a saturated path-following law with the depth-gain guard; "
+                "completed only where the tip's images stayed on both contour images",
     build=build,
     scene_keys=SCENE_KEYS,
     check=check,
