@@ -5,6 +5,7 @@ docs/results/monte_carlo.json (with its provenance) and docs/figures/monte_carlo
     python scripts/monte_carlo.py                          # 40 draws × 5 scenes per controller on the plant
     python scripts/monte_carlo.py --rendered 8 --rendered-controllers chang_paper chang
     python scripts/monte_carlo.py --samples 4 --rendered 0 -o /tmp/mc.json --figures /tmp
+    python scripts/monte_carlo.py --exact-model-controllers          # without pbvs's exact-model part
 
 A sweep directory per part is kept under ``--work`` (``--resume`` there continues a run).
 """
@@ -46,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controllers", nargs="*", default=list(CONTROLLERS))
     ap.add_argument("--rendered", type=int, default=8, help="draws per scene rendered (default 8: 40 per controller)")
     ap.add_argument("--rendered-controllers", nargs="*", default=["chang_paper", "chang"])
+    ap.add_argument("--exact-model-controllers", nargs="*", default=["pbvs"],
+                    help="also run these on the plant with the exact model (only the pixel noise drawn): "
+                         "the part 'plant_exact_model', the calibrated upper bound")
     ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 2))
     ap.add_argument("--work", type=Path, default=Path("sweeps") / "monte_carlo")
     ap.add_argument("--resume", action="store_true")
@@ -60,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
         prov["note"] = args.note
     t0 = time.time()
     parts = {"plant": spec(args.samples, controllers=args.controllers)}
+    if args.exact_model_controllers:
+        parts["plant_exact_model"] = spec(args.samples, controllers=args.exact_model_controllers, exact_model=True)
     if args.rendered:
         parts["rendered"] = spec(args.rendered, controllers=args.rendered_controllers, rendered=True)
     doc = {"provenance": prov, "magnitudes": {k: {"bound": b, "what": w} for k, (b, w) in MAGNITUDES.items()},

@@ -61,14 +61,23 @@ def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
 
 
 def spec(samples: int, *, controllers: Iterable[str] = CONTROLLERS, scenes: Iterable[str] = SCENES,
-         seed: int = 0, rendered: bool = False) -> dict[str, Any]:
+         seed: int = 0, rendered: bool = False, exact_model: bool = False) -> dict[str, Any]:
     """The sweep spec: scenes × controllers × ``samples`` joint draws (without pixel noise on
-    rendered images, whose noise is the rendering's and the vision's own)."""
+    rendered images, whose noise is the rendering's and the vision's own). ``exact_model``: G_q
+    is the true rig (every ``model_error`` key zero, a scene's own included), and only the pixel
+    noise is drawn: the calibrated upper bound of a correspondence-based controller."""
     draws = {k: v for k, v in DRAWS.items() if not (rendered and k == "episode.plant_noise_px")}
+    fixed: dict[str, Any] = {"episode.duration_s": DURATION_S}
+    if exact_model:
+        zero = {"rotation_deg": 0.0, "rotation_axis": [0.0, 1.0, 0.0], "focal_pct": 0.0,
+                "principal_px": [0.0, 0.0], "position_mm": [0.0, 0.0, 0.0]}
+        model_keys = [k for k in draws if k.startswith("model_error.")]
+        fixed.update({k: zero[k.rsplit(".", 1)[1]] for k in model_keys})
+        draws = {k: v for k, v in draws.items() if k not in model_keys}
     return {"scenes": list(scenes), "seeds": [0], "plant": not rendered,
             "grid": {"controller.kind": list(controllers)},
             "random": {"samples": int(samples), "seed": int(seed), **draws},
-            "set": {"episode.duration_s": DURATION_S}}
+            "set": fixed}
 
 
 def _p95(row: dict[str, Any]) -> float:

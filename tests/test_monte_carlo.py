@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
 import pytest
 
 from stereo_servo.monte_carlo import CONTROLLERS, DRAWS, MAGNITUDES, SCENES, spec, summarize, wilson
@@ -59,6 +61,26 @@ def test_the_spec_perturbs_every_part_of_both_cameras_and_loads_on_the_sweep_eng
             tuple(e.overrides["model_error.left.rotation_deg"] for _ in [0]))
     assert by["chang_paper"] == by["pbvs"]
     assert all(math.isfinite(v[0]) for v in by["pbvs"])
+
+
+def test_the_exact_model_part_zeroes_every_model_error_and_draws_only_the_noise():
+    """pbvs's calibrated upper bound: G_q is the true rig (ellipse_tilted's own three model errors
+    zeroed too) and the draws differ in the plant's pixel noise only."""
+    from stereo_servo.sweeps import prepare
+
+    sp = spec(3, controllers=("pbvs",), scenes=("ellipse_tilted",), exact_model=True)
+    assert set(sp["random"]) == {"samples", "seed", "episode.plant_noise_px"}
+    for e in prepare(sp):
+        for cam in ("left", "right"):
+            assert e.overrides[f"model_error.{cam}.rotation_deg"] == 0.0
+            assert e.overrides[f"model_error.{cam}.position_mm"] == [0.0, 0.0, 0.0]
+    from stereo_servo.scene import load_scene
+
+    e = prepare(sp)[0]
+    scene = load_scene("ellipse_tilted", {k: v for k, v in e.overrides.items() if k.startswith("model_error.")})
+    for true, model in zip(scene.rig.cameras, scene.model_rig.cameras):
+        assert np.allclose(true.rotation, model.rotation) and np.allclose(true.position, model.position)
+        assert true.focal_length == model.focal_length and true.principal_offset == model.principal_offset
 
 
 @pytest.mark.slow
