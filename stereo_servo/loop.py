@@ -5,7 +5,7 @@ Per step k (t = k·dt)::
     frames = sensor.acquire()                    # render (or project)      phase "render"
     k = 0: controller.start(sensor.capture(frames))  # the t = 0 contour images, M(0)
     m = sensor.measure(frames)                   # the tip's pixels          phase "vision"
-    cmd = controller.step(m.y, t)                # u, status, info           phase "control"
+    cmd = controller.step(m.y, t, arm_tip=m.arm_tip)  # u, status, info      phase "control"
     plant.command(cmd.u)  (plant.hold() unseen)  # differential IK           phase "ik"
     on_step(StepRecord)                          # log, video, progress      phase "log"
     ... end conditions ...
@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable, Mapping, Protocol, runtime_checkable
 
 import numpy as np
@@ -63,11 +63,15 @@ class Measurement:
         y: the tip's pixels [u1, v1, u2, v2] (4,), NaN in an image that does not see it.
         visible: (2,) whether each image sees the tip.
         detail: the sensor's own per-camera observations (the video overlay reads them), or None.
+        arm_tip: the tip by the arm's forward kinematics from its joint sensors [m] (the base
+            frame G_q's cameras are given in; :attr:`Plant.kinematic_tip`), filled in by the
+            loop; None where the plant has no joints to read.
     """
 
     y: np.ndarray
     visible: np.ndarray
     detail: Any = None
+    arm_tip: np.ndarray | None = None
 
     @property
     def seen(self) -> bool:
@@ -114,7 +118,8 @@ class Controller(Protocol):
 
     def start(self, contours: tuple[Polyline, Polyline]) -> None: ...
 
-    def step(self, y: np.ndarray, t: float) -> Command: ...
+    def step(self, y: np.ndarray, t: float, arm_tip: np.ndarray | None = None) -> Command:
+        """``arm_tip``: the measurement's :attr:`Measurement.arm_tip` (a law may ignore it)."""
 
 
 @runtime_checkable
@@ -124,6 +129,10 @@ class Plant(Protocol):
     @property
     def tip_position(self) -> np.ndarray:
         """The true tip [m] (ground truth, for metrics only)."""
+
+    @property
+    def kinematic_tip(self) -> np.ndarray | None:
+        """The tip the arm's joint sensors and kinematic model put it at [m], or None (no joints)."""
 
     def command(self, u: np.ndarray) -> None:
         """Take the tip velocity ``u`` [m/s] for the coming step (IKError when it cannot)."""
@@ -245,6 +254,9 @@ class StepLoop:
         if self.k == 0:  # t = 0: the contour images (M(0)) before the tip moves
             self.contours = self.sensor.capture(frames)
         m = self.sensor.measure(frames)
+        arm = self.plant.kinematic_tip
+        if arm is not None:
+            m = replace(m, arm_tip=np.array(arm, dtype=float))
         self._lap(1)
         self._current = (frames, m, np.array(self.plant.tip_position, dtype=float))
         return m
@@ -358,7 +370,7 @@ def run_loop(
                 if hasattr(controller, "measurement_noise_px"):
                     controller.measurement_noise_px = getattr(sensor, "measurement_noise_px", None)
                 controller.start(loop.contours)
-            cmd = controller.step(m.y, loop.t) if m.seen else None
+            cmd = controller.step(m.y, loop.t, arm_tip=m.arm_tip) if m.seen else None
             end = loop.act(cmd)
             if end is not None:
                 return end

@@ -60,6 +60,12 @@ class ArmPlant:
         return self.world.tip_position
 
     @property
+    def kinematic_tip(self) -> np.ndarray:
+        """The tip by the robot model's forward kinematics at the measured joint positions
+        (Pinocchio, the IK's own model) [m]: what a real arm's controller knows of it."""
+        return self.ik.arm.tip_position(self.world.q)
+
+    @property
     def q(self) -> np.ndarray:
         return self.world.q
 
@@ -101,6 +107,11 @@ class KinematicPlant:
     @property
     def tip_position(self) -> np.ndarray:
         return self.r
+
+    @property
+    def kinematic_tip(self) -> np.ndarray:
+        """ṙ = u's arm has exact kinematics: the tip itself [m]."""
+        return self.r.copy()
 
     def command(self, u: np.ndarray) -> None:
         self.u = np.asarray(u, dtype=float)

@@ -26,6 +26,7 @@ PAPER = {
     "tangent_weight": {"tangent_weight": 1.0},
     "loop_gain": {"normalise_gain": False},
     "gain_guard": {"gain_backoff": 1.0},
+    "arm_jacobian": {"jacobian_at_arm": False, "loop_gain_floor": 1.0},
     "integral": {"integral_gain": 0.0},
     "verdict": {"verdict": False},
 }
@@ -33,7 +34,7 @@ PAPER = {
 
 def test_every_layer_has_a_schema_a_switch_and_a_docstring():
     assert list(LAYERS) == ["approach", "pairing", "learning", "tangent_weight", "loop_gain", "gain_guard",
-                            "integral", "verdict"]
+                            "arm_jacobian", "integral", "verdict"]
     for name, cls in LAYERS.items():
         keys = cls.keys()
         assert keys["enabled"][0] == "bool" and keys["enabled"][1] is cls.default_enabled

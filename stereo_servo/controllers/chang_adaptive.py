@@ -236,14 +236,14 @@ class _AdaptiveMixin:
         return r, Jq @ self.A
 
     # --- the step ---------------------------------------------------------------------------
-    def step(self, y: np.ndarray, t: float):
+    def step(self, y: np.ndarray, t: float, arm_tip: np.ndarray | None = None):
         yv = np.asarray(y, dtype=float)
         self._last_update_norm = 0.0
         ok = (self.contours is not None and yv.shape == (4,) and bool(np.all(np.isfinite(yv)))
               and isinstance(t, (int, float, np.floating)) and math.isfinite(float(t)))
         if ok:
             self._observe(yv, float(t))
-        st = super().step(y, t)  # raises on bad input, like Chang's
+        st = super().step(y, t, arm_tip)  # raises on bad input, like Chang's
         self._prev = (float(t), np.array(st.u, dtype=float))
         r, Jq = self._model_terms(yv)
         base = {f.name: getattr(st, f.name) for f in fields(st)}

@@ -151,7 +151,8 @@ class IBVSStereoController:
             self._passed += abs(step)
         self._foot = int((self._foot + step) % n) if closed else self._foot + step
 
-    def step(self, y, t: float) -> Command:
+    def step(self, y, t: float, arm_tip: np.ndarray | None = None) -> Command:
+        del arm_tip  # the arm's own tip: this law does not use it
         if self.match is None:
             raise ControllerError("ibvs_stereo: step() before start(contours)")
         y = check_measurement(y)

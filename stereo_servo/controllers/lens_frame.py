@@ -57,11 +57,11 @@ class Undistorting:
                       for p, m in zip(pinhole, measured)]
         self.inner.start(tuple(pinhole))
 
-    def step(self, y: np.ndarray, t: float):
+    def step(self, y: np.ndarray, t: float, arm_tip: np.ndarray | None = None):
         y = np.asarray(y, float).reshape(-1)
         if y.shape == (4,):
             y = np.concatenate([cam.undistort(y[2 * i:2 * i + 2]) for i, cam in enumerate(self.cameras)])
-        out = self.inner.step(y, t)
+        out = self.inner.step(y, t, arm_tip=arm_tip)
         yd = out.info.get("yd")
         back = None
         if yd is not None:

@@ -189,7 +189,8 @@ class PBVSController:
         return self.gain_guard.factor
 
     # --- step ---------------------------------------------------------------------------
-    def step(self, y, t: float) -> Command:
+    def step(self, y, t: float, arm_tip: np.ndarray | None = None) -> Command:
+        del arm_tip  # the arm's own tip: this law does not use it
         if self.curve is None:
             raise ControllerError("pbvs: step() before start(contours)")
         y = check_measurement(y)

@@ -136,6 +136,12 @@ class ControllerConfig:
             along the depth G_q resolves worst: its depth gain too high), and
             grows back by e per 0.7 s, up to k (:class:`~stereo_servo.controllers.chang.law.DepthGainGuard`).
             1 is the paper's fixed k.
+        jacobian_at_arm: evaluate J_q at the arm's forward-kinematics tip (the loop's
+            ``arm_tip``: joint sensors and the robot model, in the base frame G_q's cameras are
+            given in) instead of at G_q⁻¹(y), whose depth is G_q's worst-resolved coordinate
+            (:mod:`~stereo_servo.controllers.chang.layers.arm_jacobian`). False is the paper's law.
+        loop_gain_floor: the least loop gain ρ that ``normalise_gain`` corrects for, in (0, 1]: 1
+            only ever lowers k; below 1 it also raises k by 1 / ρ (the ``arm_jacobian`` layer's).
         integral_gain: integral action on each image's cross-track error while following
             [1/s] (:class:`~stereo_servo.controllers.chang.law.CrossTrackIntegral`); 0 is the
             paper's law.
@@ -185,6 +191,8 @@ class ControllerConfig:
     max_chatter_fraction: float = 0.4
     gain_backoff: float = 0.5
     integral_gain: float = 0.0  # [1/s]
+    jacobian_at_arm: bool = False
+    loop_gain_floor: float = 1.0
     normalise_gain: bool = True
     learn_epipolar: bool = True
     verdict: bool = True
@@ -240,6 +248,8 @@ class ControllerConfig:
              "a number in (0, 1] (1: the paper's fixed k)")
         need("integral_gain", isinstance(self.integral_gain, (int, float)) and math.isfinite(self.integral_gain)
              and self.integral_gain >= 0, "a finite number ≥ 0 [1/s] (0: the paper's law)")
+        need("loop_gain_floor", isinstance(self.loop_gain_floor, (int, float)) and 0 < self.loop_gain_floor <= 1,
+             "a number in (0, 1] (1: k only ever lowered)")
 
     @classmethod
     def for_camera(cls, pixel_size_m: float, epsilon_m: float = PAPER_EPSILON_M, **overrides) -> "ControllerConfig":

@@ -207,7 +207,7 @@ class StereoServoController:
         self.falsifier = Falsifier(self.contours)
         self.stall = Stall()
         self.gain_guard = DepthGainGuard(self.config.gain_backoff, noise_px=self._noise_px or 0.0)
-        self.loop_gain = LoopGain(self.config.normalise_gain)
+        self.loop_gain = LoopGain(self.config.normalise_gain, floor=self.config.loop_gain_floor)
         self.integral = CrossTrackIntegral(self.config.integral_gain, INTEGRAL_LIMIT_EPS * self.config.epsilon_px)
         self.follower = self._make_follower(self.geometry, self.falsifier, self.stall)
         self.follower.measurement_noise_px = self._noise_px
@@ -302,10 +302,13 @@ class StereoServoController:
         return self.follower.unverified_px(y)
 
     # --- the step ----------------------------------------------------------------------
-    def step(self, y: np.ndarray, t: float) -> ControlStep:
-        """One control step: measured tip pixels y = [u1, v1, u2, v2] at time t [s]."""
+    def step(self, y: np.ndarray, t: float, arm_tip: np.ndarray | None = None) -> ControlStep:
+        """One control step: measured tip pixels y = [u1, v1, u2, v2] at time t [s]; ``arm_tip``
+        the arm's forward-kinematics tip [m] (base frame), which the ``arm_jacobian`` layer uses."""
         if self.contours is None:
             raise ControllerError("start(contour_images) must be called before step()")
+        self._arm_tip = self._check_arm_tip(arm_tip)
+        self.follower.arm_tip = self._arm_tip
         y = check_measurement(y)
         t = float(t)
         if not math.isfinite(t):
@@ -439,12 +442,25 @@ class StereoServoController:
         self.loop_gain.commanded(y, Jq, u, t)
         return self._result(t, y, yd, u, status, r_model)
 
+    def _check_arm_tip(self, arm_tip) -> np.ndarray | None:
+        if not self.config.jacobian_at_arm:
+            return None
+        if arm_tip is None:
+            raise ControllerError("controller.arm_jacobian is enabled, but the loop gave no arm_tip (the arm's "
+                                  "forward-kinematics tip): run it where the plant has joint sensors, or disable the layer")
+        a = np.asarray(arm_tip, dtype=float).reshape(-1)
+        if a.shape != (3,) or not np.all(np.isfinite(a)):
+            raise ControllerError(f"arm_tip must be 3 finite numbers [m], got {arm_tip!r}")
+        return a
+
     def _model_jacobian(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(G_q^-1(y) [m], J_q there (4×3) [px/m]): the model the law inverts (eq. 10). A
-        controller that estimates J_q online (``chang_adaptive``) overrides this one method."""
+        """(G_q^-1(y) [m], J_q (4×3) [px/m]): the model the law inverts (eq. 10), J_q at G_q⁻¹(y),
+        or with the ``arm_jacobian`` layer at the arm's own tip. A controller that estimates
+        J_q online (``chang_adaptive``) overrides this one method."""
         try:
             r_model = model_left_inverse(self.rig, y)
-            return r_model, self.rig.jacobian(r_model)
+            at = self._arm_tip if getattr(self, "_arm_tip", None) is not None else r_model
+            return r_model, self.rig.jacobian(at)
         except ModelError as exc:
             raise ControllerError(f"the model G_q cannot be inverted at y = {y.tolist()}: {exc}") from exc
 

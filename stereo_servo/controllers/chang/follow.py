@@ -131,6 +131,9 @@ class Follower:
         #: The factor in (0, 1] on G_q's depth per pixel where the tip's images measure its
         #: depth off C: 1 / ρ, the loop gain measured from the images (the controller sets it).
         self.depth_scale = lambda: 1.0
+        #: The arm's forward-kinematics tip [m] this step (the ``arm_jacobian`` layer; the
+        #: controller sets it), or None: the depth per pixel is then G_q's at G_q⁻¹(y).
+        self.arm_tip: np.ndarray | None = None
 
     def contact(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint, t: float, last_u: np.ndarray) -> Status:
         """First time within ε in both images: check the pair, start the chain, pick a heading
@@ -485,7 +488,14 @@ class Follower:
     def depth_per_px(self, y: np.ndarray) -> float:
         """How far [m] G_q's triangulation moves when image 2's point shifts 1 px along its
         epipolar line (image 1 fixed), at the tip's pixels y: the depth that a pairing error
-        of 1 px costs inside a tangency zone, where the contour runs along the epipolar lines."""
+        of 1 px costs inside a tangency zone, where the contour runs along the epipolar lines.
+        With the arm's tip (:attr:`arm_tip`), G_q's at that point instead: 1 / the image-2 speed
+        of a step along camera 1's ray through it (G_q⁻¹(y) is metres off where G_q's rays
+        nearly meet at infinity, and its depth per pixel tens of times too large there)."""
+        if self.arm_tip is not None:
+            d = self.arm_tip - self.rig.cameras[0].position
+            m = float(np.linalg.norm(self.rig.jacobian(self.arm_tip)[2:] @ (d / np.linalg.norm(d))))
+            return 1.0 / m if m > 0 else math.inf
         th = self.epipolar.theta_pixel
         g = np.array([th(1, y[2:] + [0.5, 0.0]) - th(1, y[2:] - [0.5, 0.0]),
                       th(1, y[2:] + [0.0, 0.5]) - th(1, y[2:] - [0.0, 0.5])])

@@ -221,10 +221,15 @@ class LoopGain:
     (the servo lag delays the motion, it does not shrink it), so the law is the paper's; a
     too-high loop gain is divided out, which also brings the following speed back to the
     design's. Only ever lowered (ρ < 1 would raise k, and a sampled loop's stability margin
-    lies that way); ρ above ``LOOP_GAIN_MAX`` is not corrected further.
+    lies that way); ρ above ``LOOP_GAIN_MAX`` is not corrected further. ``floor`` < 1 lets it
+    raise k too, by 1 / ρ for ρ down to ``floor``: the ``arm_jacobian`` layer's, where J_q at the
+    arm's tip is right in scale and G_q's remaining error rotates it against J, so the images
+    move by about the cosine of that rotation of what G_q predicts (ρ = 0.71 with both cameras
+    30° off), and the raised k brings the loop gain back to the design's, not above it.
     """
 
     enabled: bool = True
+    floor: float = 1.0  # the least ρ corrected for (1: k only ever lowered)
     rho: float = 1.0
     _num: float = 0.0
     _den: float = 0.0
@@ -256,10 +261,10 @@ class LoopGain:
 
     @property
     def factor(self) -> float:
-        """The factor on k in (0, 1]: 1 / ρ clipped to [1, LOOP_GAIN_MAX] (1 when disabled)."""
+        """The factor on k: 1 / ρ with ρ clipped to [floor, LOOP_GAIN_MAX] (1 when disabled)."""
         if not self.enabled or not math.isfinite(self.rho):
             return 1.0
-        return 1.0 / min(max(self.rho, 1.0), LOOP_GAIN_MAX)
+        return 1.0 / min(max(self.rho, self.floor), LOOP_GAIN_MAX)
 
 
 #: After a back-off the guard's gain factor grows back by a factor e in this time [s].

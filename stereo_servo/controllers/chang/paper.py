@@ -96,8 +96,10 @@ class ChangPaperController:
         self.stall = Stall()
         self.sd = np.zeros(2)
 
-    def step(self, y: np.ndarray, t: float) -> PaperStep:
-        """One control step on the tip's pixels y = [u1, v1, u2, v2] at time t [s]."""
+    def step(self, y: np.ndarray, t: float, arm_tip: np.ndarray | None = None) -> PaperStep:
+        """One control step on the tip's pixels y = [u1, v1, u2, v2] at time t [s] (``arm_tip``,
+        the arm's own tip, is not the paper's: unused)."""
+        del arm_tip
         if self.contours is None:
             raise ControllerError("start(contours) must be called before step()")
         y = check_measurement(y)

@@ -90,12 +90,14 @@ from .learning import Learning  # noqa: E402
 from .tangent_weight import TangentWeight  # noqa: E402
 from .loop_gain import LoopGain  # noqa: E402
 from .gain_guard import GainGuard  # noqa: E402
+from .arm_jacobian import ArmJacobian  # noqa: E402
 from .integral import Integral  # noqa: E402
 from .verdict import Verdict  # noqa: E402
 
 #: The layers, in the order ``chang`` stacks them (and the ablation lists them).
 LAYERS: dict[str, type[Layer]] = {cls.name: cls for cls in
-                                  (Approach, Pairing, Learning, TangentWeight, LoopGain, GainGuard, Integral, Verdict)}
+                                  (Approach, Pairing, Learning, TangentWeight, LoopGain, GainGuard, ArmJacobian, Integral,
+                                   Verdict)}
 
 
 def layer_keys() -> dict[str, dict[str, tuple[str, Any, str]]]:
