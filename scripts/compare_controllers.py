@@ -1,25 +1,36 @@
-"""The comparison (issue 12): the four controller kinds under a ladder of calibration errors.
+"""The comparison (issues 12 and 28): every controller kind under ladders of calibration error.
 
-Every controller kind (``chang``, ``chang_adaptive``, ``pbvs``, ``ibvs_stereo``) runs the same
-shipped scenes' geometry (true rig, contour, start) while the model rig G_q is off by one error
-type at a time, at increasing levels (:data:`LADDER`, all as ``model_error.<camera>.*`` scene
-keys; the level-0 case is the exact model, run once and shared by every error type):
+Every controller kind (:data:`CONTROLLERS`: the paper's law ``chang_paper``, ``chang``,
+``chang_adaptive``, ``pbvs``, ``ibvs_stereo``) and two variants (:data:`VARIANTS`): ``chang_arm``,
+``chang`` with the ``arm_jacobian`` layer (J_q at the arm's own tip), and ``pbvs_exact``, pbvs
+with G_q the true rig: the calibrated upper bound) runs the same shipped scenes' geometry (true rig, contour, start) while
+the model rig G_q is off by one error type at a time, at increasing levels (:data:`LADDER`, all
+``model_error.<camera>.*`` scene keys but ``noise``; the level-0 case is the exact model, run
+once and shared by every error type). Per camera and for both, in both senses
+(:data:`DESCRIPTION` says each rung in words):
 
-- ``rotation`` [deg]: both true cameras verged inwards relative to G_q, the way
-  scenes/circle_rotated.toml expresses the paper's 20° case (``model_error.left.rotation_deg =
-  -θ``, ``model_error.right.rotation_deg = +θ``, about each camera's image-down axis j);
-- ``focal`` [%]: both cameras' focal length off by the same percentage;
-- ``position`` [mm]: the right camera's optical centre off by d along world +z (up: across the
-  baseline and the viewing axis, so G_q's epipolar lines tilt against the true ones);
-- ``principal`` [px]: the right camera's principal point off by (p, p) px (a vertical share
-  shifts its epipolar lines against the left image's rows).
+- rotation: ``rotation`` both cameras verged (about each camera's image-down axis j; + inwards,
+  as scenes/circle_rotated.toml writes the paper's 20°), ``rotation_tilt`` both about i,
+  ``rotation_roll`` both about the optical axis k, and the right camera alone about each axis
+  (``rotation_right_pan``, ``_tilt``, ``_roll``);
+- ``focal`` both cameras, ``focal_right`` the right one alone (which changes the epipolar
+  geometry; the same error on both keeps a parallel rig's epipolar lines);
+- ``baseline``: G_q's baseline longer by the level, each optical centre moved half of it along
+  the baseline;
+- ``position_across`` / ``position_along``: the right camera's optical centre moved along its
+  own j axis (across the baseline and the optical axis) / along its optical axis k;
+- ``principal`` the right camera's principal point off by (p, p), ``principal_both`` both;
+- ``noise``: the plant's pixel noise σ (exact model).
 
+``pbvs_exact`` runs only the rungs its exact model sees (the exact case and ``noise``).
 On the kinematic plant ṙ = u (:func:`stereo_servo.plant.simulate`, ideal measurements, the
 scene's controller settings per kind) for every case, for ``duration_factor`` (2) times the
-scene's episode duration (``pbvs`` follows at a fixed 15 mm/s; it needs about 30 s per lap of
-the 440 mm circle after contact). A representative closed-loop subset (rendered images, OpenCV
-segmentation, the dynamic UR5: :func:`stereo_servo.episode.run_episode`) with 1.5× the scene's
-duration: :data:`RENDERED`. The figures per case are :func:`stereo_servo.metrics.following_stats`
+scene's episode duration (``"auto"``: the approach plus the contour at a stated minimum speed),
+a cap that every kind's completion comes well inside: each row has its time to completion
+(``completion_s``) and its cost per control step (``step_ms``, the whole plant step, measured in
+the same run). A representative closed-loop subset (rendered images, OpenCV segmentation, the
+dynamic UR5: :func:`stereo_servo.episode.run_episode`) with 1.5× the scene's duration:
+:data:`RENDERED`. The figures per case are :func:`stereo_servo.metrics.following_stats`
 (p95 / max following error after contact, speed along the contour, coverage) and
 :func:`stereo_servo.metrics.false_completion`; a case without contact has ``None`` for the
 error and speed figures.
@@ -46,51 +57,141 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-CONTROLLERS = ("chang", "chang_adaptive", "pbvs", "ibvs_stereo")
+CONTROLLERS = ("chang_paper", "chang", "chang_arm", "chang_adaptive", "pbvs", "pbvs_exact", "ibvs_stereo")
 SCENES = ("line", "circle", "helix", "circle_tilted", "knot", "ellipse_tilted")
+#: The controller labels that are not kinds: label → (kind, runs with the exact model, its overrides).
+VARIANTS: dict[str, tuple[str, bool, tuple[str, ...]]] = {
+    "pbvs_exact": ("pbvs", True, ()),
+    "chang_arm": ("chang", False, ("controller.arm_jacobian.enabled=true",)),  # J_q at the arm's own tip
+}
 #: error type → levels (0 = the exact model).
 LADDER: dict[str, list[float]] = {
-    "rotation": [0, 5, 10, 20, 30, 40],
+    "rotation": [-20, -10, -5, 0, 5, 10, 20, 30, 40],
+    "rotation_tilt": [-10, 0, 10],
+    "rotation_roll": [-10, 0, 10],
+    "rotation_right_pan": [-10, -5, 0, 5, 10],
+    "rotation_right_tilt": [-10, 0, 10],
+    "rotation_right_roll": [-10, 0, 10],
     "focal": [-20, -10, 0, 10, 20],
-    "position": [0, 10, 25, 50],
+    "focal_right": [-10, -5, 0, 5, 10],
+    "baseline": [-40, -20, 0, 20, 40],
+    "position_across": [-50, -10, 0, 10, 50],
+    "position_along": [-50, 0, 50],
     "principal": [0, 5, 10, 20],
+    "principal_both": [0, 10, 20],
+    "noise": [0, 0.1, 0.3, 1.0],
 }
-UNITS = {"rotation": "deg", "focal": "%", "position": "mm", "principal": "px"}
+UNITS = {et: "deg" for et in LADDER if et.startswith("rotation")}
+UNITS.update({"focal": "%", "focal_right": "%", "baseline": "mm", "position_across": "mm", "position_along": "mm",
+              "principal": "px", "principal_both": "px", "noise": "px"})
 DESCRIPTION = {
-    "rotation": "both true cameras verged inwards by the level relative to G_q (about each camera's j axis)",
+    "rotation": "both true cameras verged inwards by the level relative to G_q (about each camera's j axis; "
+                "negative: outwards)",
+    "rotation_tilt": "both cameras' G_q rotated by the level about their i axes (the same sense)",
+    "rotation_roll": "both cameras' G_q rotated by the level about their optical axes (the same sense)",
+    "rotation_right_pan": "the right camera's G_q rotated by the level about its j axis",
+    "rotation_right_tilt": "the right camera's G_q rotated by the level about its i axis",
+    "rotation_right_roll": "the right camera's G_q rotated by the level about its optical axis",
     "focal": "both cameras' focal length off by the level [%]",
-    "position": "right camera's optical centre off by the level along world +z [mm]",
-    "principal": "right camera's principal point off by (level, level) [px]",
+    "focal_right": "the right camera's focal length off by the level [%]",
+    "baseline": "G_q's baseline longer by the level [mm], each optical centre moved half of it along the baseline",
+    "position_across": "the right camera's optical centre off by the level along its j axis (across the baseline "
+                       "and the optical axis) [mm]",
+    "position_along": "the right camera's optical centre off by the level along its optical axis [mm]",
+    "principal": "the right camera's principal point off by (level, level) [px]",
+    "principal_both": "both cameras' principal points off by (level, level) [px]",
+    "noise": "the plant's pixel noise σ [px] (exact model)",
 }
+#: The rungs a controller with the exact model has (its model ignores every other error).
+EXACT_MODEL_TYPES = ("noise",)
+_AXIS = {"pan": [0.0, 1.0, 0.0], "tilt": [1.0, 0.0, 0.0], "roll": [0.0, 0.0, 1.0]}
 #: The closed-loop subset: scenes × (error type, level) cases, all controllers.
 RENDERED: dict[str, Any] = {"scenes": ["circle", "line"],
-                            "cases": [["exact", 0], ["rotation", 10], ["rotation", 20], ["focal", -10], ["focal", 10]]}
+                            "cases": [["exact", 0], ["rotation", -10], ["rotation", 10], ["rotation", 20],
+                                      ["rotation_right_pan", 5], ["focal_right", 5], ["baseline", 20],
+                                      ["principal", 10]]}
 PLANT_DURATION_FACTOR = 2.0
 RENDERED_DURATION_FACTOR = 1.5
 ROW_KEYS = ("mode", "scene", "controller", "error_type", "level", "overrides", "status", "completed",
             "false_completion", "contact_s", "p95_mm", "max_mm", "speed_mm_s", "coverage", "duration_s",
-            "wall_s", "error")
+            "completion_s", "step_ms", "wall_s", "error")
 
 
-def overrides_for(error_type: str, level: float) -> list[str]:
-    """The scene-key overrides of one rung (``exact`` or level 0: none)."""
-    if error_type == "exact" or level == 0:
+def _vec(v) -> str:
+    return "[" + ", ".join(f"{float(x):.9g}" for x in v) + "]"
+
+
+@lru_cache(maxsize=None)
+def _rig(scene_name: str):
+    from stereo_servo.scene import load_scene
+
+    return load_scene(scene_name, check_reach=False).rig
+
+
+def overrides_for(error_type: str, level: float, scene_name: str | None = None) -> list[str]:
+    """The scene-key overrides of one rung (``exact`` or level 0: none). ``baseline`` and the
+    ``position_*`` rungs move a camera along its own axes, so they need the scene's true rig."""
+    lv = float(level)
+    if error_type == "exact" or lv == 0:
         return []
     if error_type == "rotation":
-        return [f"model_error.left.rotation_deg={-float(level)}", f"model_error.right.rotation_deg={float(level)}"]
+        return [f"model_error.left.rotation_deg={-lv}", f"model_error.right.rotation_deg={lv}"]
+    if error_type in ("rotation_tilt", "rotation_roll"):
+        ax = _vec(_AXIS[error_type.split("_")[1]])
+        return [f"model_error.{c}.{k}" for c in ("left", "right") for k in (f"rotation_deg={lv}", f"rotation_axis={ax}")]
+    if error_type.startswith("rotation_right_"):
+        return [f"model_error.right.rotation_deg={lv}", f"model_error.right.rotation_axis={_vec(_AXIS[error_type[15:]])}"]
     if error_type == "focal":
-        return [f"model_error.left.focal_pct={float(level)}", f"model_error.right.focal_pct={float(level)}"]
-    if error_type == "position":
-        return [f"model_error.right.position_mm=[0.0, 0.0, {float(level)}]"]
+        return [f"model_error.left.focal_pct={lv}", f"model_error.right.focal_pct={lv}"]
+    if error_type == "focal_right":
+        return [f"model_error.right.focal_pct={lv}"]
     if error_type == "principal":
-        return [f"model_error.right.principal_px=[{float(level)}, {float(level)}]"]
+        return [f"model_error.right.principal_px=[{lv}, {lv}]"]
+    if error_type == "principal_both":
+        return [f"model_error.{c}.principal_px=[{lv}, {lv}]" for c in ("left", "right")]
+    if error_type == "noise":
+        return [f"episode.plant_noise_px={lv}"]
+    if error_type in ("baseline", "position_across", "position_along"):
+        if scene_name is None:
+            raise ValueError(f"error type {error_type!r} moves a camera along the scene's own axes: pass scene_name")
+        left, right = _rig(scene_name).cameras
+        if error_type == "baseline":
+            b = (right.position - left.position) / np.linalg.norm(right.position - left.position)
+            return [f"model_error.left.position_mm={_vec(-0.5 * lv * b)}", f"model_error.right.position_mm={_vec(0.5 * lv * b)}"]
+        axis = right.rotation[:, 1 if error_type == "position_across" else 2]
+        return [f"model_error.right.position_mm={_vec(lv * axis)}"]
     raise ValueError(f"unknown error type {error_type!r}: allowed {', '.join(LADDER)}")
 
 
-def cases(ladder: dict[str, list[float]]) -> list[tuple[str, float]]:
-    """(error type, level) rungs with one shared ``("exact", 0)``."""
+#: Every model_error key zeroed: G_q the true rig (a scene's own model errors too).
+EXACT_MODEL = [f"model_error.{c}.{k}" for c in ("left", "right")
+               for k in ("rotation_deg=0", "focal_pct=0", "principal_px=[0, 0]", "position_mm=[0, 0, 0]")]
+
+
+def case_overrides(kind: str, error_type: str, level: float, scene_name: str | None = None) -> tuple[str, list[str]]:
+    """(the controller kind to run, the rung's overrides) for a controller label of :data:`CONTROLLERS`."""
+    base, exact, own = VARIANTS.get(kind, (kind, False, ()))
+    ov = [*overrides_for(error_type, level, scene_name), *own]
+    if exact:
+        if error_type not in ("exact", *EXACT_MODEL_TYPES) and float(level) != 0:
+            raise ValueError(f"{kind} has the exact model: only the rungs exact and {', '.join(EXACT_MODEL_TYPES)}")
+        ov = [*EXACT_MODEL, *ov]
+    return base, ov
+
+
+def _exact(kind: str | None) -> bool:
+    """Whether a controller label runs with the exact model (:data:`VARIANTS`)."""
+    return kind in VARIANTS and VARIANTS[kind][1]
+
+
+def cases(ladder: dict[str, list[float]], kind: str | None = None) -> list[tuple[str, float]]:
+    """(error type, level) rungs with one shared ``("exact", 0)`` (for an exact-model label of
+    :data:`VARIANTS`, only the rungs it sees)."""
     out = [("exact", 0.0)]
+    exact = _exact(kind)
     for et, levels in ladder.items():
+        if exact and et not in EXACT_MODEL_TYPES:
+            continue
         out += [(et, float(v)) for v in levels if v != 0]
     return out
 
@@ -106,7 +207,7 @@ def _finite(v) -> float | None:
     return None if v is None or not math.isfinite(float(v)) else float(v)
 
 
-def _row(mode, scene, kind, et, level, ov, status, st, duration_s, wall_s, error=None) -> dict[str, Any]:
+def _row(mode, scene, kind, et, level, ov, status, st, duration_s, wall_s, error=None, steps=None) -> dict[str, Any]:
     from stereo_servo.metrics import false_completion
 
     p95 = _finite(st.get("p95_mm"))
@@ -116,13 +217,15 @@ def _row(mode, scene, kind, et, level, ov, status, st, duration_s, wall_s, error
             "false_completion": false_completion(status, p95, cov),
             "contact_s": _finite(st.get("contact_s")), "p95_mm": p95, "max_mm": _finite(st.get("max_mm")),
             "speed_mm_s": _finite(st.get("speed_mm_s")), "coverage": cov, "duration_s": duration_s,
-            "wall_s": wall_s, "error": error}
+            "completion_s": duration_s if status == "completed" else None,
+            "step_ms": 1e3 * wall_s / steps if steps else None, "wall_s": wall_s, "error": error}
 
 
 def run_plant_case(scene_name: str, kind: str, error_type: str, level: float,
                    duration_factor: float = PLANT_DURATION_FACTOR, duration_s: float | None = None,
-                   return_run: bool = False):
-    """One case on the kinematic plant: a row (and the scene and PlantRun with ``return_run``)."""
+                   return_run: bool = False, extra: tuple[str, ...] = ()):
+    """One case on the kinematic plant: a row (and the scene and PlantRun with ``return_run``);
+    ``extra``: overrides after the rung's (another script's own errors, say)."""
     from stereo_servo.controllers.chang.config import ControllerConfig
     from stereo_servo.controllers import COMMON_KEYS, get_controller_kind
     from stereo_servo.metrics import following_stats
@@ -130,21 +233,28 @@ def run_plant_case(scene_name: str, kind: str, error_type: str, level: float,
     from stereo_servo.scene import load_scene
 
     t0 = time.perf_counter()
-    ov = overrides_for(error_type, level)
     scene = run = None
+    ov: list[str] = []
     try:
-        scene = load_scene(scene_name, [f"controller.kind={kind}", *ov], check_reach=False)
+        base, ov = case_overrides(kind, error_type, level, scene_name)
+        ov = [*ov, *extra]
+        scene = load_scene(scene_name, [f"controller.kind={base}", *ov], check_reach=False)
         c = scene.settings["controller"]
-        own = get_controller_kind(kind).scene_keys
-        settings = {k: v for k, v in c.items() if k != "kind" and (k in COMMON_KEYS or k in own)}
+        own = get_controller_kind(base).scene_keys
+        layers = get_controller_kind(base).layers  # the scene's [controller.<layer>] tables
+        settings = {k: v for k, v in c.items() if k != "kind" and (k in COMMON_KEYS or k in own or k in layers)}
         r0 = _arm(scene.robot).tip_position(scene.initial_q)
         T = duration_s if duration_s is not None else scene.settings["episode"]["duration_s"] * duration_factor
-        run = simulate(scene.rig, scene.model_rig, scene.contour, r0, controller=kind, settings=settings,
-                       config=ControllerConfig(epsilon_px=scene.epsilon_px), duration_s=T)
+        t_run = time.perf_counter()
+        run = simulate(scene.rig, scene.model_rig, scene.contour, r0, controller=base, settings=settings,
+                       config=ControllerConfig(epsilon_px=scene.epsilon_px), duration_s=T,
+                       noise_px=scene.settings["episode"]["plant_noise_px"], seed=scene.settings["episode"]["seed"])
+        t_run = time.perf_counter() - t_run
         st = following_stats(scene.contour, run.t, run.r, run.distance, run.s_contour)  # the one definition
         status = run.final_status.value if run.final_status.ends_episode else "timeout"
         row = _row("plant", scene_name, kind, error_type, level, ov, status, st, float(run.t[-1]),
-                   time.perf_counter() - t0)
+                   time.perf_counter() - t0, steps=len(run.t))
+        row["step_ms"] = 1e3 * t_run / len(run.t)  # the run alone, not the scene's loading
     except Exception as exc:  # noqa: BLE001 - a failing case is a row, never the end of the ladder
         row = _row("plant", scene_name, kind, error_type, level, ov, "error", {}, None, time.perf_counter() - t0,
                    f"{type(exc).__name__}: {exc}")
@@ -152,23 +262,30 @@ def run_plant_case(scene_name: str, kind: str, error_type: str, level: float,
 
 
 def run_rendered_case(scene_name: str, kind: str, error_type: str, level: float,
-                      duration_factor: float = RENDERED_DURATION_FACTOR) -> dict[str, Any]:
-    """One closed-loop (rendered) episode: a row with the episode's own metrics."""
+                      duration_factor: float = RENDERED_DURATION_FACTOR, extra: tuple[str, ...] = ()) -> dict[str, Any]:
+    """One closed-loop (rendered) episode: a row with the episode's own metrics (``extra`` as
+    for :func:`run_plant_case`)."""
     from stereo_servo.episode import run_episode
     from stereo_servo.scene import load_scene
 
     t0 = time.perf_counter()
-    ov = overrides_for(error_type, level)
+    ov: list[str] = []
     try:
+        base, ov = case_overrides(kind, error_type, level, scene_name)
+        ov = [*ov, *extra]
         T = load_scene(scene_name).settings["episode"]["duration_s"] * duration_factor
-        res = run_episode(scene_name, overrides=[f"controller.kind={kind}", f"episode.duration_s={T}", *ov],
+        res = run_episode(scene_name, overrides=[f"controller.kind={base}", f"episode.duration_s={T}", *ov],
                           video=False, figure=False)
         m = res.metrics
         fe = m.get("following_error_mm") or {}
         st = {"contact_s": m.get("time_to_contact_s"), "p95_mm": fe.get("p95"), "max_mm": fe.get("max"),
               "speed_mm_s": m.get("mean_speed_mm_s"), "coverage": m.get("coverage")}
-        return _row("rendered", scene_name, kind, error_type, level, ov, res.status, st, m.get("duration_s"),
-                    time.perf_counter() - t0, m.get("error"))
+        row = _row("rendered", scene_name, kind, error_type, level, ov, res.status, st, m.get("duration_s"),
+                   time.perf_counter() - t0, m.get("error"), steps=m.get("steps"))
+        phases = [v for v in (m.get("timing_ms") or {}).values() if v is not None]
+        if phases:
+            row["step_ms"] = float(sum(phases))  # the loop's own step (its phases' medians), without set-up
+        return row
     except Exception as exc:  # noqa: BLE001
         return _row("rendered", scene_name, kind, error_type, level, ov, "error", {}, None,
                     time.perf_counter() - t0, f"{type(exc).__name__}: {exc}")
@@ -188,12 +305,13 @@ def run_all(jobs: list[tuple], workers: int) -> list[dict[str, Any]]:
 
 
 def plant_jobs(scenes, controllers, ladder, **kw) -> list[tuple]:
-    return [(run_plant_case, (s, k, et, lv), kw) for s in scenes for k in controllers for et, lv in cases(ladder)]
+    return [(run_plant_case, (s, k, et, lv), kw) for s in scenes for k in controllers for et, lv in cases(ladder, k)]
 
 
 def rendered_jobs(rendered: dict[str, Any], controllers) -> list[tuple]:
+    exact_ok = ("exact", *EXACT_MODEL_TYPES)
     return [(run_rendered_case, (s, k, et, float(lv)), {}) for s in rendered["scenes"] for k in controllers
-            for et, lv in rendered["cases"]]
+            for et, lv in rendered["cases"] if not _exact(k) or et in exact_ok]
 
 
 # ---------------------------------------------------------------------------------------
@@ -236,6 +354,8 @@ def summarize_rows(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "p95_mm_median": _median_p95(rows), "max_mm_median": _median([r["max_mm"] for r in rows]),
             "speed_mm_s_median": _median([r["speed_mm_s"] for r in rows]),
             "coverage_median": _median([r["coverage"] for r in rows]),
+            "completion_s_median": _median([r.get("completion_s") for r in rows]),
+            "step_ms_median": _median([r.get("step_ms") for r in rows]),
             "statuses": dict(sorted(statuses.items()))}
 
 
@@ -252,8 +372,9 @@ def summarize(rows: list[dict[str, Any]], ladder: dict[str, list[float]], contro
 
 
 # ---------------------------------------------------------------------------------------
-MARK = {"chang": ("o", "tab:blue"), "chang_adaptive": ("s", "tab:green"), "pbvs": ("^", "tab:red"),
-        "ibvs_stereo": ("D", "tab:purple")}
+MARK = {"chang_paper": ("v", "tab:gray"), "chang": ("o", "tab:blue"), "chang_arm": ("*", "tab:cyan"),
+        "chang_adaptive": ("s", "tab:green"),
+        "pbvs": ("^", "tab:red"), "pbvs_exact": ("P", "tab:orange"), "ibvs_stereo": ("D", "tab:purple")}
 
 
 def figure_error_vs_calibration(rows, ladder, controllers, path: Path) -> None:
@@ -264,8 +385,12 @@ def figure_error_vs_calibration(rows, ladder, controllers, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(ladder), figsize=(4.2 * len(ladder), 5.0), sharey=True)
-    axes = np.atleast_1d(axes)
+    ncol = min(len(ladder), 5)
+    nrow = -(-len(ladder) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 4.6 * nrow), sharey=True, squeeze=False)
+    for ax in axes.flat[len(ladder):]:
+        ax.set_visible(False)
+    axes = list(axes.flat)
     p95s = [r["p95_mm"] for r in rows if r["mode"] == "plant" and r["p95_mm"] is not None]
     lo = 1e-3  # [mm]: smaller p95s (the exact line) are drawn on the bottom edge
     top = max(max(p95s) * 2, 10.0) if p95s else 100.0
@@ -365,6 +490,11 @@ def figure_paths(scene_name: str, error_type: str, level: float, controllers, pa
 
 
 # ---------------------------------------------------------------------------------------
+def _path_controllers(controllers, error_type: str) -> list[str]:
+    """The labels that have the paths figure's case (an exact-model label only the exact and noise cases)."""
+    return [k for k in controllers if not _exact(k) or error_type in ("exact", *EXACT_MODEL_TYPES)]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", nargs="+", default=list(SCENES))
@@ -385,7 +515,7 @@ def main(argv: list[str] | None = None) -> int:
         figure_error_vs_calibration(d["rows"], {et: v["levels"] for et, v in d["ladder"].items()}, d["controllers"],
                                     args.figures / "comparison_error_vs_calibration.png")
         sc, et, lv = args.paths_case
-        figure_paths(sc, et, float(lv), d["controllers"], args.figures / "comparison_paths.png")
+        figure_paths(sc, et, float(lv), _path_controllers(d["controllers"], et), args.figures / "comparison_paths.png")
         return 0
 
     from stereo_servo.bench import machine_info
@@ -409,9 +539,10 @@ def main(argv: list[str] | None = None) -> int:
         [r for r in rows if r["mode"] == "rendered" and r["controller"] == k and r["scene"] == s
          and r["error_type"] == et and r["level"] == float(lv)])}
         for k in args.controllers for s in RENDERED["scenes"] for et, lv in RENDERED["cases"]] if not args.no_rendered else []
+    rsummary = [g for g in rsummary if g["n"]]  # an exact-model label has the exact and noise cases only
     figure_error_vs_calibration(rows, LADDER, args.controllers, args.figures / "comparison_error_vs_calibration.png")
     sc, et, lv = args.paths_case
-    figure_paths(sc, et, float(lv), args.controllers, args.figures / "comparison_paths.png")
+    figure_paths(sc, et, float(lv), _path_controllers(args.controllers, et), args.figures / "comparison_paths.png")
     cmd = " ".join(["python scripts/compare_controllers.py", *(sys.argv[1:] if argv is None else argv)])
     out = {"provenance": prov, "command": cmd, "machine": machine,
            "ladder": {et: {"levels": lv, "unit": UNITS[et], "description": DESCRIPTION[et]} for et, lv in LADDER.items()},

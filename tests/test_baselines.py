@@ -31,7 +31,8 @@ def plant_run(kind: str, name: str, overrides=(), duration_factor: float = 2.0):
     scene = load_scene(name, list(overrides))
     c = scene.settings["controller"]
     own = get_controller_kind(kind).scene_keys if c["kind"] == kind else {}
-    settings = {k: v for k, v in c.items() if k != "kind" and (k in COMMON_KEYS or k in own)}
+    layers = get_controller_kind(kind).layers if c["kind"] == kind else {}
+    settings = {k: v for k, v in c.items() if k != "kind" and (k in COMMON_KEYS or k in own or k in layers)}
     run = simulate(scene.rig, scene.model_rig, scene.contour, _r0(scene), controller=kind, settings=settings,
                    config=ControllerConfig(epsilon_px=scene.epsilon_px),
                    duration_s=scene.settings["episode"]["duration_s"] * duration_factor)

@@ -22,7 +22,8 @@ spec.loader.exec_module(cc)
 
 TINY = {"rotation": [0, 10]}
 KINDS = ("chang", "pbvs")
-NUMERIC = ("level", "contact_s", "p95_mm", "max_mm", "speed_mm_s", "coverage", "duration_s", "wall_s")
+NUMERIC = ("level", "contact_s", "p95_mm", "max_mm", "speed_mm_s", "coverage", "duration_s", "completion_s", "step_ms",
+           "wall_s")
 
 
 @pytest.fixture(scope="module")
@@ -43,7 +44,54 @@ def test_the_rotation_rung_is_circle_rotated_s_model_error():
     assert cc.cases(TINY) == [("exact", 0.0), ("rotation", 10.0)]
     for et, levels in cc.LADDER.items():  # every rung loads as a scene
         for lv in levels:
-            load_scene("line", cc.overrides_for(et, lv), check_reach=False)
+            load_scene("line", cc.overrides_for(et, lv, "line"), check_reach=False)
+
+
+def test_the_geometric_rungs_move_the_model_cameras_as_described():
+    """Issue 28's ladders: each rung changes G_q the way its description says, on the scene's own rig."""
+    import numpy as np
+
+    def rigs(et, lv, name="circle"):
+        sc = load_scene(name, cc.overrides_for(et, lv, name), check_reach=False)
+        return sc.rig.cameras, sc.model_rig.cameras
+
+    (tl, tr), (ml, mr) = rigs("baseline", 20)
+    assert np.linalg.norm(mr.position - ml.position) - np.linalg.norm(tr.position - tl.position) == pytest.approx(0.020)
+    assert np.allclose((ml.position + mr.position) / 2, (tl.position + tr.position) / 2)
+    for et, col in (("position_across", 1), ("position_along", 2)):
+        (tl, tr), (ml, mr) = rigs(et, -25)
+        assert np.allclose(mr.position - tr.position, -0.025 * tr.rotation[:, col]) and np.allclose(ml.position, tl.position)
+    for et, col in (("rotation_right_tilt", 0), ("rotation_right_pan", 1), ("rotation_right_roll", 2)):
+        (tl, tr), (ml, mr) = rigs(et, 5)
+        R = mr.rotation @ tr.rotation.T  # the error rotation, in the world
+        w, v = np.linalg.eig(R)
+        axis = np.real(v[:, np.argmin(np.abs(w - 1))])
+        assert abs(abs(axis @ tr.rotation[:, col]) - 1) < 1e-9  # about the camera's own axis
+        assert np.degrees(np.arccos((np.trace(R) - 1) / 2)) == pytest.approx(5.0)
+        assert np.allclose(ml.rotation, tl.rotation)
+    (tl, tr), (ml, mr) = rigs("focal_right", -10)
+    assert mr.focal_length == pytest.approx(0.9 * tr.focal_length) and ml.focal_length == tl.focal_length
+    assert load_scene("line", cc.overrides_for("noise", 0.3), check_reach=False).settings["episode"]["plant_noise_px"] == 0.3
+    with pytest.raises(ValueError, match="scene_name"):
+        cc.overrides_for("baseline", 20)
+
+
+def test_pbvs_exact_is_pbvs_with_the_true_rig_on_its_own_rungs():
+    """The calibrated upper bound: every model error zeroed (ellipse_tilted's own too), and only
+    the rungs its model sees (exact and pixel noise)."""
+    import numpy as np
+
+    assert cc.cases(cc.LADDER, "pbvs_exact") == [("exact", 0.0)] + [("noise", float(v)) for v in cc.LADDER["noise"] if v]
+    kind, ov = cc.case_overrides("pbvs_exact", "noise", 0.3, "ellipse_tilted")
+    sc = load_scene("ellipse_tilted", ov, check_reach=False)
+    assert kind == "pbvs" and sc.settings["episode"]["plant_noise_px"] == 0.3
+    for t, m in zip(sc.rig.cameras, sc.model_rig.cameras):
+        assert np.allclose(t.rotation, m.rotation) and np.allclose(t.position, m.position)
+        assert t.focal_length == m.focal_length and t.principal_offset == m.principal_offset
+    own = load_scene("ellipse_tilted", check_reach=False)  # the scene's own G_q is off (2% focal, mm, 1°)
+    assert own.model_rig.cameras[0].focal_length != own.rig.cameras[0].focal_length
+    with pytest.raises(ValueError, match="exact model"):
+        cc.case_overrides("pbvs_exact", "rotation", 10, "line")
 
 
 def test_rows_have_the_keys_and_finite_numbers_or_none(rows):
