@@ -5,7 +5,7 @@ Per step k (t = k·dt)::
     frames = sensor.acquire()                    # render (or project)      phase "render"
     k = 0: controller.start(sensor.capture(frames))  # the t = 0 contour images, M(0)
     m = sensor.measure(frames)                   # the tip's pixels          phase "vision"
-    cmd = controller.step(m.y, t, arm_tip=m.arm_tip)  # u, status, info      phase "control"
+    cmd = controller.step(m.y, t[, arm_tip=m.arm_tip])  # u, status, info    phase "control"
     plant.command(cmd.u)  (plant.hold() unseen)  # differential IK           phase "ik"
     on_step(StepRecord)                          # log, video, progress      phase "log"
     ... end conditions ...
@@ -118,8 +118,9 @@ class Controller(Protocol):
 
     def start(self, contours: tuple[Polyline, Polyline]) -> None: ...
 
-    def step(self, y: np.ndarray, t: float, arm_tip: np.ndarray | None = None) -> Command:
-        """``arm_tip``: the measurement's :attr:`Measurement.arm_tip` (a law may ignore it)."""
+    def step(self, y: np.ndarray, t: float) -> Command:
+        """A law that uses the arm's own tip declares a keyword ``arm_tip`` too (``step(y, t,
+        arm_tip=None)``): :func:`run_loop` then hands it :attr:`Measurement.arm_tip`."""
 
 
 @runtime_checkable
@@ -334,6 +335,17 @@ class StepLoop:
         return self._finish(status, error=f"{type(exc).__name__}: {exc}", traceback=traceback.format_exc())
 
 
+def takes_arm_tip(controller: Controller) -> bool:
+    """Whether ``controller.step`` declares the keyword ``arm_tip`` (a controller of an earlier
+    version, or a user's, steps with ``(y, t)`` alone)."""
+    import inspect
+
+    try:
+        return "arm_tip" in inspect.signature(controller.step).parameters
+    except (TypeError, ValueError):
+        return False
+
+
 def run_loop(
     sensor: Sensor,
     controller: Controller,
@@ -363,6 +375,7 @@ def run_loop(
     """
     loop = StepLoop(sensor, plant, steps=steps, dt=dt, on_step=on_step, stop_when=stop_when,
                     tip_lost_timeout_s=tip_lost_timeout_s, unseen=unseen, timer=timer)
+    takes_arm = takes_arm_tip(controller)
     try:
         while True:
             m = loop.observe()
@@ -370,7 +383,12 @@ def run_loop(
                 if hasattr(controller, "measurement_noise_px"):
                     controller.measurement_noise_px = getattr(sensor, "measurement_noise_px", None)
                 controller.start(loop.contours)
-            cmd = controller.step(m.y, loop.t, arm_tip=m.arm_tip) if m.seen else None
+            if not m.seen:
+                cmd = None
+            elif takes_arm:
+                cmd = controller.step(m.y, loop.t, arm_tip=m.arm_tip)
+            else:
+                cmd = controller.step(m.y, loop.t)
             end = loop.act(cmd)
             if end is not None:
                 return end
