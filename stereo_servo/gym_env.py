@@ -304,6 +304,7 @@ class StereoServoEnv(gymnasium.Env):
         return {
             "t": self._loop.t, "step": self._loop.n_done, "y": np.array(m.y, float),
             "visible": np.array(m.visible, bool),
+            "arm_tip": None if m.arm_tip is None else np.array(m.arm_tip, float),  # the arm's FK tip [m]
             "measurement_noise_px": getattr(self.stages.sensor, "measurement_noise_px", None),
             "status": self._end.status if self._end is not None else "running",
             "coverage": self._coverage.fraction, "distance_mm": dist * 1e3, "progress_mm": progress * 1e3,

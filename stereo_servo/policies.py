@@ -25,6 +25,7 @@ import numpy as np
 
 from .controllers import COMMON_KEYS, build_controller, default_settings, get_controller_kind
 from .errors import StereoServoError
+from .loop import takes_arm_tip
 from .scene import Scene
 from .status import Status
 
@@ -60,6 +61,7 @@ class ControllerPolicy:
         if hasattr(self.controller, "measurement_noise_px"):
             self.controller.measurement_noise_px = info.get("measurement_noise_px")
         self.controller.start(info["contours"])
+        self._takes_arm = takes_arm_tip(self.controller)
         self.last_command = None
         self._started = True
 
@@ -71,7 +73,11 @@ class ControllerPolicy:
             raise StereoServoError("a controller policy needs observation='features' (the measured tip pixels)")
         if not np.all(np.asarray(obs["visible"], bool)):
             return np.zeros(3)
-        self.last_command = self.controller.step(np.asarray(obs["tip_px"], dtype=float), float(info["t"]))
+        y, t = np.asarray(obs["tip_px"], dtype=float), float(info["t"])
+        if self._takes_arm:  # the arm's forward-kinematics tip, for a law that uses it (arm_jacobian)
+            self.last_command = self.controller.step(y, t, arm_tip=info.get("arm_tip"))
+        else:
+            self.last_command = self.controller.step(y, t)
         return np.asarray(self.last_command.u, dtype=float)
 
     @property

@@ -88,3 +88,25 @@ def test_the_layer_follows_the_verged_band_on_the_plant(name):
     assert status is Status.COMPLETED and st["p95_mm"] <= 0.5 and st["speed_mm_s"] >= 15.0 and st["coverage"] >= 0.99, st
     _, before = out[False]
     assert before["speed_mm_s"] < 12.0 and before["p95_mm"] > 0.5, before  # the band this layer closes
+
+
+def test_a_gymnasium_policy_hands_the_arms_tip_to_the_layer():
+    """The environment's info carries the arm's forward-kinematics tip, and ChangPolicy passes it
+    on: the layer runs under a policy as in an episode (without it, the first step would raise)."""
+    import gymnasium
+
+    import stereo_servo.gym_env as gym_env
+    from stereo_servo.policies import ChangPolicy
+
+    env = gymnasium.make(gym_env.ENV_ID, scene="circle",
+                         overrides=["episode.duration_s=0.3", "controller.arm_jacobian.enabled=true"])
+    obs, info = env.reset()
+    assert np.linalg.norm(info["arm_tip"] - env.unwrapped.stages.world.tip_position) < 1e-9
+    policy = ChangPolicy(env.unwrapped.scene)
+    policy.reset(obs, info)
+    for _ in range(5):
+        obs, _, terminated, truncated, info = env.step(policy(obs, info))
+        assert np.all(np.isfinite(policy.last_command.u))
+        if terminated or truncated:
+            break
+    env.close()
