@@ -5,6 +5,8 @@ subset; writes docs/results/ablation.json (with its provenance) for the README's
     python scripts/ablation.py                                   # the recorded JSON (2 processes)
     python scripts/ablation.py --closed 4 --knot 1 --line 2 --spline 1 --held-out 0 --rendered 0 -o /tmp/a.json
     python scripts/ablation.py --variants chang_paper chang      # some rows only
+    python scripts/ablation.py --variants "chang + arm_jacobian" -o /tmp/a.json
+    python scripts/ablation.py --merge /tmp/a.json               # its rows into the recorded JSON
 
 The variants and the columns are :mod:`stereo_servo.ablation`'s. The cases are the same for
 every variant (the family is seeded), so the rows are a paired comparison.
@@ -92,6 +94,34 @@ def _rendered_cases(n_per_model: int, seed: int) -> list[tuple[str, int, int, st
     return out
 
 
+def merge(run_path: Path, into: Path) -> int:
+    """Put a run's variants into the recorded ablation (same cases: refused otherwise), in the
+    table's order; the recorded JSON keeps its own provenance and lists each merged variant's
+    under ``merged``."""
+    import json
+
+    base, run = json.loads(into.read_text()), json.loads(run_path.read_text())
+    key = lambda r: (r["group"], r["family"], r["index"], r["model"])  # noqa: E731
+    cases = {key(r) for r in base["rows"] if r["variant"] == base["variants"][0]["name"]}
+    names = [v["name"] for v in run["variants"]]
+    for name in names:
+        got = {key(r) for r in run["rows"] if r["variant"] == name}
+        if got != cases:
+            raise SystemExit(f"{run_path}: variant {name!r} ran {len(got)} cases, not the {len(cases)} of {into}; "
+                             "run it with the recorded JSON's case counts")
+    order = [v.name for v in VARIANTS]
+    variants = {v["name"]: v for v in base["variants"]} | {v["name"]: v for v in run["variants"]}
+    base["variants"] = sorted(variants.values(), key=lambda v: order.index(v["name"]))
+    base["rows"] = [r for r in base["rows"] if r["variant"] not in names] + run["rows"]
+    base["summary"] = {v["name"]: (run["summary"] if v["name"] in names else base["summary"])[v["name"]]
+                       for v in base["variants"]}
+    base.setdefault("merged", {}).update({name: run["provenance"] for name in names})
+    base["total_wall_s"] = base["total_wall_s"] + run["total_wall_s"]
+    write_json(into, base)
+    print(f"merged {', '.join(names)} from {run_path} into {into}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--closed", type=int, default=30, help="closed contours per model (plant)")
@@ -104,7 +134,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variants", nargs="*", default=None, help="variant names (default: all)")
     ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 2))
     ap.add_argument("-o", "--output", type=Path, default=REPO_ROOT / "docs" / "results" / "ablation.json")
+    ap.add_argument("--merge", type=Path, default=None, metavar="RUN",
+                    help="run nothing: put RUN's variants (a run of the same cases) into -o, replacing theirs, "
+                         "each merged variant's own provenance kept under 'merged'")
     args = ap.parse_args(argv)
+    if args.merge is not None:
+        return merge(args.merge, args.output)
     # the tree as it is when the run starts (files edited while it runs are not its code)
     prov = provenance("python scripts/ablation.py " + " ".join(sys.argv[1:] if argv is None else argv))
     names = [v.name for v in VARIANTS]

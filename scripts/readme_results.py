@@ -414,6 +414,9 @@ def ablation_table(name: str = "ablation.json") -> str:
     cpu = prov["machine"].get("cpu")
     rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {cpu} ({prov['date'][:10]}), "
                  f"{len(d['rows'])} episodes in {d['total_wall_s'] / 60:.0f} min."]
+    for name, mp in (d.get("merged") or {}).items():
+        rows[-1] += (f" Row `{name}`: `{mp['command']}` at {str(mp['commit'])[:10]} ({mp['date'][:10]}), "
+                     "merged in with `--merge` (the same cases).")
     return "\n".join(rows)
 
 
@@ -511,6 +514,17 @@ def ablation_reading(name: str = "ablation.json") -> str:
                    f"(held-out {g(ch, 'held_out', 'p95_mm_median'):.3f} → {g(v, 'held_out', 'p95_mm_median'):.3f} mm), "
                    f"with {g(v, 'plant', 'false_alarms') + g(v, 'held_out', 'false_alarms')} false alarms against {fa}; "
                    f"it stays an option.")
+    if "chang + arm_jacobian" in S:
+        v = "chang + arm_jacobian"
+        cells = "; ".join(f"{lab} {g(v, grp, 'completed')}/{g(v, grp, 'n')} completed ({g(ch, grp, 'completed')} "
+                          f"without), {g(v, grp, 'false_completions')} false, {g(v, grp, 'false_alarms')} false alarms "
+                          f"({g(ch, grp, 'false_alarms')}), median p95 {g(v, grp, 'p95_mm_median'):.3f} mm "
+                          f"({g(ch, grp, 'p95_mm_median'):.3f}) at {g(v, grp, 'speed_mm_s_median'):.1f} mm/s "
+                          f"({g(ch, grp, 'speed_mm_s_median'):.1f})"
+                          for lab, grp in (("20° plant", "plant_rotated"), ("held-out", "held_out"), ("rendered", "rendered")))
+        out.append(f"- **`arm_jacobian`** (off by default: J_q at the arm's forward-kinematics tip): {cells}. The "
+                   f"family's 20° model is not the verged band it answers; that is "
+                   f"[the rotation band](results/rotation_band.md).")
     return "\n".join(textwrap.fill(b, width=95, subsequent_indent="  ", break_on_hyphens=False,
                                     break_long_words=False) for b in out)
 
@@ -557,6 +571,20 @@ def headline_table() -> str:
         n = next(iter(summ.values()))["n"] if summ else 0
         rows.append(f"| {n} draws of a hand-measured G_q (all its parts at once, and pixel noise) per controller | "
                     f"kinematic plant | {'; '.join(cells)} ([Monte Carlo](docs/results/monte_carlo.md)) |")
+    band = RESULTS / "rotation_band.json"
+    if band.exists():
+        d = json.loads(band.read_text())
+        parts = []
+        for part in ("plant", "rendered"):
+            summ = d["summary"].get(part, {})
+            if summ:
+                n = next(iter(summ.values()))["n"]
+                cells = ", ".join(f"`{k}` {g['in_goal']}" for k, g in summ.items())
+                parts.append(f"{part} ({n} each): {cells}")
+        fc = sum(g["false_completions"] for v in d["summary"].values() for g in v.values())
+        rows.append(f"| both cameras' G_q turned 0–{d['max_deg']:g}° either way (the rotation band) | plant and rendered | "
+                    f"within {d['goal']['p95_mm']:g} mm at ≥ {d['goal']['speed_mm_s']:g} mm/s: {'; '.join(parts)}; "
+                    f"**{fc} false** ([rotation band](docs/results/rotation_band.md)) |")
     abl = RESULTS / "ablation.json"
     if abl.exists():
         summ = json.loads(abl.read_text())["summary"]
@@ -630,6 +658,39 @@ def monte_carlo_table(name: str = "monte_carlo.json") -> str:
 
 
 BLOCKS["monte-carlo-table"] = monte_carlo_table
+
+
+def rotation_band_table(name: str = "rotation_band.json") -> str:
+    """The rotation band (scripts/rotation_band.py): per part and controller label, the
+    completion, goal and false-completion counts with their 95% Wilson intervals, p95 and speed,
+    then the goal's count by the larger of the two cameras' angles."""
+    d = _load(name)
+    goal = d["goal"]
+    rows = [f"| part | controller | draws | completed [95% CI] | in the goal (p95 ≤ {goal['p95_mm']:g} mm, "
+            f"≥ {goal['speed_mm_s']:g} mm/s) [95% CI] | **false completions** | p95 median / 90th pct [mm] | "
+            "speed median [mm/s] | other statuses |", "|---|---|---|---|---|---|---|---|---|"]
+    for part, summ in d["summary"].items():
+        for k, g in summ.items():
+            lo, hi = g["completion_ci95"]
+            glo, ghi = g["in_goal_ci95"]
+            other = ", ".join(f"{st} {c}" for st, c in g["statuses"].items() if st != "completed") or "—"
+            rows.append(f"| {part} | `{k}` | {g['n']} | {g['completed']} [{100 * lo:.0f}–{100 * hi:.0f}%] | "
+                        f"{g['in_goal']} = {100 * g['in_goal'] / g['n']:.0f}% [{100 * glo:.0f}–{100 * ghi:.0f}%] | "
+                        f"**{g['false_completions']}** | {_f(g['p95_mm_median'], '.2f')} / {_f(g['p95_mm_p90'], '.2f')} | "
+                        f"{_f(g['speed_mm_s_median'], '.1f')} | {other} |")
+    bins = list(next(iter(next(iter(d["by_angle"].values())).values())))
+    rows += ["", "In the goal by the larger of the two angles [deg]:", "",
+             "| part | controller | " + " | ".join(bins) + " |", "|---|---|" + "---|" * len(bins)]
+    for part, by in d["by_angle"].items():
+        for k, b in by.items():
+            rows.append(f"| {part} | `{k}` | " + " | ".join(f"{b[x]['in_goal']}/{b[x]['n']}" for x in bins) + " |")
+    prov = d["provenance"]
+    rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} ({prov['date'][:10]}), "
+             f"{sum(len(v) for v in d['rows'].values())} episodes in {sum(d['wall_s'].values()) / 60:.0f} min (2 worker processes)."]
+    return "\n".join(rows)
+
+
+BLOCKS["rotation-band-table"] = rotation_band_table
 
 
 def lens_table(name: str = "lens.json") -> str:
