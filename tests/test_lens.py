@@ -137,8 +137,10 @@ def test_the_tip_measured_through_the_lens_lies_on_its_analytic_projection(k1):
     """Every shipped scene, both cameras: the tip centre in the remapped render against the
     distorted projection of the true tip. The goal is 0.05 px; measured (bicubic remap): median
     0.035 px, max 0.080 (k1 = -0.2) and 0.028 / 0.075 (k1 = +0.1), where the pinhole render
-    itself has 0.025 / 0.057 px (a sphere's perspective image is not centred on its centre's
-    projection near the frame's edge). The bound defends the measured maximum."""
+    itself has 0.025 / 0.057 px. Not the sphere's perspective: its image's centre lies ρ b²/f²
+    outward of the centre's projection (0.01-0.05 px here), and subtracting that made the
+    pinhole's worst case 0.061 px, so the residual is the render's shading and sampling of the
+    ball. The bound defends the measured maximum."""
     from stereo_servo.render import StereoRenderer
     from stereo_servo.tip import TipTracker
     from stereo_servo.world import build_world
