@@ -36,6 +36,7 @@ from stereo_servo.monte_carlo import SCENES, wilson  # noqa: E402
 
 _spec = importlib.util.spec_from_file_location("compare_controllers", ROOT / "scripts" / "compare_controllers.py")
 cc = importlib.util.module_from_spec(_spec)
+sys.modules["compare_controllers"] = cc  # its functions pickle by name to the worker processes
 _spec.loader.exec_module(cc)
 
 LABELS = ("chang", "chang_adaptive", "chang_arm")
