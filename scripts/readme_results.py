@@ -523,8 +523,8 @@ def ablation_reading(name: str = "ablation.json") -> str:
                           f"({g(ch, grp, 'speed_mm_s_median'):.1f})"
                           for lab, grp in (("20° plant", "plant_rotated"), ("held-out", "held_out"), ("rendered", "rendered")))
         out.append(f"- **`arm_jacobian`** (off by default: J_q at the arm's forward-kinematics tip): {cells}. The "
-                   f"family's 20° model is not the verged band it answers; that is "
-                   f"[the rotation band](results/rotation_band.md).")
+                   f"family's 20° model is not the verged band it answers; that is the comparison's "
+                   f"rotation rungs ([comparison](results/comparison.md)).")
     return "\n".join(textwrap.fill(b, width=95, subsequent_indent="  ", break_on_hyphens=False,
                                     break_long_words=False) for b in out)
 
@@ -690,7 +690,8 @@ def rotation_band_table(name: str = "rotation_band.json") -> str:
     return "\n".join(rows)
 
 
-BLOCKS["rotation-band-table"] = rotation_band_table
+if (RESULTS / "rotation_band.json").exists():  # recorded by scripts/rotation_band.py
+    BLOCKS["rotation-band-table"] = rotation_band_table
 
 
 def lens_table(name: str = "lens.json") -> str:
