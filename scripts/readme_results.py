@@ -624,6 +624,11 @@ BLOCKS["headline-table"] = headline_table
 
 
 
+def _other_statuses(g: dict) -> str:
+    """A summary's statuses other than ``completed``, "status count, …" ("—" for none)."""
+    return ", ".join(f"{st} {c}" for st, c in g["statuses"].items() if st != "completed") or "—"
+
+
 def monte_carlo_table(name: str = "monte_carlo.json") -> str:
     """The Monte Carlo comparison (scripts/monte_carlo.py): per part (plant, rendered) and
     controller, the median and 90th percentile of p95 (no contact counted as worst), the
@@ -635,7 +640,7 @@ def monte_carlo_table(name: str = "monte_carlo.json") -> str:
         for k, g in summ.items():
             lo, hi = g["completion_ci95"]
             flo, fhi = g["false_completion_ci95"]
-            other = ", ".join(f"{st} {c}" for st, c in g["statuses"].items() if st != "completed") or "—"
+            other = _other_statuses(g)
             rows.append(f"| {part} | `{k}` | {g['n']} | {_f(g['p95_mm_median'], '.2f')} / {_f(g['p95_mm_p90'], '.2f')} | "
                         f"{g['within_0_5mm']} | {g['completed']} = {100 * g['completion_rate']:.0f}% "
                         f"[{100 * lo:.0f}–{100 * hi:.0f}%] | **{g['false_completions']}** = "
@@ -673,7 +678,7 @@ def rotation_band_table(name: str = "rotation_band.json") -> str:
         for k, g in summ.items():
             lo, hi = g["completion_ci95"]
             glo, ghi = g["in_goal_ci95"]
-            other = ", ".join(f"{st} {c}" for st, c in g["statuses"].items() if st != "completed") or "—"
+            other = _other_statuses(g)
             rows.append(f"| {part} | `{k}` | {g['n']} | {g['completed']} [{100 * lo:.0f}–{100 * hi:.0f}%] | "
                         f"{g['in_goal']} = {100 * g['in_goal'] / g['n']:.0f}% [{100 * glo:.0f}–{100 * ghi:.0f}%] | "
                         f"**{g['false_completions']}** | {_f(g['p95_mm_median'], '.2f')} / {_f(g['p95_mm_p90'], '.2f')} | "
