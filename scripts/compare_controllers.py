@@ -38,6 +38,8 @@ error and speed figures.
     python scripts/compare_controllers.py                 # docs/results/comparison.json + figures
     python scripts/compare_controllers.py --no-rendered   # the plant ladder only
     python scripts/compare_controllers.py --scenes line --controllers chang pbvs -o /tmp/c.json
+    python scripts/compare_controllers.py --controllers chang chang_arm -o /tmp/c.json --figures /tmp
+    python scripts/compare_controllers.py --merge /tmp/c.json   # its controllers' rows into the recorded JSON
 """
 
 from __future__ import annotations
@@ -495,6 +497,45 @@ def _path_controllers(controllers, error_type: str) -> list[str]:
     return [k for k in controllers if not _exact(k) or error_type in ("exact", *EXACT_MODEL_TYPES)]
 
 
+def rendered_summary(rows: list[dict[str, Any]], controllers) -> list[dict[str, Any]]:
+    """Per controller, rendered scene and case of :data:`RENDERED`: :func:`summarize_rows`."""
+    out = [{"controller": k, "scene": s, "case": f"{et} {lv:g}", **summarize_rows(
+        [r for r in rows if r["mode"] == "rendered" and r["controller"] == k and r["scene"] == s
+         and r["error_type"] == et and r["level"] == float(lv)])}
+        for k in controllers for s in RENDERED["scenes"] for et, lv in RENDERED["cases"]]
+    return [g for g in out if g["n"]]  # an exact-model label has the exact and noise cases only
+
+
+def merge(run_path: Path, into: Path, figures: Path | None, paths_case=None) -> int:
+    """Put a run's controllers into the recorded comparison: their rows replace the recorded
+    ones (the same scenes, rungs and rendered cases: refused otherwise), the summaries and
+    figures are redone, and ``merged`` keeps each merged controller's provenance (the recorded
+    JSON keeps its own)."""
+    base, run = json.loads(into.read_text()), json.loads(run_path.read_text())
+    key = lambda r: (r["mode"], r["scene"], r["error_type"], r["level"])  # noqa: E731
+    names = list(run["controllers"])
+    for name in names:
+        want = {key(r) for r in base["rows"] if r["controller"] == name}
+        got = {key(r) for r in run["rows"] if r["controller"] == name}
+        if want and got != want:
+            raise SystemExit(f"{run_path}: controller {name!r} ran {len(got)} cases, not the {len(want)} of {into}; "
+                             "run it with the recorded JSON's scenes and its rendered subset")
+    controllers = list(base["controllers"]) + [k for k in names if k not in base["controllers"]]
+    rows = [r for r in base["rows"] if r["controller"] not in names] + run["rows"]
+    ladder = {et: v["levels"] for et, v in base["ladder"].items()}
+    base.update(controllers=controllers, rows=rows, summary=summarize(rows, ladder, controllers, "plant"),
+                rendered_summary=rendered_summary(rows, controllers))
+    base.setdefault("merged", {}).update({name: run["provenance"] for name in names})
+    base["wall_s"] = {k: (base["wall_s"].get(k) or 0.0) + (run["wall_s"].get(k) or 0.0) for k in base["wall_s"]}
+    into.write_text(json.dumps(base, indent=1) + "\n")
+    if figures is not None:  # None: the JSON only
+        figure_error_vs_calibration(rows, ladder, controllers, figures / "comparison_error_vs_calibration.png")
+        sc, et, lv = paths_case
+        figure_paths(sc, et, float(lv), _path_controllers(controllers, et), figures / "comparison_paths.png")
+    print(f"merged {', '.join(names)} from {run_path} into {into}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenes", nargs="+", default=list(SCENES))
@@ -505,7 +546,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figures", type=Path, default=ROOT / "docs" / "figures")
     ap.add_argument("--paths-case", nargs=3, default=["circle", "rotation", "20"], metavar=("SCENE", "TYPE", "LEVEL"))
     ap.add_argument("--replot", action="store_true", help="only redraw the figures from the JSON at -o")
+    ap.add_argument("--merge", type=Path, default=None, metavar="RUN",
+                    help="put RUN's controllers (a run with --controllers ... -o RUN) into the JSON at -o, "
+                         "each merged controller's own provenance kept under 'merged'")
     args = ap.parse_args(argv)
+    if args.merge is not None:
+        return merge(args.merge, args.output, args.figures, args.paths_case)
     from stereo_servo.provenance import provenance
 
     # the tree as it is when the run starts (a recorded result's provenance)
@@ -535,11 +581,7 @@ def main(argv: list[str] | None = None) -> int:
         t_rendered = None
     machine["load_average_end"] = machine_info()["load_average"]
     summary = summarize(rows, LADDER, args.controllers, "plant")
-    rsummary = [{"controller": k, "scene": s, "case": f"{et} {lv:g}", **summarize_rows(
-        [r for r in rows if r["mode"] == "rendered" and r["controller"] == k and r["scene"] == s
-         and r["error_type"] == et and r["level"] == float(lv)])}
-        for k in args.controllers for s in RENDERED["scenes"] for et, lv in RENDERED["cases"]] if not args.no_rendered else []
-    rsummary = [g for g in rsummary if g["n"]]  # an exact-model label has the exact and noise cases only
+    rsummary = rendered_summary(rows, args.controllers) if not args.no_rendered else []
     figure_error_vs_calibration(rows, LADDER, args.controllers, args.figures / "comparison_error_vs_calibration.png")
     sc, et, lv = args.paths_case
     figure_paths(sc, et, float(lv), _path_controllers(args.controllers, et), args.figures / "comparison_paths.png")

@@ -280,6 +280,10 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         # The tip's median image distance to the contours while following [px] (AMBIGUOUS above
         # controller.max_offset_eps ε: it followed off the contour).
         offset_px=getattr(controller, "offset_px", None),
+        # Per chunk of the following, the largest 3-D offset from C the tip's images' mean
+        # residual allows [mm] (G_q's Jacobian, worst direction), and the share of chunks above
+        # controller.max_residual_offset_mm (AMBIGUOUS above max_residual_offset_fraction).
+        residual_offset_mm=getattr(controller, "residual_offset_mm", None),
         # The share of the following commands that reversed the previous one (AMBIGUOUS above
         # controller.max_chatter_fraction: the law chattered about the contour).
         chatter_fraction=getattr(controller, "chatter_fraction", None),

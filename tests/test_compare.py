@@ -139,3 +139,30 @@ def test_rung_median_counts_no_contact_as_worst():
     assert s["max_mm_median"] == 0.6 and s["speed_mm_s_median"] is None
     assert s["statuses"] == {"completed": 3, "stuck": 1}
     assert cc.summarize_rows([row(None, "stuck"), row(None, "stuck"), row(0.2)])["p95_mm_median"] is None
+
+
+def _recorded(controllers, rows):
+    return {"provenance": {"commit": "base"}, "controllers": list(controllers),
+            "ladder": {"rotation": {"levels": [0, 10]}}, "wall_s": {"plant": 1.0, "rendered": None, "total": 1.0},
+            "rows": rows}
+
+
+def test_merge_replaces_a_controllers_rows_and_keeps_both_provenances(rows, tmp_path):
+    import json
+
+    base = _recorded(KINDS, rows)
+    (tmp_path / "c.json").write_text(json.dumps(base))
+    again = [dict(r, status="ambiguous", completed=False) for r in rows if r["controller"] == "chang"]
+    run = _recorded(["chang"], again) | {"provenance": {"commit": "run"}}
+    (tmp_path / "run.json").write_text(json.dumps(run))
+    assert cc.merge(tmp_path / "run.json", tmp_path / "c.json", None) == 0
+    got = json.loads((tmp_path / "c.json").read_text())
+    assert got["provenance"] == {"commit": "base"} and got["merged"] == {"chang": {"commit": "run"}}
+    assert [r for r in got["rows"] if r["controller"] == "chang"] == again
+    assert [r for r in got["rows"] if r["controller"] == "pbvs"] == [r for r in rows if r["controller"] == "pbvs"]
+    chang = [s for s in got["summary"] if s["controller"] == "chang"]
+    assert chang and all(s["completed"] == 0 for s in chang)  # the summary is the merged rows'
+    # a run with other cases than the recorded ones is refused
+    (tmp_path / "run.json").write_text(json.dumps(run | {"rows": again[:1]}))
+    with pytest.raises(SystemExit, match="ran 1 cases"):
+        cc.merge(tmp_path / "run.json", tmp_path / "c.json", None)

@@ -55,6 +55,10 @@ RENAMED: dict[str, str] = {
     "max_zone_fraction": f"the constant {_CONST}.verdict.MAX_ZONE_FRACTION (controller.verdict.enabled switches the tests)",
     "max_offset_eps": f"the constant {_CONST}.verdict.MAX_OFFSET_EPS (controller.verdict.enabled switches the tests)",
     "max_chatter_fraction": f"the constant {_CONST}.verdict.MAX_CHATTER_FRACTION (controller.verdict.enabled switches the tests)",
+    "max_residual_offset_mm": f"the constant {_CONST}.verdict.MAX_RESIDUAL_OFFSET_MM (controller.verdict.enabled switches the tests)",
+    "max_residual_offset_fraction": f"the constant {_CONST}.verdict.MAX_RESIDUAL_OFFSET_FRACTION (controller.verdict.enabled switches the tests)",
+    "residual_chunks": f"the constant {_CONST}.verdict.RESIDUAL_CHUNKS (controller.verdict.enabled switches the tests)",
+    "min_residual_conditioning": f"the constant {_CONST}.verdict.MIN_RESIDUAL_CONDITIONING (controller.verdict.enabled switches the tests)",
 }
 
 

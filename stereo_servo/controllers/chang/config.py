@@ -124,6 +124,15 @@ class ControllerConfig:
             the tip follows off C with both images a fraction of a pixel off the curves (10°
             vergence error, 1.3 mm off in 3-D: 0.37 px at 640×480, 0.46 px at 1280×960). The
             floor is in pixels because that noise is: ε in pixels doubles with the resolution.
+        max_residual_offset_mm, max_residual_offset_fraction, residual_chunks: a traversal
+            is AMBIGUOUS when, in more than ``max_residual_offset_fraction`` of
+            ``residual_chunks`` equal chunks of the following, the tip's mean residual off the
+            two curves (less three standard errors) allows it more than
+            ``max_residual_offset_mm`` off C at G_q's depth per pixel, in the worst direction
+            (:meth:`Follower.residual_offsets`). The residual's pixels are few where G_q is
+            badly wrong (0.2–0.3 px), but the two viewing cones resolve depth at 0.2–0.4 px/mm
+            there: 1–3 mm. ``min_residual_conditioning``: a chunk whose G_q rows have
+            σ_min below this fraction of σ_max is a tangency and counts for neither.
         max_chatter_fraction: a traversal in which more than this fraction of the following
             commands pointed against the previous one (u_k · u_{k−1} < 0) is AMBIGUOUS, in
             (0, 1]. Where G_q puts the contour near its rays' crossing at infinity (true cameras
@@ -189,6 +198,10 @@ class ControllerConfig:
     target_tolerance_m: float = 1e-4  # [m]
     max_offset_eps: float = 0.25
     max_chatter_fraction: float = 0.4
+    max_residual_offset_mm: float = 0.5  # [mm]
+    max_residual_offset_fraction: float = 0.125
+    residual_chunks: int = 16
+    min_residual_conditioning: float = 0.02
     gain_backoff: float = 0.5
     integral_gain: float = 0.0  # [1/s]
     jacobian_at_arm: bool = False
@@ -244,6 +257,10 @@ class ControllerConfig:
         pos("target_tolerance_m")
         pos("max_offset_eps")
         need("max_chatter_fraction", 0 < self.max_chatter_fraction <= 1, "a number in (0, 1]")
+        pos("max_residual_offset_mm")
+        need("max_residual_offset_fraction", 0 <= self.max_residual_offset_fraction < 1, "a number in [0, 1)")
+        need("min_residual_conditioning", 0 <= self.min_residual_conditioning < 1, "a number in [0, 1)")
+        need("residual_chunks", isinstance(self.residual_chunks, int) and self.residual_chunks >= 1, "an integer ≥ 1")
         need("gain_backoff", isinstance(self.gain_backoff, (int, float)) and 0 < self.gain_backoff <= 1,
              "a number in (0, 1] (1: the paper's fixed k)")
         need("integral_gain", isinstance(self.integral_gain, (int, float)) and math.isfinite(self.integral_gain)

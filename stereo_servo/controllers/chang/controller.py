@@ -295,6 +295,17 @@ class StereoServoController:
         return st.reversals / st.commands if st.commands else None
 
     @property
+    def residual_offset_mm(self) -> dict | None:
+        """The verdict's residual evidence (set when M(t) is exhausted): per chunk of the
+        following, the largest offset from C [mm] the tip's images allow (None: a tangency),
+        and the fraction of chunks above ``max_residual_offset_mm``."""
+        st = self.follower.state
+        if st.residual_offsets_mm is None:
+            return None
+        return {"chunks_mm": [v if math.isfinite(v) else None for v in st.residual_offsets_mm],
+                "fraction_above": st.residual_offset_fraction}
+
+    @property
     def contact_epipolar_angle_deg(self) -> float | None:
         return self.follower.state.contact_epipolar_angle_deg
 
@@ -304,11 +315,13 @@ class StereoServoController:
     # --- the step ----------------------------------------------------------------------
     def step(self, y: np.ndarray, t: float, arm_tip: np.ndarray | None = None) -> ControlStep:
         """One control step: measured tip pixels y = [u1, v1, u2, v2] at time t [s]; ``arm_tip``
-        the arm's forward-kinematics tip [m] (base frame), which the ``arm_jacobian`` layer uses."""
+        the arm's forward-kinematics tip [m] (base frame), which the ``arm_jacobian`` layer uses, and
+        the verdict's residual evidence (where it places G_q's Jacobian)."""
         if self.contours is None:
             raise ControllerError("start(contour_images) must be called before step()")
         self._arm_tip = self._check_arm_tip(arm_tip)
         self.follower.arm_tip = self._arm_tip
+        self.follower.kinematic_tip = self._arm_tip if self._arm_tip is not None else _finite_tip(arm_tip)
         y = check_measurement(y)
         t = float(t)
         if not math.isfinite(t):
@@ -443,6 +456,7 @@ class StereoServoController:
         return self._result(t, y, yd, u, status, r_model)
 
     def _check_arm_tip(self, arm_tip) -> np.ndarray | None:
+        """The arm tip the ``arm_jacobian`` layer needs (None with the layer off)."""
         if not self.config.jacobian_at_arm:
             return None
         if arm_tip is None:
@@ -481,3 +495,14 @@ class StereoServoController:
             confidence=self.follower.confidence(status),
             gain_factor=self.gain_guard.factor,
         )
+
+
+def _finite_tip(arm_tip) -> np.ndarray | None:
+    """The loop's arm tip for the verdict (:attr:`Follower.kinematic_tip`), checked; None when
+    the loop gives none."""
+    if arm_tip is None:
+        return None
+    a = np.asarray(arm_tip, dtype=float).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ControllerError(f"arm_tip must be 3 finite numbers [m], got {arm_tip!r}")
+    return a

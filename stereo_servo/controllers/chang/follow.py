@@ -25,7 +25,7 @@ from .falsifier import Falsifier
 from .geometry import CurveGeometry
 from .law import Stall, model_left_inverse
 
-__all__ = ["FollowState", "Follower"]
+__all__ = ["FollowState", "Follower", "residual_offsets"]
 
 
 #: The causes the verdict's unverified fraction is made of, and what each means (the keys of
@@ -61,6 +61,35 @@ FINISH_PROGRESS_PX = 0.05
 FINISH_SETTLE_STEPS = 30
 
 
+def residual_offsets(d: np.ndarray, rows: np.ndarray, chunks: int, min_conditioning: float) -> list[float]:
+    """The tip's 3-D offset from C that its images' residual allows, per chunk of the
+    following [mm]: ``d`` (n, 2) the signed residuals [px], ``rows`` (n, 2, 3) the normals through
+    G_q's Jacobian [px/m], one per following step.
+
+    In each of ``chunks`` chunks of equal step count, the signed residuals are averaged (d̄,
+    shrunk towards zero by three standard errors, so that zero-mean noise leaves nothing), and
+    so are the rows of A (2×3: how fast each image leaves its curve per metre of tip motion).
+    Any 3-D offset δ with A δ = d̄ has ‖d̄‖ / σ_max ≤ ‖δ‖, and the largest the residual allows is
+    ‖d̄‖ / σ_min(A). The worst case is the evidence: a residual a fraction of a pixel wide counts
+    as millimetres where the two curves' viewing cones cross at a shallow angle. The law leaves
+    such a residual where G_q is wrong enough that its equilibrium sits off C (a 20° outward
+    verge, a 10° roll about an optical axis: 0.2–0.3 px, the tip 1–3 mm off C, within
+    ``max_offset_eps``). A chunk whose σ_min is below ``min_conditioning`` σ_max is a tangency,
+    where the cones resolve no depth at all (a perfect plant's 0.005 px of polyline error reads
+    1 mm there): NaN, for the tangency-zone tests to judge."""
+    out = []
+    for idx in np.array_split(np.arange(len(d)), max(1, min(chunks, len(d)))):
+        m = d[idx].mean(axis=0)
+        se = d[idx].std(axis=0) / math.sqrt(len(idx)) if len(idx) > 1 else np.abs(m)
+        m = np.sign(m) * np.maximum(np.abs(m) - 3.0 * se, 0.0)  # what zero-mean noise cannot explain
+        sv = np.linalg.svd(rows[idx].mean(axis=0), compute_uv=False)
+        if not sv[-1] > min_conditioning * sv[0]:
+            out.append(math.nan)  # a tangency: no depth there to resolve (the zone tests judge it)
+            continue
+        out.append(1e3 * float(np.linalg.norm(m)) / float(sv[-1]))
+    return out
+
+
 @dataclass
 class FollowState:
     """What the follower carries from step to step.
@@ -85,6 +114,12 @@ class FollowState:
         windows, dirs: the last step's set-point search windows and directions.
         cross_track_px: per following step, the larger of the tip's two image distances to
             the contour images (its feet); offset_px: their median, set by the verdict.
+        residuals: per following step, (the tip's signed distances to the two contour images
+            along their normals [px], (2,); those normals through G_q's Jacobian, (2, 3)
+            [px/m]): the evidence of :meth:`Follower.residual_offsets`.
+        residual_offsets_mm, residual_offset_fraction: per chunk of the following, the largest
+            3-D offset of the tip from C that the images' residual allows [mm], and the
+            fraction of the chunks above ``max_residual_offset_mm`` (set by the verdict).
         commands, reversals: following commands, and those pointing against the previous
             one (u_k · u_{k−1} < 0: the law chattering).
     """
@@ -107,6 +142,9 @@ class FollowState:
     dirs: tuple[int, int] | None = None
     cross_track_px: list = field(default_factory=list)
     offset_px: float | None = None
+    residuals: list = field(default_factory=list)
+    residual_offsets_mm: list | None = None
+    residual_offset_fraction: float | None = None
     commands: int = 0
     reversals: int = 0
     lead_limited: int = 0
@@ -134,6 +172,9 @@ class Follower:
         #: The arm's forward-kinematics tip [m] this step (the ``arm_jacobian`` layer; the
         #: controller sets it), or None: the depth per pixel is then G_q's at G_q⁻¹(y).
         self.arm_tip: np.ndarray | None = None
+        #: The arm's forward-kinematics tip [m] whenever the loop gives it, whatever the layers:
+        #: where the verdict evaluates G_q's Jacobian (:meth:`residual_offsets`); None: at G_q⁻¹(y).
+        self.kinematic_tip: np.ndarray | None = None
 
     def contact(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint, t: float, last_u: np.ndarray) -> Status:
         """First time within ε in both images: check the pair, start the chain, pick a heading
@@ -226,6 +267,7 @@ class Follower:
         if max(feet[0][0].distance, feet[1][0].distance) < eps:  # the tip on both curves: its own rate
             self.state.trail.append((feet[0][1], feet[1][1], np.array(y, dtype=float)))
         self.state.cross_track_px.append(max(feet[0][0].distance, feet[1][0].distance))
+        self._record_residual(y, feet)
         ivs = []
         for i, c in enumerate(self.contours):
             foot, s = feet[i]
@@ -244,6 +286,37 @@ class Follower:
             self.state.grown = 0.0
             self.stall.t_progress = t
             self.stall.best_err = math.inf
+
+    def _record_residual(self, y: np.ndarray, feet: list) -> None:
+        """Keep this step's signed normal residuals and G_q's normal rows (``state.residuals``)."""
+        at = self.kinematic_tip
+        try:
+            J = self.rig.jacobian(at if at is not None else model_left_inverse(self.rig, y))
+        except ModelError:
+            return  # no model point: the step gives no evidence (and counts for none)
+        d, rows = np.zeros(2), np.zeros((2, 3))
+        for i, c in enumerate(self.contours):
+            foot = feet[i][0]
+            t = c.tangent_at(foot.s)
+            n = np.array([-t[1], t[0]]) / max(float(np.linalg.norm(t)), 1e-12)
+            d[i] = float(n @ (y[2 * i : 2 * i + 2] - foot.point))
+            rows[i] = n @ J[2 * i : 2 * i + 2]
+        if np.all(np.isfinite(rows)) and np.all(np.isfinite(d)):
+            self.state.residuals.append((d, rows))
+
+    def residual_offsets(self) -> tuple[list[float], float]:
+        """The tip's 3-D offset from C that its images' residual allows, per chunk of the
+        following [mm] (NaN: a tangency), and the fraction of the other chunks above
+        ``max_residual_offset_mm``: :func:`residual_offsets` on ``state.residuals``."""
+        c = self.config
+        res = self.state.residuals
+        if not res:
+            return [], 0.0
+        out = residual_offsets(np.array([r[0] for r in res]), np.array([r[1] for r in res]),
+                               c.residual_chunks, c.min_residual_conditioning)
+        o = np.array(out)
+        frac = float(np.mean(o[np.isfinite(o)] > c.max_residual_offset_mm)) if np.isfinite(o).any() else 0.0
+        return out, frac
 
     def remaining(self, i: int, direction: int) -> float:
         """Image arc length still admissible ahead of the chain in ``direction``."""
@@ -536,6 +609,17 @@ class Follower:
             # the tip oscillates about C at v_max instead of following it.
             reasons.append(f"the law chattered: {100 * chatter:.0f}% of the following commands reversed the "
                            f"previous one (controller.max_chatter_fraction = {c.max_chatter_fraction:g})")
+        offsets, off_frac = self.residual_offsets()
+        self.state.residual_offsets_mm, self.state.residual_offset_fraction = offsets, off_frac
+        if off_frac > c.max_residual_offset_fraction:
+            # The tip's images rested a steady fraction of a pixel off the curves, where that
+            # fraction could mean millimetres: the images do not place the tip on C.
+            fin = sorted(v for v in offsets if math.isfinite(v))
+            worst = float(np.median(fin[-max(1, round(off_frac * len(fin))):]))
+            reasons.append(f"over {100 * off_frac:.0f}% of the following the tip's images rested off the contour's "
+                           f"images by a residual that allows the tip {worst:.2f} mm off C (median of those chunks; "
+                           f"limit {c.max_residual_offset_mm:g} mm over {100 * c.max_residual_offset_fraction:g}%: "
+                           f"controller.max_residual_offset_mm)")
         limit = max(c.max_offset_eps * c.epsilon_px, OFFSET_FLOOR_PX)
         if self.state.offset_px > limit:
             # The tip's images stayed off the contour's images while following: the law could

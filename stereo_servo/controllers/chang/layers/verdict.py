@@ -15,7 +15,9 @@ support:
   :data:`MAX_TIP_DEVIATION_MM` off, or whose weak matches inside contradict the interpolated
   map by more than :data:`MAX_EXIT_JUMP_MM`), across occluded stretches, or over arcs the chain skipped; when the
   tip's images stayed off the contour's images (median above :data:`MAX_OFFSET_EPS` ε and
-  0.25 px); when the law chattered (more than :data:`MAX_CHATTER_FRACTION` of the commands
+  0.25 px); when over more than :data:`MAX_RESIDUAL_OFFSET_FRACTION` of the following the tip's
+  images rested off the curves by a residual that allows the tip more than
+  :data:`MAX_RESIDUAL_OFFSET_MM` off C (G_q's Jacobian at the arm's tip, worst direction); when the law chattered (more than :data:`MAX_CHATTER_FRACTION` of the commands
   reversed the previous one);
 - at a target held in one image, ``ambiguous`` where the other image cannot place the tip along
   the target's ray;
@@ -34,7 +36,8 @@ from typing import Any, ClassVar
 from . import Layer, finite_in, setting
 
 __all__ = ["Verdict", "MIN_EPIPOLAR_ANGLE_DEG", "MAX_EXIT_JUMP_MM", "MAX_TIP_DEVIATION_MM", "MAX_ZONE_FRACTION", "MAX_OFFSET_EPS",
-           "MAX_CHATTER_FRACTION"]
+           "MAX_CHATTER_FRACTION", "MAX_RESIDUAL_OFFSET_MM", "MAX_RESIDUAL_OFFSET_FRACTION", "RESIDUAL_CHUNKS",
+           "MIN_RESIDUAL_CONDITIONING"]
 
 #: A contact closer than this to an epipolar plane ends ``degenerate`` [deg]: below it the two
 #: back-projected tangent planes meet at less than the measured images' angular noise.
@@ -62,6 +65,20 @@ MAX_OFFSET_EPS = 0.25
 #: More than this share of the following commands reversing the previous one is chatter
 #: (healthy following reverses at most 15%; a 40× depth gain reverses every command).
 MAX_CHATTER_FRACTION = 0.4
+#: The tip's mean residual off the two curves over a chunk of the following (less three standard
+#: errors) may allow it at most this far off C [mm], at G_q's Jacobian in the worst direction: the
+#: accuracy the README claims. The residual is a fraction of a pixel where G_q's equilibrium sits
+#: off C (20° outward verge, 10° roll about an optical axis: 0.2–0.3 px for 1–3 mm, within
+#: :data:`MAX_OFFSET_EPS`); healthy following leaves none that three standard errors do not cover.
+MAX_RESIDUAL_OFFSET_MM = 0.5
+#: ... over at most this fraction of the chunks (two in sixteen) ...
+MAX_RESIDUAL_OFFSET_FRACTION = 0.125
+#: ... of the following, cut into this many chunks of equal step count ...
+RESIDUAL_CHUNKS = 16
+#: ... leaving out the chunks whose two G_q rows have σ_min below this fraction of σ_max (the
+#: curve within about 1° of an epipolar plane: a tangency, where the images resolve no depth;
+#: the tangency-zone tests judge those).
+MIN_RESIDUAL_CONDITIONING = 0.02
 
 
 @dataclass(frozen=True)
@@ -78,4 +95,6 @@ class Verdict(Layer):
         return {"verdict": self.enabled, "max_unverified_fraction": self.max_unverified_fraction,
                 "min_epipolar_angle_deg": MIN_EPIPOLAR_ANGLE_DEG, "max_exit_jump_mm": MAX_EXIT_JUMP_MM, "max_tip_deviation_mm": MAX_TIP_DEVIATION_MM,
                 "max_zone_fraction": MAX_ZONE_FRACTION, "max_offset_eps": MAX_OFFSET_EPS,
-                "max_chatter_fraction": MAX_CHATTER_FRACTION}
+                "max_chatter_fraction": MAX_CHATTER_FRACTION, "max_residual_offset_mm": MAX_RESIDUAL_OFFSET_MM,
+                "max_residual_offset_fraction": MAX_RESIDUAL_OFFSET_FRACTION, "residual_chunks": RESIDUAL_CHUNKS,
+                "min_residual_conditioning": MIN_RESIDUAL_CONDITIONING}
