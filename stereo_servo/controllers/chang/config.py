@@ -127,11 +127,10 @@ class ControllerConfig:
         max_residual_offset_mm, max_residual_offset_fraction, residual_chunks: a traversal
             is AMBIGUOUS when, in more than ``max_residual_offset_fraction`` of
             ``residual_chunks`` equal chunks of the following, the tip's mean residual off the
-            two curves (less three standard errors) allows it more than
-            ``max_residual_offset_mm`` off C at G_q's depth per pixel, in the worst direction
-            (:meth:`Follower.residual_offsets`). The residual's pixels are few where G_q is
-            badly wrong (0.2–0.3 px), but the two viewing cones resolve depth at 0.2–0.4 px/mm
-            there: 1–3 mm. ``min_residual_conditioning``: a chunk whose G_q rows have
+            two curves (less three standard errors) puts it more than ``max_residual_offset_mm``
+            off C (:func:`~stereo_servo.controllers.chang.follow.residual_offsets`: G_q's
+            Jacobian at the arm's tip, each image's map corrected by the rotation and scale the
+            chunk's motion measured). ``min_residual_conditioning``: a chunk whose rows have
             σ_min below this fraction of σ_max is a tangency and counts for neither.
         max_chatter_fraction: a traversal in which more than this fraction of the following
             commands pointed against the previous one (u_k · u_{k−1} < 0) is AMBIGUOUS, in
@@ -199,7 +198,7 @@ class ControllerConfig:
     max_offset_eps: float = 0.25
     max_chatter_fraction: float = 0.4
     max_residual_offset_mm: float = 0.5  # [mm]
-    max_residual_offset_fraction: float = 0.125
+    max_residual_offset_fraction: float = 0.2
     residual_chunks: int = 16
     min_residual_conditioning: float = 0.02
     gain_backoff: float = 0.5

@@ -163,6 +163,7 @@ class StereoServoController:
             raise ControllerError(f"model_rig must be a StereoRig, got {type(model_rig).__name__}")
         self.rig = model_rig
         self._noise_px: float | None = None
+        self._arm_tip: np.ndarray | None = None  # this step's arm tip, for the arm_jacobian layer
         self.config = config if config is not None else ControllerConfig()
         if not isinstance(self.config, ControllerConfig):
             raise ControllerError(f"config must be a ControllerConfig, got {type(self.config).__name__}")
@@ -473,7 +474,7 @@ class StereoServoController:
         J_q online (``chang_adaptive``) overrides this one method."""
         try:
             r_model = model_left_inverse(self.rig, y)
-            at = self._arm_tip if getattr(self, "_arm_tip", None) is not None else r_model
+            at = self._arm_tip if self._arm_tip is not None else r_model
             return r_model, self.rig.jacobian(at)
         except ModelError as exc:
             raise ControllerError(f"the model G_q cannot be inverted at y = {y.tolist()}: {exc}") from exc

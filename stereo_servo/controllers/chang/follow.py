@@ -61,32 +61,48 @@ FINISH_PROGRESS_PX = 0.05
 FINISH_SETTLE_STEPS = 30
 
 
-def residual_offsets(d: np.ndarray, rows: np.ndarray, chunks: int, min_conditioning: float) -> list[float]:
-    """The tip's 3-D offset from C that its images' residual allows, per chunk of the
-    following [mm]: ``d`` (n, 2) the signed residuals [px], ``rows`` (n, 2, 3) the normals through
-    G_q's Jacobian [px/m], one per following step.
+def residual_offsets(d: np.ndarray, normals: np.ndarray, jac: np.ndarray, dy: np.ndarray, dr: np.ndarray,
+                     chunks: int, min_conditioning: float) -> list[float]:
+    """The tip's 3-D offset from C that its images' residual measures, per chunk of the
+    following [mm]. Per following step: ``d`` (n, 2) the tip's signed distances to the two
+    contour images along their normals [px], ``normals`` (n, 2, 2) those unit normals,
+    ``jac`` (n, 4, 3) G_q's Jacobian at the tip [px/m], ``dy`` (n, 4) the tip's image motion since
+    the previous step [px] and ``dr`` (n, 3) the arm's tip motion over it [m] (zeros where unknown).
 
-    In each of ``chunks`` chunks of equal step count, the signed residuals are averaged (d̄,
-    shrunk towards zero by three standard errors, so that zero-mean noise leaves nothing), and
-    so are the rows of A (2×3: how fast each image leaves its curve per metre of tip motion).
-    Any 3-D offset δ with A δ = d̄ has ‖d̄‖ / σ_max ≤ ‖δ‖, and the largest the residual allows is
-    ‖d̄‖ / σ_min(A). The worst case is the evidence: a residual a fraction of a pixel wide counts
-    as millimetres where the two curves' viewing cones cross at a shallow angle. The law leaves
-    such a residual where G_q is wrong enough that its equilibrium sits off C (a 20° outward
-    verge, a 10° roll about an optical axis: 0.2–0.3 px, the tip 1–3 mm off C, within
-    ``max_offset_eps``). A chunk whose σ_min is below ``min_conditioning`` σ_max is a tangency,
-    where the cones resolve no depth at all (a perfect plant's 0.005 px of polyline error reads
-    1 mm there): NaN, for the tangency-zone tests to judge."""
+    In each of ``chunks`` chunks of equal step count:
+
+    - G_q's image map is corrected by what the chunk's motion measured: per image the complex
+      gain z_i = Σ ẏ_i conj(J_i ṙ) / Σ |J_i ṙ|² (the 2-D vectors as complex numbers), a rotation
+      and a scale of the image-plane map, which is what a roll of the camera about its axis or
+      a wrong depth does to it (1 where the arm did not move);
+    - the residuals are averaged (d̄, shrunk towards zero by three standard errors, so that
+      zero-mean noise leaves nothing), and so are the corrected normal rows n_iᵀ z_i J_i, the
+      2×3 matrix A;
+    - the offset is the minimum-norm δ with A δ = d̄: the displacement across C, in the
+      normal plane G_q and the motion predict, that leaves that residual.
+
+    A chunk whose σ_min(A) is below ``min_conditioning`` σ_max is a tangency, where the cones
+    resolve no depth (a perfect plant's 0.005 px of polyline error reads 1 mm there): NaN,
+    for the tangency-zone tests to judge."""
     out = []
     for idx in np.array_split(np.arange(len(d)), max(1, min(chunks, len(d)))):
         m = d[idx].mean(axis=0)
         se = d[idx].std(axis=0) / math.sqrt(len(idx)) if len(idx) > 1 else np.abs(m)
         m = np.sign(m) * np.maximum(np.abs(m) - 3.0 * se, 0.0)  # what zero-mean noise cannot explain
-        sv = np.linalg.svd(rows[idx].mean(axis=0), compute_uv=False)
+        rows = np.zeros((2, 3))
+        for i in range(2):
+            pred = np.einsum("kij,kj->ki", jac[idx, 2 * i : 2 * i + 2], dr[idx])  # G_q's image motion
+            pc = pred[:, 0] + 1j * pred[:, 1]
+            yc = dy[idx, 2 * i] + 1j * dy[idx, 2 * i + 1]
+            den = float(np.sum(np.abs(pc) ** 2))
+            z = complex(np.sum(yc * np.conj(pc)) / den) if den > 0 else 1.0 + 0.0j
+            M = np.array([[z.real, -z.imag], [z.imag, z.real]])
+            rows[i] = np.mean(np.einsum("ki,ij,kjl->kl", normals[idx, i], M, jac[idx, 2 * i : 2 * i + 2]), axis=0)
+        sv = np.linalg.svd(rows, compute_uv=False)
         if not sv[-1] > min_conditioning * sv[0]:
             out.append(math.nan)  # a tangency: no depth there to resolve (the zone tests judge it)
             continue
-        out.append(1e3 * float(np.linalg.norm(m)) / float(sv[-1]))
+        out.append(1e3 * float(np.linalg.norm(np.linalg.pinv(rows) @ m)))
     return out
 
 
@@ -114,12 +130,12 @@ class FollowState:
         windows, dirs: the last step's set-point search windows and directions.
         cross_track_px: per following step, the larger of the tip's two image distances to
             the contour images (its feet); offset_px: their median, set by the verdict.
-        residuals: per following step, (the tip's signed distances to the two contour images
-            along their normals [px], (2,); those normals through G_q's Jacobian, (2, 3)
-            [px/m]): the evidence of :meth:`Follower.residual_offsets`.
-        residual_offsets_mm, residual_offset_fraction: per chunk of the following, the largest
-            3-D offset of the tip from C that the images' residual allows [mm], and the
-            fraction of the chunks above ``max_residual_offset_mm`` (set by the verdict).
+        residuals: per following step, the evidence of :func:`residual_offsets` (the tip's
+            signed distances to the two contour images along their normals [px], the normals,
+            G_q's Jacobian at the tip, the tip's image motion and the arm tip's motion).
+        residual_offsets_mm, residual_offset_fraction: per chunk of the following, the 3-D
+            offset of the tip from C that the images' residual measures [mm], and the fraction
+            of the chunks above ``max_residual_offset_mm`` (set by the verdict).
         commands, reversals: following commands, and those pointing against the previous
             one (u_k · u_{k−1} < 0: the law chattering).
     """
@@ -175,6 +191,7 @@ class Follower:
         #: The arm's forward-kinematics tip [m] whenever the loop gives it, whatever the layers:
         #: where the verdict evaluates G_q's Jacobian (:meth:`residual_offsets`); None: at G_q⁻¹(y).
         self.kinematic_tip: np.ndarray | None = None
+        self._last_evidence: tuple | None = None  # the previous following step's (y, arm tip)
 
     def contact(self, y: np.ndarray, n1: NearestPoint, n2: NearestPoint, t: float, last_u: np.ndarray) -> Status:
         """First time within ε in both images: check the pair, start the chain, pick a heading
@@ -288,31 +305,37 @@ class Follower:
             self.stall.best_err = math.inf
 
     def _record_residual(self, y: np.ndarray, feet: list) -> None:
-        """Keep this step's signed normal residuals and G_q's normal rows (``state.residuals``)."""
+        """Keep this step's evidence for :func:`residual_offsets` (``state.residuals``)."""
         at = self.kinematic_tip
         try:
             J = self.rig.jacobian(at if at is not None else model_left_inverse(self.rig, y))
         except ModelError:
             return  # no model point: the step gives no evidence (and counts for none)
-        d, rows = np.zeros(2), np.zeros((2, 3))
+        d, normals = np.zeros(2), np.zeros((2, 2))
         for i, c in enumerate(self.contours):
             foot = feet[i][0]
             t = c.tangent_at(foot.s)
-            n = np.array([-t[1], t[0]]) / max(float(np.linalg.norm(t)), 1e-12)
-            d[i] = float(n @ (y[2 * i : 2 * i + 2] - foot.point))
-            rows[i] = n @ J[2 * i : 2 * i + 2]
-        if np.all(np.isfinite(rows)) and np.all(np.isfinite(d)):
-            self.state.residuals.append((d, rows))
+            normals[i] = np.array([-t[1], t[0]]) / max(float(np.linalg.norm(t)), 1e-12)
+            d[i] = float(normals[i] @ (y[2 * i : 2 * i + 2] - foot.point))
+        prev = self._last_evidence
+        y = np.array(y, dtype=float)
+        if prev is not None and at is not None and prev[1] is not None:
+            dy, dr = y - prev[0], at - prev[1]
+        else:
+            dy, dr = np.zeros(4), np.zeros(3)  # no motion measured: G_q's map uncorrected
+        self._last_evidence = (y, None if at is None else np.array(at, dtype=float))
+        if np.all(np.isfinite(J)) and np.all(np.isfinite(d)):
+            self.state.residuals.append((d, normals, J, dy, dr))
 
     def residual_offsets(self) -> tuple[list[float], float]:
-        """The tip's 3-D offset from C that its images' residual allows, per chunk of the
+        """The tip's 3-D offset from C that its images' residual measures, per chunk of the
         following [mm] (NaN: a tangency), and the fraction of the other chunks above
         ``max_residual_offset_mm``: :func:`residual_offsets` on ``state.residuals``."""
         c = self.config
         res = self.state.residuals
         if not res:
             return [], 0.0
-        out = residual_offsets(np.array([r[0] for r in res]), np.array([r[1] for r in res]),
+        out = residual_offsets(*(np.array([r[k] for r in res]) for k in range(5)),
                                c.residual_chunks, c.min_residual_conditioning)
         o = np.array(out)
         frac = float(np.mean(o[np.isfinite(o)] > c.max_residual_offset_mm)) if np.isfinite(o).any() else 0.0
@@ -617,7 +640,7 @@ class Follower:
             fin = sorted(v for v in offsets if math.isfinite(v))
             worst = float(np.median(fin[-max(1, round(off_frac * len(fin))):]))
             reasons.append(f"over {100 * off_frac:.0f}% of the following the tip's images rested off the contour's "
-                           f"images by a residual that allows the tip {worst:.2f} mm off C (median of those chunks; "
+                           f"images by a residual that puts the tip {worst:.2f} mm off C (median of those chunks; "
                            f"limit {c.max_residual_offset_mm:g} mm over {100 * c.max_residual_offset_fraction:g}%: "
                            f"controller.max_residual_offset_mm)")
         limit = max(c.max_offset_eps * c.epsilon_px, OFFSET_FLOOR_PX)

@@ -17,7 +17,7 @@ support:
   tip's images stayed off the contour's images (median above :data:`MAX_OFFSET_EPS` ε and
   0.25 px); when over more than :data:`MAX_RESIDUAL_OFFSET_FRACTION` of the following the tip's
   images rested off the curves by a residual that allows the tip more than
-  :data:`MAX_RESIDUAL_OFFSET_MM` off C (G_q's Jacobian at the arm's tip, worst direction); when the law chattered (more than :data:`MAX_CHATTER_FRACTION` of the commands
+  :data:`MAX_RESIDUAL_OFFSET_MM` off C (G_q's Jacobian at the arm's tip, corrected by the motion); when the law chattered (more than :data:`MAX_CHATTER_FRACTION` of the commands
   reversed the previous one);
 - at a target held in one image, ``ambiguous`` where the other image cannot place the tip along
   the target's ray;
@@ -65,14 +65,15 @@ MAX_OFFSET_EPS = 0.25
 #: More than this share of the following commands reversing the previous one is chatter
 #: (healthy following reverses at most 15%; a 40× depth gain reverses every command).
 MAX_CHATTER_FRACTION = 0.4
-#: The tip's mean residual off the two curves over a chunk of the following (less three standard
-#: errors) may allow it at most this far off C [mm], at G_q's Jacobian in the worst direction: the
-#: accuracy the README claims. The residual is a fraction of a pixel where G_q's equilibrium sits
-#: off C (20° outward verge, 10° roll about an optical axis: 0.2–0.3 px for 1–3 mm, within
-#: :data:`MAX_OFFSET_EPS`); healthy following leaves none that three standard errors do not cover.
+#: The tip's offset from C that its mean residual off the two curves measures over a chunk of
+#: the following (less three standard errors; G_q's Jacobian at the arm's tip with each image's
+#: map corrected by the rotation and scale the chunk's motion measured; the minimum-norm offset)
+#: may be at most this [mm]: the accuracy the README claims. The residual is a fraction of a
+#: pixel where G_q's equilibrium sits off C (20° outward verge, 10° roll of one camera about its
+#: axis: 0.15–0.3 px for 0.6–0.8 mm, within :data:`MAX_OFFSET_EPS`).
 MAX_RESIDUAL_OFFSET_MM = 0.5
-#: ... over at most this fraction of the chunks (two in sixteen) ...
-MAX_RESIDUAL_OFFSET_FRACTION = 0.125
+#: ... over at most this fraction of the chunks (a fifth: "within 0.5 mm" needs four fifths of the following) ...
+MAX_RESIDUAL_OFFSET_FRACTION = 0.2
 #: ... of the following, cut into this many chunks of equal step count ...
 RESIDUAL_CHUNKS = 16
 #: ... leaving out the chunks whose two G_q rows have σ_min below this fraction of σ_max (the
