@@ -510,7 +510,7 @@ def merge(run_path: Path, into: Path, figures: Path | None, paths_case=None) -> 
     """Put a run's controllers into the recorded comparison: their rows replace the recorded
     ones (the same scenes, rungs and rendered cases: refused otherwise), the summaries and
     figures are redone, and ``merged`` keeps each merged controller's provenance (the recorded
-    JSON keeps its own)."""
+    JSON keeps its own, and its wall times)."""
     base, run = json.loads(into.read_text()), json.loads(run_path.read_text())
     key = lambda r: (r["mode"], r["scene"], r["error_type"], r["level"])  # noqa: E731
     names = list(run["controllers"])
@@ -525,8 +525,10 @@ def merge(run_path: Path, into: Path, figures: Path | None, paths_case=None) -> 
     ladder = {et: v["levels"] for et, v in base["ladder"].items()}
     base.update(controllers=controllers, rows=rows, summary=summarize(rows, ladder, controllers, "plant"),
                 rendered_summary=rendered_summary(rows, controllers))
-    base.setdefault("merged", {}).update({name: run["provenance"] for name in names})
-    base["wall_s"] = {k: (base["wall_s"].get(k) or 0.0) + (run["wall_s"].get(k) or 0.0) for k in base["wall_s"]}
+    # the recorded run's provenance and wall times stay; each merged controller's are its run's
+    n = {m: sum(r["mode"] == m for r in run["rows"]) for m in ("plant", "rendered")}
+    base.setdefault("merged", {}).update({name: {**run["provenance"], "wall_s": run["wall_s"], "cases": n}
+                                          for name in names})
     into.write_text(json.dumps(base, indent=1) + "\n")
     if figures is not None:  # None: the JSON only
         figure_error_vs_calibration(rows, ladder, controllers, figures / "comparison_error_vs_calibration.png")

@@ -291,7 +291,16 @@ def comparison_table() -> str:
     m, w = d["machine"], d["wall_s"]
     rendered = f", rendered {w['rendered']:.0f} s" if w.get("rendered") is not None else ""
     rows += ["", f"`{d['command']}`: {sum(r['mode'] == 'plant' for r in d['rows'])} plant cases in {w['plant']:.0f} s"
-             f"{rendered} ({m['cpu']}, {m['cores']} cores, 2 workers)."]
+             f"{rendered} ({m['cpu']}, {m['cores']} cores, 2 workers) at {str(d['provenance'].get('commit'))[:7]}."]
+    runs: dict = {}  # merged controllers, grouped by the run that re-recorded them
+    for k, v in d.get("merged", {}).items():
+        runs.setdefault((v.get("commit"), v.get("command")), []).append((k, v))
+    for (commit, command), ks in runs.items():
+        v = ks[0][1]
+        rend = f", {v['cases']['rendered']} rendered in {v['wall_s']['rendered']:.0f} s" if v["wall_s"].get("rendered") else ""
+        rows.append(f"The rows of {', '.join(f'`{k}`' for k, _ in ks)} were re-run at {str(commit)[:7]} and merged "
+                    f"(`{command}`: {v['cases']['plant']} plant cases in {v['wall_s']['plant']:.0f} s{rend}; "
+                    "`--merge`).")
     return "\n".join(rows)
 
 

@@ -157,7 +157,8 @@ def test_merge_replaces_a_controllers_rows_and_keeps_both_provenances(rows, tmp_
     (tmp_path / "run.json").write_text(json.dumps(run))
     assert cc.merge(tmp_path / "run.json", tmp_path / "c.json", None) == 0
     got = json.loads((tmp_path / "c.json").read_text())
-    assert got["provenance"] == {"commit": "base"} and got["merged"] == {"chang": {"commit": "run"}}
+    assert got["provenance"] == {"commit": "base"} and got["wall_s"] == base["wall_s"]
+    assert got["merged"]["chang"]["commit"] == "run" and got["merged"]["chang"]["cases"]["plant"] == len(again)
     assert [r for r in got["rows"] if r["controller"] == "chang"] == again
     assert [r for r in got["rows"] if r["controller"] == "pbvs"] == [r for r in rows if r["controller"] == "pbvs"]
     chang = [s for s in got["summary"] if s["controller"] == "chang"]
