@@ -280,8 +280,9 @@ def _metrics(scene: Scene, arrays: dict[str, np.ndarray], end: LoopEnd, wall: fl
         # The tip's median image distance to the contours while following [px] (AMBIGUOUS above
         # controller.max_offset_eps ε: it followed off the contour).
         offset_px=getattr(controller, "offset_px", None),
-        # Per chunk of the following, the largest 3-D offset from C the tip's images' mean
-        # residual allows [mm] (G_q's Jacobian, worst direction), and the share of chunks above
+        # Per chunk of the following, the 3-D offset from C the tip's images' mean residual
+        # measures [mm] (the minimum-norm one, G_q's Jacobian at the arm's tip corrected by the
+        # motion; None: a tangency), and the share of the other chunks above
         # controller.max_residual_offset_mm (AMBIGUOUS above max_residual_offset_fraction).
         residual_offset_mm=getattr(controller, "residual_offset_mm", None),
         # The share of the following commands that reversed the previous one (AMBIGUOUS above

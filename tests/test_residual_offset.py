@@ -67,6 +67,17 @@ def test_the_motion_corrects_a_camera_roll_that_g_q_does_not_know():
     assert abs(blind[0] - 1.0) > 0.05
 
 
+def test_an_arm_that_hardly_moved_leaves_g_q_uncorrected():
+    # settling at an open end: 1 µm per step, 0.1 px of noise. Fitted, the gain would be the
+    # noise's (the offset read anywhere from 0.04 to 3 mm); below MIN_MOTION_PX it is not fitted
+    off = np.array([0.0, 0.45, 0.6]) * 1e-3
+    d, normals, J, dy, dr = _evidence(240, off, noise_px=0.1, seed=3)
+    dr = dr * 2e-3
+    dy = np.einsum("kij,kj->ki", J, dr) + np.random.default_rng(4).normal(0.0, 0.1, size=dy.shape)
+    got = residual_offsets(d, normals, J, dy, dr, 8, MIN_RESIDUAL_CONDITIONING)
+    assert all(0.6 < v <= 0.75 for v in got)  # 0.75 mm, less the three standard errors of 0.1 px
+
+
 def test_a_tangency_chunk_is_left_to_the_zone_tests():
     d, normals, J, dy, dr = _evidence(400, np.array([0.0, 5e-6, 0.0]))
     J[100:200, 3] = J[100:200, 1] * [1.0, 1.0, 1.0 + 1e-3]  # image 2's normal row ≈ image 1's

@@ -259,7 +259,8 @@ class ControllerConfig:
         pos("max_residual_offset_mm")
         need("max_residual_offset_fraction", 0 <= self.max_residual_offset_fraction < 1, "a number in [0, 1)")
         need("min_residual_conditioning", 0 <= self.min_residual_conditioning < 1, "a number in [0, 1)")
-        need("residual_chunks", isinstance(self.residual_chunks, int) and self.residual_chunks >= 1, "an integer ≥ 1")
+        need("residual_chunks", isinstance(self.residual_chunks, int) and not isinstance(self.residual_chunks, bool)
+             and self.residual_chunks >= 1, "an integer ≥ 1")
         need("gain_backoff", isinstance(self.gain_backoff, (int, float)) and 0 < self.gain_backoff <= 1,
              "a number in (0, 1] (1: the paper's fixed k)")
         need("integral_gain", isinstance(self.integral_gain, (int, float)) and math.isfinite(self.integral_gain)

@@ -298,8 +298,8 @@ class StereoServoController:
     @property
     def residual_offset_mm(self) -> dict | None:
         """The verdict's residual evidence (set when M(t) is exhausted): per chunk of the
-        following, the largest offset from C [mm] the tip's images allow (None: a tangency),
-        and the fraction of chunks above ``max_residual_offset_mm``."""
+        following, the offset from C [mm] the tip's images' residual measures (None: a
+        tangency), and the fraction of the other chunks above ``max_residual_offset_mm``."""
         st = self.follower.state
         if st.residual_offsets_mm is None:
             return None

@@ -61,6 +61,12 @@ FINISH_PROGRESS_PX = 0.05
 FINISH_SETTLE_STEPS = 30
 
 
+#: The smallest RMS image motion per step [px] that G_q predicts for the arm's motion over a
+#: chunk for :func:`residual_offsets` to correct G_q's map by it: following at 15 mm/s moves an
+#: image about 1 px per step; settling at an open end, about nothing.
+MIN_MOTION_PX = 0.2
+
+
 def residual_offsets(d: np.ndarray, normals: np.ndarray, jac: np.ndarray, dy: np.ndarray, dr: np.ndarray,
                      chunks: int, min_conditioning: float) -> list[float]:
     """The tip's 3-D offset from C that its images' residual measures, per chunk of the
@@ -74,7 +80,7 @@ def residual_offsets(d: np.ndarray, normals: np.ndarray, jac: np.ndarray, dy: np
     - G_q's image map is corrected by what the chunk's motion measured: per image the complex
       gain z_i = Σ ẏ_i conj(J_i ṙ) / Σ |J_i ṙ|² (the 2-D vectors as complex numbers), a rotation
       and a scale of the image-plane map, which is what a roll of the camera about its axis or
-      a wrong depth does to it (1 where the arm did not move);
+      a wrong depth does to it (1 where the arm moved less than :data:`MIN_MOTION_PX` per step);
     - the residuals are averaged (d̄, shrunk towards zero by three standard errors, so that
       zero-mean noise leaves nothing), and so are the corrected normal rows n_iᵀ z_i J_i, the
       2×3 matrix A;
@@ -95,7 +101,10 @@ def residual_offsets(d: np.ndarray, normals: np.ndarray, jac: np.ndarray, dy: np
             pc = pred[:, 0] + 1j * pred[:, 1]
             yc = dy[idx, 2 * i] + 1j * dy[idx, 2 * i + 1]
             den = float(np.sum(np.abs(pc) ** 2))
-            z = complex(np.sum(yc * np.conj(pc)) / den) if den > 0 else 1.0 + 0.0j
+            # a chunk where the arm hardly moved (settling at an open end) measures the noise:
+            # G_q's map stays uncorrected there
+            moved = den > len(idx) * MIN_MOTION_PX ** 2
+            z = complex(np.sum(yc * np.conj(pc)) / den) if moved else 1.0 + 0.0j
             M = np.array([[z.real, -z.imag], [z.imag, z.real]])
             rows[i] = np.mean(np.einsum("ki,ij,kjl->kl", normals[idx, i], M, jac[idx, 2 * i : 2 * i + 2]), axis=0)
         sv = np.linalg.svd(rows, compute_uv=False)
@@ -305,7 +314,13 @@ class Follower:
             self.stall.best_err = math.inf
 
     def _record_residual(self, y: np.ndarray, feet: list) -> None:
-        """Keep this step's evidence for :func:`residual_offsets` (``state.residuals``)."""
+        """Keep this step's evidence for :func:`residual_offsets` (``state.residuals``): only
+        while the tip is within ε of both curves (the residual it measures is a fraction of a
+        pixel; an open contour's way back after its turn, or a tip searched for in the window
+        at the far frontier, is millimetres off and not following)."""
+        if max(feet[0][0].distance, feet[1][0].distance) >= self.config.epsilon_px:
+            self._last_evidence = None  # the next step's motion starts afresh
+            return
         at = self.kinematic_tip
         try:
             J = self.rig.jacobian(at if at is not None else model_left_inverse(self.rig, y))

@@ -16,7 +16,7 @@ support:
   map by more than :data:`MAX_EXIT_JUMP_MM`), across occluded stretches, or over arcs the chain skipped; when the
   tip's images stayed off the contour's images (median above :data:`MAX_OFFSET_EPS` ε and
   0.25 px); when over more than :data:`MAX_RESIDUAL_OFFSET_FRACTION` of the following the tip's
-  images rested off the curves by a residual that allows the tip more than
+  images rested off the curves by a residual that puts the tip more than
   :data:`MAX_RESIDUAL_OFFSET_MM` off C (G_q's Jacobian at the arm's tip, corrected by the motion); when the law chattered (more than :data:`MAX_CHATTER_FRACTION` of the commands
   reversed the previous one);
 - at a target held in one image, ``ambiguous`` where the other image cannot place the tip along
