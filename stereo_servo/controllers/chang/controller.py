@@ -320,9 +320,9 @@ class StereoServoController:
         the verdict's residual evidence (where it places G_q's Jacobian)."""
         if self.contours is None:
             raise ControllerError("start(contour_images) must be called before step()")
-        self._arm_tip = self._check_arm_tip(arm_tip)
-        self.follower.arm_tip = self._arm_tip
-        self.follower.kinematic_tip = self._arm_tip if self._arm_tip is not None else _finite_tip(arm_tip)
+        tip = _finite_tip(arm_tip)
+        self._arm_tip = self._check_arm_tip(tip)
+        self.follower.kinematic_tip = tip
         y = check_measurement(y)
         t = float(t)
         if not math.isfinite(t):
@@ -456,17 +456,15 @@ class StereoServoController:
         self.loop_gain.commanded(y, Jq, u, t)
         return self._result(t, y, yd, u, status, r_model)
 
-    def _check_arm_tip(self, arm_tip) -> np.ndarray | None:
-        """The arm tip the ``arm_jacobian`` layer needs (None with the layer off)."""
+    def _check_arm_tip(self, tip: np.ndarray | None) -> np.ndarray | None:
+        """The arm tip (checked by :func:`_finite_tip`) the ``arm_jacobian`` layer needs (None
+        with the layer off)."""
         if not self.config.jacobian_at_arm:
             return None
-        if arm_tip is None:
+        if tip is None:
             raise ControllerError("controller.arm_jacobian is enabled, but the loop gave no arm_tip (the arm's "
                                   "forward-kinematics tip): run it where the plant has joint sensors, or disable the layer")
-        a = np.asarray(arm_tip, dtype=float).reshape(-1)
-        if a.shape != (3,) or not np.all(np.isfinite(a)):
-            raise ControllerError(f"arm_tip must be 3 finite numbers [m], got {arm_tip!r}")
-        return a
+        return tip
 
     def _model_jacobian(self, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(G_q^-1(y) [m], J_q (4×3) [px/m]): the model the law inverts (eq. 10), J_q at G_q⁻¹(y),
@@ -499,8 +497,8 @@ class StereoServoController:
 
 
 def _finite_tip(arm_tip) -> np.ndarray | None:
-    """The loop's arm tip for the verdict (:attr:`Follower.kinematic_tip`), checked; None when
-    the loop gives none."""
+    """The loop's arm tip [m], checked (3 finite numbers, else ControllerError); None when the
+    loop gives none."""
     if arm_tip is None:
         return None
     a = np.asarray(arm_tip, dtype=float).reshape(-1)

@@ -194,11 +194,10 @@ class Follower:
         #: The factor in (0, 1] on G_q's depth per pixel where the tip's images measure its
         #: depth off C: 1 / ρ, the loop gain measured from the images (the controller sets it).
         self.depth_scale = lambda: 1.0
-        #: The arm's forward-kinematics tip [m] this step (the ``arm_jacobian`` layer; the
-        #: controller sets it), or None: the depth per pixel is then G_q's at G_q⁻¹(y).
-        self.arm_tip: np.ndarray | None = None
-        #: The arm's forward-kinematics tip [m] whenever the loop gives it, whatever the layers:
-        #: where the verdict evaluates G_q's Jacobian (:meth:`residual_offsets`); None: at G_q⁻¹(y).
+        #: The arm's forward-kinematics tip [m] this step whenever the loop gives it (the
+        #: controller sets it), whatever the layers: where the verdict evaluates G_q's Jacobian
+        #: (:meth:`residual_offsets`); None: at G_q⁻¹(y). The depth per pixel uses it only with
+        #: the ``arm_jacobian`` layer (:attr:`arm_tip`).
         self.kinematic_tip: np.ndarray | None = None
         self._last_evidence: tuple | None = None  # the previous following step's (y, arm tip)
 
@@ -268,6 +267,12 @@ class Follower:
 
     def dirs(self) -> tuple[int, int]:
         return self.state.heading, self.state.heading * self.orientation
+
+    @property
+    def arm_tip(self) -> np.ndarray | None:
+        """The arm's tip for the ``arm_jacobian`` layer (:attr:`kinematic_tip` with the layer
+        on, else None: the depth per pixel is then G_q's at G_q⁻¹(y))."""
+        return self.kinematic_tip if self.config.jacobian_at_arm else None
 
     def unwrap(self, i: int, s: float, ref: float) -> float:
         c = self.contours[i]
