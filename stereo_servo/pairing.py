@@ -504,6 +504,12 @@ class Zone:
             exit's jump (blended in along the zone, the map the tip's samples are measured
             against) [px along image 2]: where it is large, the zone's weak matches contradict
             that map too, and the tip's samples cannot vouch for the zone.
+        degenerate_px: its length less the part that only G_q held ill-conditioned while the
+            learnt geometry, trusted on leaving it, held it conditioned [px]; NaN (the whole
+            length counts) while open or where the learner trusts no geometry. A zone is the
+            union of G_q's ill-conditioned stretch and the learnt one
+            (:meth:`CorrespondenceTracker._cond`); the stretch only G_q calls a tangency is not
+            one the true geometry cannot check.
     """
 
     s1_start: float
@@ -516,6 +522,7 @@ class Zone:
     tip_deviation_px: float = math.nan
     tip_samples: tuple = ()
     refit_inconsistency_px: float = 0.0
+    degenerate_px: float = math.nan
 
     @property
     def evidence_px(self) -> float:
@@ -526,6 +533,12 @@ class Zone:
     @property
     def length_px(self) -> float:
         return abs(self.s1_end - self.s1_start)
+
+    @property
+    def judged_length_px(self) -> float:
+        """The length the verdict's ``max_zone_fraction`` test judges [px]: :attr:`degenerate_px`
+        where set, else the whole zone."""
+        return self.degenerate_px if math.isfinite(self.degenerate_px) else self.length_px
 
 
 class CorrespondenceTracker:
@@ -617,7 +630,7 @@ class CorrespondenceTracker:
         self.dirs = (int(directions[0]), int(directions[1]))
         self.last = (float(s1), float(s2))
         m = self._slope_ratio(s1, s2)
-        cond = min(float(self.coord.conditioning(0, s1)), float(self.coord.conditioning(1, s2)))
+        cond = min(float(self._cond(0, s1)), float(self._cond(1, s2)))
         self.anchor = (float(s1), float(s2), m if m is not None else self._length_ratio())
         if m is None or cond < self.exit_factor * self.anchor_conditioning:
             # The contact pair is only as good as the images' depth resolution there: trust it
@@ -841,9 +854,10 @@ class CorrespondenceTracker:
     # --- the map ------------------------------------------------------------------------
     def _slope_ratio(self, s1: float, s2: float, coord=None) -> float | None:
         """ds_2/ds_1 in progress units (> 0 for a consistent pair) where both are conditioned
-        (under G_q). With ``coord`` (a learnt geometry's coordinate) its slopes, no δ'."""
+        (:meth:`_cond`: under G_q, and the learnt geometry where trusted). With ``coord`` (a
+        learnt geometry's coordinate) its slopes, no δ'."""
         c = self.coord
-        if min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2))) < self.min_conditioning:
+        if min(float(self._cond(0, s1)), float(self._cond(1, s2))) < self.min_conditioning:
             return None
         # θ_2(φ(s_1)) = θ_1(s_1) + δ(s_1)  ⇒  φ' = (θ_1' + δ') / θ_2'.
         m_coord, dd = (c, self.delta_model()[2]) if coord is None else (coord, 0.0)
@@ -875,7 +889,8 @@ class CorrespondenceTracker:
         """The conditioned root (image 2's conditioning ≥ ``min_cond``, default
         ``min_conditioning``) of θ_2 = θ_1(s1) + δ nearest ``guess`` within ``reach`` whose
         slope agrees in sign with image 1's (in progress units). With ``coord`` (a learnt
-        geometry's coordinate) the root of θ̂_2 = θ̂_1(s1), no δ; conditioning stays G_q's."""
+        geometry's coordinate) the root of θ̂_2 = θ̂_1(s1), no δ. The conditioning is
+        :meth:`_cond`'s either way."""
         min_cond = self.min_conditioning if min_cond is None else min_cond
         c = self.coord
         m = c if coord is None else coord
@@ -883,7 +898,7 @@ class CorrespondenceTracker:
         sgn = math.copysign(1.0, float(m.slope(0, s1)) * self.dirs[0])
         best = None
         for s2, sl in m.roots(1, target, guess - reach, guess + reach):
-            if sl * self.dirs[1] * sgn <= 0 or float(c.conditioning(1, s2)) < min_cond:
+            if sl * self.dirs[1] * sgn <= 0 or float(self._cond(1, s2)) < min_cond:
                 continue
             if best is None or abs(s2 - guess) < abs(best - guess):
                 best = s2
@@ -894,13 +909,13 @@ class CorrespondenceTracker:
         nearest ``guess`` whose slope agrees in sign with image 2's (in progress units), or
         None. No bookkeeping: the tracker's state is unchanged."""
         c = self.coord
-        if float(c.conditioning(1, s2)) < self.min_conditioning:
+        if float(self._cond(1, s2)) < self.min_conditioning:
             return None
         target = float(c.theta(1, s2)) - self.delta_at(guess)
         sgn = math.copysign(1.0, float(c.slope(1, s2)) * self.dirs[1])
         best = None
         for r, sl in c.roots(0, target, lo, hi):
-            if sl * self.dirs[0] * sgn <= 0 or float(c.conditioning(0, r)) < self.min_conditioning:
+            if sl * self.dirs[0] * sgn <= 0 or float(self._cond(0, r)) < self.min_conditioning:
                 continue
             if best is None or abs(r - guess) < abs(best - guess):
                 best = r
@@ -922,7 +937,7 @@ class CorrespondenceTracker:
         xs = s1 + np.arange(-H, H + 0.5 * h, h)
         if not c.contours[0].closed:
             xs = xs[(xs >= 0.0) & (xs <= c.contours[0].length)]
-        c1 = c.conditioning(0, xs)
+        c1 = self._cond(0, xs)
         ok1 = c1 >= self.sample_conditioning
         xs, c1 = xs[ok1], c1[ok1]  # np.interp is pointwise: the same values as a second lookup
         if len(xs) < 8:
@@ -946,7 +961,7 @@ class CorrespondenceTracker:
         if np.count_nonzero(have) < 8:
             return None
         xs, c1, Y = xs[have], c1[have], roots[np.arange(len(j)), j][have]
-        cw = np.minimum(c1, c.conditioning(1, Y))
+        cw = np.minimum(c1, self._cond(1, Y))
         keep = cw >= self.sample_conditioning
         xs, Y, cw = xs[keep], Y[keep], cw[keep]
         u = np.abs(xs - s1) / (H + h)
@@ -975,13 +990,13 @@ class CorrespondenceTracker:
         steps = s1 + d1 * h * np.arange(1, n + 1)
         if not c.contours[0].closed:
             steps = steps[(steps >= 0) & (steps <= c.contours[0].length)]
-        cond = c.conditioning(0, steps)
+        cond = self._cond(0, steps)
         exit_cond = self.exit_factor * self.anchor_conditioning  # well past the zone: a stable anchor
         good = cond >= exit_cond
         bad = np.flatnonzero(~good)
         # Past the zone: after its first ill-conditioned sample ahead (or at s1 itself), a few
         # consecutive conditioned samples (not a noisy spike).
-        first_bad = 0 if float(c.conditioning(0, s1)) < self.min_conditioning or not len(bad) else int(bad[0])
+        first_bad = 0 if float(self._cond(0, s1)) < self.min_conditioning or not len(bad) else int(bad[0])
         L = self.learned()
         for j in np.flatnonzero(good[first_bad:]) + first_bad:
             if j + 2 < len(cond) and np.all(good[j : j + 3]):
@@ -994,7 +1009,7 @@ class CorrespondenceTracker:
                 span = abs(z1 - a1) * max(m, 0.2) * 3.0 + 20.0
                 lo, hi = (a2, a2 + span) if d2 > 0 else (a2 - span, a2)
                 roots = [r for r, sl in m_coord.roots(1, target, lo, hi)
-                         if sl * d2 * sgn > 0 and float(c.conditioning(1, r)) >= exit_cond
+                         if sl * d2 * sgn > 0 and float(self._cond(1, r)) >= exit_cond
                          and d2 * (r - a2) > 0]
                 if not roots:
                     continue  # image 2 is still inside its zone there: look further ahead
@@ -1007,6 +1022,28 @@ class CorrespondenceTracker:
         """The learnt epipolar geometry's coordinate (:mod:`stereo_servo.fundamental`) while
         the learner trusts it, else None."""
         return None if self.learner is None else self.learner.coordinate
+
+    def _degenerate_px(self, a: float, b: float) -> float:
+        """The zone a → b on image 1 [px] less the part of it that only G_q holds
+        ill-conditioned (below ``min_conditioning``) while the learnt geometry, trusted now, holds
+        it conditioned: NaN (the whole zone counts) where the learner trusts no geometry."""
+        L = self.learned()
+        if L is None:
+            return math.nan
+        h = self.coord.grid(0)
+        xs = np.arange(min(a, b), max(a, b), h)
+        only_gq = (self.coord.conditioning(0, xs) < self.min_conditioning) & (L.conditioning(0, xs) >= self.min_conditioning)
+        return float(max(abs(b - a) - h * np.count_nonzero(only_gq), 0.0))
+
+    def _cond(self, i: int, s: float | np.ndarray) -> np.ndarray:
+        """The conditioning the map trusts a match by: G_q's, and where the learner trusts its
+        geometry the lower of the two. A tangency is where the true geometry puts it: under a
+        10° roll of both cameras G_q placed ``ellipse_tilted``'s 56 px from the learnt (and
+        true) one, the map matched through the true tangency on G_q's word, and the tip
+        followed 2.9 mm off C with both images on the curves."""
+        c = self.coord.conditioning(i, s)
+        L = self.learned()
+        return c if L is None else np.minimum(c, L.conditioning(i, s))
 
     def partner(self, s1: float) -> Pairing:
         """The partner on image 2 of the set-point at arc length s1 on image 1 (and the zone
@@ -1029,7 +1066,7 @@ class CorrespondenceTracker:
             # Inside the zone the images still pair weakly: a match there is off by about the
             # contours' error over its conditioning. An interpolation farther than twice that
             # from it is one the images contradict.
-            cw = min(float(self.coord.conditioning(0, s1)), float(self.coord.conditioning(1, pr.s2)))
+            cw = min(float(self._cond(0, s1)), float(self._cond(1, pr.s2)))
             if cw >= self.sample_conditioning:
                 weak = self._match(s1, pr.s2, reach=5.0, min_cond=self.sample_conditioning)
                 if weak is not None:
@@ -1062,7 +1099,8 @@ class CorrespondenceTracker:
                                    float(drift), bool(self._zone.get("unanchored", False)),
                                    _weak_match_excess(weak, d1, a1, float(s1), 0.0),
                                    refit_inconsistency_px=_weak_match_excess(weak, d1, a1, float(s1),
-                                                                             float(pr.s2 - pred))))
+                                                                             float(pr.s2 - pred)),
+                                   degenerate_px=self._degenerate_px(a1, float(s1))))
             length = abs(float(s1) - self._zone["s1_start"])
             self._pending.append({
                 "index": len(self.zones) - 1, "d1": d1, "s1_start": self._zone["s1_start"], "s1_end": float(s1),
@@ -1091,22 +1129,22 @@ class CorrespondenceTracker:
         l1, l2 = self.last
         base = self.anchor if self.anchor is not None else self._fallback_anchor
         guess = l2 + d1 * d2 * base[2] * (s1 - l1)
-        if self.smooth_px > 0 and min(float(c.conditioning(0, s1)), float(c.conditioning(1, guess))) >= self.min_conditioning:
+        if self.smooth_px > 0 and min(float(self._cond(0, s1)), float(self._cond(1, guess))) >= self.min_conditioning:
             sm = self._smoothed(s1, guess, base[2])
-            if sm is not None and float(c.conditioning(1, sm)) >= self.min_conditioning:
+            if sm is not None and float(self._cond(1, sm)) >= self.min_conditioning:
                 s2 = sm
-                cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2)))
+                cond = min(float(self._cond(0, s1)), float(self._cond(1, s2)))
                 m = self._slope_ratio(s1, s2)
                 self.anchor = (s1, s2, self._anchor_slope(m, cond, base[2]))
                 self.last = (s1, s2)
                 return Pairing(s2, "matched", cond)
         s2 = None
-        if float(c.conditioning(0, s1)) >= self.min_conditioning:
+        if float(self._cond(0, s1)) >= self.min_conditioning:
             s2 = self._match(s1, guess, reach=10.0 + 0.5 * abs(s1 - l1))
         if s2 is not None:
             m = self._slope_ratio(s1, s2)
             if m is not None:
-                cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, s2)))
+                cond = min(float(self._cond(0, s1)), float(self._cond(1, s2)))
                 self.anchor = (s1, s2, self._anchor_slope(m, cond, base[2]))
                 self.last = (s1, s2)
                 return Pairing(s2, "matched", cond)
@@ -1114,7 +1152,7 @@ class CorrespondenceTracker:
         a1, a2, ma = base
         ex = self._exit_pair(s1)
         x = d1 * (s1 - a1)
-        cond = min(float(c.conditioning(0, s1)), float(c.conditioning(1, guess)))
+        cond = min(float(self._cond(0, s1)), float(self._cond(1, guess)))
         end = ex is None and not c.contours[0].closed
         if end:
             # No conditioned pair left before an open contour's end: the two images' end
