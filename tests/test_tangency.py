@@ -704,6 +704,9 @@ def test_a_zone_whose_exit_showed_the_pair_off_counts_twice_unless_the_tip_staye
     tr = CorrespondenceTracker(fol.epipolar)
     tr.zones = [Zone(0.0, 20.0, 1.0, False, tip_samples=tip(0.1)),  # verified: 1 mm < 1.5 mm
                 Zone(30.0, 30.0 + long_px, 0.2, False, tip_samples=tip(0.1)),  # too long
+                # as long, but the union of G_q's tangency and the learnt one: two thirds of it
+                # a tangency only on G_q's word, so not too long
+                Zone(700.0, 700.0 + long_px, 0.2, False, tip_samples=tip(0.1), degenerate_px=long_px / 3),
                 Zone(300.0, 310.0, 4.0, False, tip_samples=tip(0.5 * lim)),  # pair off, tip on C
                 Zone(400.0, 410.0, -2.0, False, tip_samples=tip(2.0 * lim)),  # pair and tip off
                 Zone(500.0, 506.0, 3.0, False),  # pair off, the tip never seen

@@ -34,7 +34,7 @@ UNVERIFIED_CAUSES = {
     "zone_unanchored": "tangency zones the pass began in (their entry never confirmed)",
     "zone_extrapolated": "tangency zones with no well-conditioned pair in reach ahead",
     "zone_evidence": "tangency zones whose exit jump or drift exceeded the verdict's MAX_EXIT_JUMP_MM, the tip's own images putting it off too, or whose weak matches inside contradicted the map by as much",
-    "zone_long": "tangency zones longer than controller.max_zone_fraction of the image",
+    "zone_long": "tangency zones longer than controller.max_zone_fraction of the image (less any stretch only G_q called a tangency where the learnt geometry is trusted)",
     "zone_corner": "tangency zones that meet a corner of the contour's image (the map they interpolate is not smooth there)",
     "zone_recovery": "the way back to C past the exits of zones that showed the pairing off (as long again as the zone)",
     "bridged": "stretches hidden at t = 0 and bridged, never confirmed by a later look",
@@ -549,7 +549,9 @@ class Follower:
             key = "zone_extrapolated"
         elif not math.isfinite(z.evidence_px) or contradicted:
             key = "zone_evidence"
-        elif z.length_px > c.max_zone_fraction * self.contours[0].length:
+        elif z.judged_length_px > c.max_zone_fraction * self.contours[0].length:
+            # less the stretch only G_q calls a tangency, where the learnt geometry is trusted
+            # (a zone that is the union of G_q's tangency and the true one is longer than either)
             key = "zone_long"
         elif self._meets_corner(z):
             key = "zone_corner"
