@@ -322,7 +322,6 @@ class StereoServoController:
             raise ControllerError("start(contour_images) must be called before step()")
         tip = _finite_tip(arm_tip)
         self._arm_tip = self._check_arm_tip(tip)
-        self.follower.kinematic_tip = tip
         y = check_measurement(y)
         t = float(t)
         if not math.isfinite(t):
@@ -332,6 +331,7 @@ class StereoServoController:
                 self._build(y)
                 self.reset()
             self._orient_pending = False
+        self.follower.kinematic_tip = tip  # after a rebuild: the new follower's
         r_model, Jq = self._model_jacobian(y)
         self.stall.start(t)
         if self._phase.terminal:
