@@ -115,8 +115,9 @@ def merge(run_path: Path, into: Path) -> int:
     base["rows"] = [r for r in base["rows"] if r["variant"] not in names] + run["rows"]
     base["summary"] = {v["name"]: (run["summary"] if v["name"] in names else base["summary"])[v["name"]]
                        for v in base["variants"]}
-    base.setdefault("merged", {}).update({name: run["provenance"] for name in names})
-    base["total_wall_s"] = base["total_wall_s"] + run["total_wall_s"]
+    # the recorded run's wall time stays its own; each merged variant's run keeps its own
+    base.setdefault("merged", {}).update({name: {**run["provenance"], "wall_s": run["total_wall_s"],
+                                                 "episodes": len(run["rows"])} for name in names})
     write_json(into, base)
     print(f"merged {', '.join(names)} from {run_path} into {into}")
     return 0

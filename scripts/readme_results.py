@@ -424,8 +424,9 @@ def ablation_table(name: str = "ablation.json") -> str:
     rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {cpu} ({prov['date'][:10]}), "
                  f"{len(d['rows'])} episodes in {d['total_wall_s'] / 60:.0f} min."]
     for name, mp in (d.get("merged") or {}).items():
-        rows[-1] += (f" Row `{name}`: `{mp['command']}` at {str(mp['commit'])[:10]} ({mp['date'][:10]}), "
-                     "merged in with `--merge` (the same cases).")
+        took = (f", {mp['episodes']} episodes in {mp['wall_s'] / 60:.0f} min" if "wall_s" in mp else "")
+        rows[-1] += (f" Row `{name}`: `{mp['command']}` at {str(mp['commit'])[:10]} ({mp['date'][:10]}{took}), "
+                     "merged in with `--merge` (the same cases; they replaced the recorded run's).")
     return "\n".join(rows)
 
 

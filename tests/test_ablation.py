@@ -40,3 +40,44 @@ def test_the_summary_counts_each_column():
     assert (s["n"], s["completed"], s["false_completions"], s["false_alarms"]) == (4, 2, 1, 1)
     assert s["share_p95_le_0.5"] == 0.5 and s["p95_mm_median"] == 0.3 and s["speed_mm_s_median"] == 18.0
     assert s["statuses"] == {"ambiguous": 1, "completed": 2, "timeout": 1}
+
+
+def _script():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / "ablation.py"
+    spec = importlib.util.spec_from_file_location("ablation_script", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_merge_replaces_a_variants_rows_and_keeps_each_runs_provenance_and_time(tmp_path):
+    import json
+
+    import pytest
+
+    def rows(variant, status):
+        return [{"group": "plant", "family": "closed", "index": i, "model": "exact", "variant": variant,
+                 "status": status} for i in range(2)]
+
+    base = {"provenance": {"commit": "base"}, "variants": [{"name": "chang_paper"}, {"name": "chang"}],
+            "rows": rows("chang_paper", "stuck") + rows("chang", "completed"),
+            "summary": {"chang_paper": {"plant": "old paper"}, "chang": {"plant": "old chang"}}, "total_wall_s": 100.0}
+    run = {"provenance": {"commit": "run"}, "variants": [{"name": "chang"}], "rows": rows("chang", "ambiguous"),
+           "summary": {"chang": {"plant": "new chang"}}, "total_wall_s": 10.0}
+    (tmp_path / "a.json").write_text(json.dumps(base))
+    (tmp_path / "run.json").write_text(json.dumps(run))
+    ab = _script()
+    assert ab.merge(tmp_path / "run.json", tmp_path / "a.json") == 0
+    got = json.loads((tmp_path / "a.json").read_text())
+    assert got["provenance"] == {"commit": "base"} and got["total_wall_s"] == 100.0  # the recorded run's own
+    assert got["merged"]["chang"]["commit"] == "run"
+    assert got["merged"]["chang"]["wall_s"] == 10.0 and got["merged"]["chang"]["episodes"] == 2
+    assert [r["status"] for r in got["rows"] if r["variant"] == "chang"] == ["ambiguous", "ambiguous"]
+    assert [r["status"] for r in got["rows"] if r["variant"] == "chang_paper"] == ["stuck", "stuck"]
+    assert got["summary"] == {"chang_paper": {"plant": "old paper"}, "chang": {"plant": "new chang"}}
+    (tmp_path / "run.json").write_text(json.dumps(run | {"rows": run["rows"][:1]}))
+    with pytest.raises(SystemExit, match="ran 1 cases"):
+        ab.merge(tmp_path / "run.json", tmp_path / "a.json")
