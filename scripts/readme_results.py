@@ -699,6 +699,19 @@ def rotation_band_table(name: str = "rotation_band.json") -> str:
     for part, by in d["by_angle"].items():
         for k, b in by.items():
             rows.append(f"| {part} | `{k}` | " + " | ".join(f"{b[x]['in_goal']}/{b[x]['n']}" for x in bins) + " |")
+    from rotation_band import by_verge  # the script's own bins, applied to the recorded rows
+
+    verge = {part: {k: by_verge([r for r in rs if r["controller"] == k]) for k in d["summary"][part]}
+             for part, rs in d["rows"].items()}
+    vbins = list(next(iter(next(iter(verge.values())).values())))
+    rows += ["", "In the goal by the verge, (right − left) / 2 [deg]: how much more the true cameras verge "
+             "inwards than G_q assumes (negative: outwards); completed in brackets where more completed:", "",
+             "| part | controller | " + " | ".join(vbins) + " |", "|---|---|" + "---|" * len(vbins)]
+    for part, by in verge.items():
+        for k, b in by.items():
+            rows.append(f"| {part} | `{k}` | " + " | ".join(
+                f"{b[x]['in_goal']}/{b[x]['n']}" + (f" ({b[x]['completed']})" if b[x]["completed"] > b[x]["in_goal"] else "")
+                for x in vbins) + " |")
     prov = d["provenance"]
     rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} ({prov['date'][:10]}), "
              f"{sum(len(v) for v in d['rows'].values())} episodes in {sum(d['wall_s'].values()) / 60:.0f} min (2 worker processes)."]

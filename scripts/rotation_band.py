@@ -8,13 +8,16 @@ controller label (a paired comparison): ``chang`` (the default), ``chang_adaptiv
 Jacobian) and ``chang_arm`` (``chang`` with the ``arm_jacobian`` layer: J_q at the arm's own tip).
 The goal is the issue's: p95 ≤ 0.5 mm at ≥ 15 mm/s, completing ≥ 95% of the draws.
 
-    python scripts/rotation_band.py                            # docs/results/rotation_band.json
-    python scripts/rotation_band.py --samples 2 --rendered 1 -o /tmp/band.json
+    python scripts/rotation_band.py                            # docs/results/rotation_band.json + figure
+    python scripts/rotation_band.py --samples 2 --rendered 1 -o /tmp/band.json --figure /tmp/band.png
+    python scripts/rotation_band.py --plot docs/results/rotation_band.json   # the figure alone
 
 Per part (plant, rendered) and label: the completion and false-completion rates with 95%
 Wilson intervals, the share in the goal (completed, p95 ≤ 0.5 mm, speed ≥ 15 mm/s), the median
 and 90th percentile of p95, the median speed, and the same by the larger of the two angles
-(0-10°, 10-20°, 20-30°).
+(0-10°, 10-20°, 20-30°). :func:`by_verge` bins the rows by the draw's verge, (right − left) / 2
+(docs/results/rotation_band.md's second table), and :func:`figure` marks every draw in the plane
+of the two angles by its outcome.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from __future__ import annotations
 import argparse
 import importlib.util
 import os
+import json
 import sys
 import time
 from pathlib import Path
@@ -45,6 +49,9 @@ RENDERED_LABELS = ("chang", "chang_arm")
 GOAL_P95_MM = 0.5
 GOAL_SPEED_MM_S = 15.0
 BINS_DEG = ((0.0, 10.0), (10.0, 20.0), (20.0, 30.0))
+#: Bins of the verge [deg]: the true cameras' inward verge relative to G_q, (right − left) / 2
+#: (the comparison's ``rotation`` rung: G_q's left camera turned by −v, its right by +v).
+VERGE_BINS_DEG = ((-30.0, -15.0), (-15.0, -5.0), (-5.0, 5.0), (5.0, 15.0), (15.0, 30.0))
 
 
 def draws(samples: int, max_deg: float, seed: int, noise: bool) -> list[dict[str, float]]:
@@ -104,6 +111,93 @@ def by_angle(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def verge_deg(d: dict[str, float]) -> float:
+    """A draw's verge [deg]: how much more the true cameras verge inwards than G_q assumes,
+    (right − left) / 2 (negative: outwards). The rest of the draw, (left + right) / 2, turns
+    both cameras the same way."""
+    return 0.5 * (float(d["right_deg"]) - float(d["left_deg"]))
+
+
+def by_verge(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`summarize` per bin of :func:`verge_deg` (``VERGE_BINS_DEG``, the last bin closed)."""
+    out = {}
+    for lo, hi in VERGE_BINS_DEG:
+        g = [r for r in rows if lo <= verge_deg(r) < hi or (hi == VERGE_BINS_DEG[-1][1] and verge_deg(r) == hi)]
+        out[f"{lo:g}-{hi:g}"] = summarize(g)
+    return out
+
+
+OUTCOME_STYLE = {  # outcome: (marker, colour, label)
+    "goal": ("o", "tab:green", "in the goal"),
+    "completed": ("s", "tab:orange", "completed, outside the goal"),
+    "honest": ("x", "0.45", "not completed (ambiguous, timeout, stuck)"),
+    "false": ("X", "tab:red", "false completion"),
+}
+
+
+def outcome(r: dict[str, Any]) -> str:
+    """One of ``OUTCOME_STYLE``'s keys for an episode's row."""
+    if r["false_completion"]:
+        return "false"
+    if in_goal(r):
+        return "goal"
+    return "completed" if r["status"] == "completed" else "honest"
+
+
+def figure(doc: dict[str, Any], path: Path) -> Path:
+    """Every draw in the plane of the two cameras' angles, one panel per part and controller
+    label, marked by its outcome; the diagonals are the pure verge (right = −left) and the pure
+    turn of both cameras the same way (right = left)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    parts = list(doc["rows"])
+    labels = list(dict.fromkeys(r["controller"] for rows in doc["rows"].values() for r in rows))
+    m = float(doc["max_deg"])
+    fig, axes = plt.subplots(len(parts), len(labels), figsize=(3.6 * len(labels), 3.6 * len(parts)),
+                             squeeze=False)
+    for i, part in enumerate(parts):
+        for j, k in enumerate(labels):
+            ax = axes[i][j]
+            rows = [r for r in doc["rows"][part] if r["controller"] == k]
+            ax.plot([-m, m], [m, -m], color="0.8", lw=0.8, zorder=0)
+            ax.plot([-m, m], [-m, m], color="0.8", lw=0.8, ls="--", zorder=0)
+            for key, (mk, col, lab) in OUTCOME_STYLE.items():
+                pts = [(r["left_deg"], r["right_deg"]) for r in rows if outcome(r) == key]
+                if pts:
+                    x, y = zip(*pts)
+                    ax.scatter(x, y, marker=mk, c=col, s=46 if key == "false" else 18, label=lab, lw=1.0)
+            if not rows:
+                ax.set_visible(False)
+                continue
+            n_goal = sum(in_goal(r) for r in rows)
+            ax.set_title(f"{part}: {k}  ({n_goal}/{len(rows)} in the goal)", fontsize=9)
+            ax.set_xlim(-m * 1.05, m * 1.05)
+            ax.set_ylim(-m * 1.05, m * 1.05)
+            ax.set_aspect("equal")
+            ax.text(-0.95 * m, 0.88 * m, "verged in", fontsize=7, color="0.4")
+            ax.text(0.45 * m, -0.95 * m, "verged out", fontsize=7, color="0.4")
+            below = [r for p in parts[i + 1:] for r in doc["rows"][p] if r["controller"] == k]
+            if not below:  # the lowest panel of its column
+                ax.set_xlabel("G_q's left camera turned [deg]")
+            if j == 0:
+                ax.set_ylabel("G_q's right camera turned [deg]")
+    handles = {}
+    for ax in axes.flat:
+        for h, lab in zip(*ax.get_legend_handles_labels()):
+            handles.setdefault(lab, h)
+    fig.legend(handles.values(), handles.keys(), loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
+    fig.suptitle(f"The rotation band: p95 ≤ {doc['goal']['p95_mm']:g} mm at ≥ {doc['goal']['speed_mm_s']:g} mm/s "
+                 f"({str(doc['provenance']['commit'])[:7]})", fontsize=10)
+    fig.tight_layout(rect=(0, 0.05, 1, 0.97))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def jobs(samples: int, labels, max_deg: float, seed: int, plant: bool) -> list[tuple]:
     ds = draws(samples, max_deg, seed, noise=plant)
     fn = cc.run_plant_case if plant else cc.run_rendered_case
@@ -131,7 +225,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=min(os.cpu_count() or 1, 2))
     ap.add_argument("-o", "--output", type=Path, default=ROOT / "docs" / "results" / "rotation_band.json")
+    ap.add_argument("--figure", type=Path, default=ROOT / "docs" / "figures" / "rotation_band.png",
+                    help="the draws' outcomes in the plane of the two angles (default docs/figures/rotation_band.png)")
+    ap.add_argument("--plot", type=Path, metavar="JSON",
+                    help="only draw --figure from a recorded JSON (runs no episode)")
     args = ap.parse_args(argv)
+    if args.plot is not None:
+        print(f"wrote {figure(json.loads(args.plot.read_text()), args.figure)}")
+        return 0
     from stereo_servo.provenance import provenance
     from stereo_servo.records import write_json
 
@@ -153,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{part} {k}: n={s['n']} completed {s['completed']}, in goal {s['in_goal']}, false "
                   f"{s['false_completions']}, p95 median {s['p95_mm_median']}, speed {s['speed_mm_s_median']}", flush=True)
     write_json(args.output, doc)
-    print(f"wrote {args.output}")
+    print(f"wrote {args.output} and {figure(doc, args.figure)}")
     return 0
 
 

@@ -49,3 +49,36 @@ def test_the_goal_and_the_summary_count_what_they_say():
     assert s["statuses"] == {"ambiguous": 1, "completed": 4}
     bins = rb.by_angle(rows)
     assert [bins[k]["n"] for k in ("0-10", "10-20", "20-30")] == [2, 1, 2]
+
+
+def test_the_verge_is_the_comparisons_inward_rotation_rung_and_bins_both_senses():
+    # the comparison's `rotation` rung of +10°: the true cameras verged 10° inwards relative to G_q
+    ov = dict(o.split("=") for o in rb.cc.overrides_for("rotation", 10.0))
+    d = {"left_deg": float(ov["model_error.left.rotation_deg"]), "right_deg": float(ov["model_error.right.rotation_deg"])}
+    assert rb.verge_deg(d) == pytest.approx(10.0)
+    assert rb.verge_deg({"left_deg": 5.0, "right_deg": 5.0}) == 0.0  # both turned the same way: no verge
+
+    def row(left, right, status="completed"):
+        return {"status": status, "p95_mm": 0.2, "speed_mm_s": 20.0, "false_completion": False,
+                "left_deg": left, "right_deg": right}
+    rows = [row(30, -30), row(-10, 10), row(-20, 0, "ambiguous"), row(3, 3), row(-30, 30)]
+    bins = rb.by_verge(rows)
+    assert list(bins) == ["-30--15", "-15--5", "-5-5", "5-15", "15-30"]
+    assert [bins[k]["n"] for k in bins] == [1, 0, 1, 2, 1]  # ±30 land in the closed end bins
+    assert (bins["5-15"]["completed"], bins["5-15"]["in_goal"]) == (1, 1)
+
+
+def test_the_figure_marks_every_outcome(tmp_path):
+    def row(k, left, right, status, p95, false=False):
+        return {"controller": k, "status": status, "p95_mm": p95, "speed_mm_s": 20.0, "false_completion": false,
+                "left_deg": left, "right_deg": right}
+    rows = [row("chang", -10, 10, "completed", 0.2), row("chang", 20, -20, "completed", 0.9),
+            row("chang", 0, 25, "ambiguous", 3.0), row("chang_arm", 5, 5, "completed", 4.0, false=True)]
+    assert [rb.outcome(r) for r in rows] == ["goal", "completed", "honest", "false"]
+    doc = {"rows": {"plant": rows, "rendered": rows[:1]}, "max_deg": 30.0, "goal": {"p95_mm": 0.5, "speed_mm_s": 15.0},
+           "provenance": {"commit": "0123456789"}}
+    out = rb.figure(doc, tmp_path / "band.png")
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(out)
+    assert img.shape[0] > 500 and img.shape[1] > 500 and img[..., :3].std() > 0.01  # drawn, not blank
