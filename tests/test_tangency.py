@@ -679,7 +679,8 @@ def test_a_zone_whose_exit_showed_the_pair_off_counts_twice_unless_the_tip_staye
     one (too long) its length, one whose exit jump exceeds MAX_EXIT_JUMP_MM its length twice
     (the zone and the tip's way back to C), unless the tip's own images kept it within
     max_tip_deviation_mm (then nothing; not when the zone's own weak matches contradicted its
-    map, which the tip's samples are measured against), and the parts by cause add up to the total. In the
+    map, which the tip's samples are measured against); a zone whose exit was on the map but
+    whose tip's images put it off counts twice too; and the parts by cause add up to the total. In the
     run itself every closed zone was judged on samples of the tip."""
     from stereo_servo.pairing import Zone
 
@@ -713,12 +714,14 @@ def test_a_zone_whose_exit_showed_the_pair_off_counts_twice_unless_the_tip_staye
                 # exit on the map, its weak matches inside off it: the tip's samples, measured
                 # against that map, cannot forgive it
                 Zone(600.0, 608.0, 0.5, False, inconsistency_px=3.0, tip_samples=tip(0.5 * lim),
-                     refit_inconsistency_px=2.5)]
+                     refit_inconsistency_px=2.5),
+                # exit on the map, the tip's own images off: they accuse it whatever the exit said
+                Zone(800.0, 805.0, 0.5, False, tip_samples=tip(2.0 * lim))]
     fol.state.tracker = tr
-    assert fol.unverified_px(y) == pytest.approx(long_px + 2 * 10.0 + 2 * 6.0 + 2 * 8.0)
+    assert fol.unverified_px(y) == pytest.approx(long_px + 2 * 10.0 + 2 * 6.0 + 2 * 8.0 + 2 * 5.0)
     parts = fol.unverified_parts(y)
     assert parts["zone_long"] == pytest.approx(long_px / L)
-    assert parts["zone_evidence"] == pytest.approx(24.0 / L) and parts["zone_recovery"] == pytest.approx(24.0 / L)
+    assert parts["zone_evidence"] == pytest.approx(29.0 / L) and parts["zone_recovery"] == pytest.approx(29.0 / L)
     assert sum(parts.values()) == pytest.approx(fol.unverified_px(y) / L)
 
 

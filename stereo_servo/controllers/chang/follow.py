@@ -33,7 +33,7 @@ __all__ = ["FollowState", "Follower", "residual_offsets"]
 UNVERIFIED_CAUSES = {
     "zone_unanchored": "tangency zones the pass began in (their entry never confirmed)",
     "zone_extrapolated": "tangency zones with no well-conditioned pair in reach ahead",
-    "zone_evidence": "tangency zones whose exit jump or drift exceeded the verdict's MAX_EXIT_JUMP_MM, the tip's own images putting it off too, or whose weak matches inside contradicted the map by as much",
+    "zone_evidence": "tangency zones whose exit jump or drift exceeded the verdict's MAX_EXIT_JUMP_MM, the tip's own images putting it off too, whose weak matches inside contradicted the map by as much, or where the tip's own images put it more than max_tip_deviation_mm off whatever the exit said",
     "zone_long": "tangency zones longer than controller.max_zone_fraction of the image (less any stretch only G_q called a tangency where the learnt geometry is trusted)",
     "zone_corner": "tangency zones that meet a corner of the contour's image (the map they interpolate is not smooth there)",
     "zone_recovery": "the way back to C past the exits of zones that showed the pairing off (as long again as the zone)",
@@ -531,7 +531,11 @@ class Follower:
         ``max_exit_jump_mm`` stays unverified whatever the tip's samples say, for they measure
         the tip against that map (a Monte Carlo knot whose map strayed 1.5–2 px inside two
         zones, its exits within 1 px, rode a ghost of C 2.4 mm off with its samples under
-        1 mm, and said ``completed``)."""
+        1 mm, and said ``completed``). And the tip's samples accuse a zone whatever its exit
+        said: a zone whose samples put the tip more than ``max_tip_deviation_mm`` off is
+        unverified and counts twice too (the rotation band's draws with pixel noise exited
+        zones within 1.3 mm while the tip's images put it 2 mm off, the tip up to 3.9 mm off C,
+        and said ``completed``)."""
         c = self.config
         contradicted = math.isfinite(z.evidence_px) and z.evidence_px * mm_per_px > c.max_exit_jump_mm
         # The tip's samples are measured against the map re-fitted with the exit's jump: they
@@ -539,15 +543,20 @@ class Follower:
         # A tip that followed a map its own zone's matches contradicted is no evidence that it
         # stayed on C.
         inside = z.refit_inconsistency_px * mm_per_px > c.max_exit_jump_mm
-        if contradicted and z.tip_samples and not inside:
+        tip_mm = math.nan
+        if z.tip_samples:
             S = np.asarray(z.tip_samples, dtype=float)
-            dev_mm = np.where(np.isfinite(S[:, 2]), S[:, 2], S[:, 1] * mm_per_px)
-            contradicted = float(np.max(dev_mm)) > c.max_tip_deviation_mm
+            tip_mm = float(np.max(np.where(np.isfinite(S[:, 2]), S[:, 2], S[:, 1] * mm_per_px)))
+        if contradicted and z.tip_samples and not inside:
+            contradicted = tip_mm > c.max_tip_deviation_mm
+        # The tip's own images put it off C in the zone or on its way back, whatever its exit
+        # said: an exit within max_exit_jump_mm is no evidence that the tip stayed on C.
+        tip_off = tip_mm > c.max_tip_deviation_mm  # False for NaN: no sample, no evidence
         if z.unanchored:
             key = "zone_unanchored"
         elif z.extrapolated:
             key = "zone_extrapolated"
-        elif not math.isfinite(z.evidence_px) or contradicted:
+        elif not math.isfinite(z.evidence_px) or contradicted or tip_off:
             key = "zone_evidence"
         elif z.judged_length_px > c.max_zone_fraction * self.contours[0].length:
             # less the stretch only G_q calls a tangency, where the learnt geometry is trusted
@@ -557,7 +566,7 @@ class Follower:
             key = "zone_corner"
         else:
             return []
-        return [key, "zone_recovery"] if contradicted else [key]
+        return [key, "zone_recovery"] if contradicted or tip_off else [key]
 
     def _meets_corner(self, z) -> bool:
         """Whether a corner of image 1's contour (:func:`~stereo_servo.polyline.corners`) lies in
