@@ -180,3 +180,30 @@ def test_a_tip_that_followed_a_map_its_weak_matches_contradicted_is_not_a_comple
     parts = run.controller.unverified_parts
     assert parts["zone_evidence"] > 0 and parts["zone_recovery"] > 0  # the zones, and the way back past them
     assert "without the images confirming it" in run.controller.ambiguous_reason
+
+
+@pytest.mark.parametrize("noise_px", [0.3, 0.0])
+def test_a_zone_exited_on_the_map_while_the_tips_images_put_it_off_is_not_a_completion(noise_px):
+    """A draw of the rotation band: the circle, G_q's left camera turned +6.9° and its right
+    −7.0° about their image-down axes. With σ 0.3 px the zone at the seam exited 1.25 mm off,
+    within max_exit_jump_mm, while the tip's own images put it 2 mm off the zone's map; the tip
+    was up to 3.9 mm off C (p95 2.1 mm, coverage 92%) and the episode said `completed`. The
+    tip's evidence now accuses the zone whatever its exit said. Without the noise the same
+    rotation follows at p95 0.13 mm and still completes."""
+    from stereo_servo.scene import load_scene
+
+    ov = ["model_error.left.rotation_deg=6.9", "model_error.right.rotation_deg=-7.0",
+          "model_error.left.rotation_axis=[0, 1, 0]", "model_error.right.rotation_axis=[0, 1, 0]",
+          f"episode.plant_noise_px={noise_px}"]
+    sc = load_scene("circle", ov, check_reach=False)
+    run = simulate_scene(sc)
+    st = following_stats(sc.contour, run.t, run.r, run.distance, run.s_contour)
+    parts = run.controller.unverified_parts
+    if noise_px > 0:
+        assert st["p95_mm"] > 1.0 and st["coverage"] < 0.95  # it really went wrong (ground truth)
+        assert run.final_status is Status.AMBIGUOUS
+        assert parts["zone_evidence"] > 0 and parts["zone_recovery"] == pytest.approx(parts["zone_evidence"])
+    else:
+        assert st["p95_mm"] < 0.5 and st["coverage"] > 0.99
+        assert run.final_status is Status.COMPLETED and parts["zone_evidence"] == 0.0
+    assert not false_completion(run.final_status.value, st["p95_mm"], st["coverage"])
