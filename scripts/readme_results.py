@@ -712,6 +712,18 @@ def rotation_band_table(name: str = "rotation_band.json") -> str:
             rows.append(f"| {part} | `{k}` | " + " | ".join(
                 f"{b[x]['in_goal']}/{b[x]['n']}" + (f" ({b[x]['completed']})" if b[x]["completed"] > b[x]["in_goal"] else "")
                 for x in vbins) + " |")
+    from rotation_band import by_noise
+
+    plant = d["rows"].get("plant", [])
+    noise = {k: by_noise([r for r in plant if r["controller"] == k]) for k in d["summary"].get("plant", {})}
+    if noise:
+        nbins = list(next(iter(noise.values())))
+        rows += ["", "On the plant, in the goal by the pixel noise σ [px] of the draw (completed in brackets "
+                 "where more completed):", "", "| controller | " + " | ".join(nbins) + " |", "|---|" + "---|" * len(nbins)]
+        for k, b in noise.items():
+            rows.append(f"| `{k}` | " + " | ".join(
+                f"{b[x]['in_goal']}/{b[x]['n']}" + (f" ({b[x]['completed']})" if b[x]["completed"] > b[x]["in_goal"] else "")
+                for x in nbins) + " |")
     prov = d["provenance"]
     rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} ({prov['date'][:10]}), "
              f"{sum(len(v) for v in d['rows'].values())} episodes in {sum(d['wall_s'].values()) / 60:.0f} min (2 worker processes)."]

@@ -15,8 +15,8 @@ The goal is the issue's: p95 ≤ 0.5 mm at ≥ 15 mm/s, completing ≥ 95% of th
 Per part (plant, rendered) and label: the completion and false-completion rates with 95%
 Wilson intervals, the share in the goal (completed, p95 ≤ 0.5 mm, speed ≥ 15 mm/s), the median
 and 90th percentile of p95, the median speed, and the same by the larger of the two angles
-(0-10°, 10-20°, 20-30°). :func:`by_verge` bins the rows by the draw's verge, (right − left) / 2
-(docs/results/rotation_band.md's second table), and :func:`figure` marks every draw in the plane
+(0-10°, 10-20°, 20-30°). :func:`by_verge` bins the rows by the draw's verge, (right − left) / 2,
+and :func:`by_noise` the plant's by its pixel noise (docs/results/rotation_band.md's tables), and :func:`figure` marks every draw in the plane
 of the two angles by its outcome.
 """
 
@@ -123,6 +123,19 @@ def by_verge(rows: list[dict[str, Any]]) -> dict[str, Any]:
     out = {}
     for lo, hi in VERGE_BINS_DEG:
         g = [r for r in rows if lo <= verge_deg(r) < hi or (hi == VERGE_BINS_DEG[-1][1] and verge_deg(r) == hi)]
+        out[f"{lo:g} to {hi:g}"] = summarize(g)
+    return out
+
+
+#: Bins of the plant's pixel noise σ [px] (drawn in [0, 0.3]).
+NOISE_BINS_PX = ((0.0, 0.1), (0.1, 0.2), (0.2, 0.3))
+
+
+def by_noise(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`summarize` per bin of the draw's pixel noise σ (``NOISE_BINS_PX``, the last bin closed)."""
+    out = {}
+    for lo, hi in NOISE_BINS_PX:
+        g = [r for r in rows if lo <= r["noise_px"] < hi or (hi == NOISE_BINS_PX[-1][1] and r["noise_px"] == hi)]
         out[f"{lo:g}-{hi:g}"] = summarize(g)
     return out
 
@@ -155,8 +168,14 @@ def figure(doc: dict[str, Any], path: Path) -> Path:
 
     parts = list(doc["rows"])
     labels = list(dict.fromkeys(r["controller"] for rows in doc["rows"].values() for r in rows))
+    scenes = list(dict.fromkeys(r["scene"] for rows in doc["rows"].values() for r in rows))
     m = float(doc["max_deg"])
-    fig, axes = plt.subplots(len(parts), len(labels), figsize=(3.6 * len(labels), 3.6 * len(parts)),
+    # Every scene has the same draws: each draw is a ring of one marker per scene around its
+    # point, clockwise from the top in the order of ``scenes``.
+    ring = 0.045 * m
+    off = {s: (ring * np.sin(2 * np.pi * k / len(scenes)), ring * np.cos(2 * np.pi * k / len(scenes)))
+           for k, s in enumerate(scenes)}
+    fig, axes = plt.subplots(len(parts), len(labels), figsize=(4.4 * len(labels), 4.4 * len(parts)),
                              squeeze=False)
     for i, part in enumerate(parts):
         for j, k in enumerate(labels):
@@ -165,10 +184,12 @@ def figure(doc: dict[str, Any], path: Path) -> Path:
             ax.plot([-m, m], [m, -m], color="0.8", lw=0.8, zorder=0)
             ax.plot([-m, m], [-m, m], color="0.8", lw=0.8, ls="--", zorder=0)
             for key, (mk, col, lab) in OUTCOME_STYLE.items():
-                pts = [(r["left_deg"], r["right_deg"]) for r in rows if outcome(r) == key]
+                pts = [(r["left_deg"] + off[r["scene"]][0], r["right_deg"] + off[r["scene"]][1])
+                       for r in rows if outcome(r) == key]
                 if pts:
                     x, y = zip(*pts)
-                    ax.scatter(x, y, marker=mk, c=col, s=46 if key == "false" else 18, label=lab, lw=1.0)
+                    ax.scatter(x, y, marker=mk, c=col, s=30 if key == "false" else 9, label=lab, lw=0.8,
+                               zorder=3 if key == "false" else 2)
             if not rows:
                 ax.set_visible(False)
                 continue
@@ -190,7 +211,8 @@ def figure(doc: dict[str, Any], path: Path) -> Path:
             handles.setdefault(lab, h)
     fig.legend(handles.values(), handles.keys(), loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
     fig.suptitle(f"The rotation band: p95 ≤ {doc['goal']['p95_mm']:g} mm at ≥ {doc['goal']['speed_mm_s']:g} mm/s "
-                 f"({str(doc['provenance']['commit'])[:7]})", fontsize=10)
+                 f"({str(doc['provenance']['commit'])[:7]}); each draw a ring of its scenes, clockwise from the "
+                 f"top: {', '.join(scenes)}", fontsize=9)
     fig.tight_layout(rect=(0, 0.05, 1, 0.97))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)

@@ -63,14 +63,16 @@ def test_the_verge_is_the_comparisons_inward_rotation_rung_and_bins_both_senses(
                 "left_deg": left, "right_deg": right}
     rows = [row(30, -30), row(-10, 10), row(-20, 0, "ambiguous"), row(3, 3), row(-30, 30)]
     bins = rb.by_verge(rows)
-    assert list(bins) == ["-30--15", "-15--5", "-5-5", "5-15", "15-30"]
+    assert list(bins) == ["-30 to -15", "-15 to -5", "-5 to 5", "5 to 15", "15 to 30"]
     assert [bins[k]["n"] for k in bins] == [1, 0, 1, 2, 1]  # ±30 land in the closed end bins
-    assert (bins["5-15"]["completed"], bins["5-15"]["in_goal"]) == (1, 1)
+    assert (bins["5 to 15"]["completed"], bins["5 to 15"]["in_goal"]) == (1, 1)
+    noise = rb.by_noise([{**r, "noise_px": n} for r, n in zip(rows, (0.0, 0.05, 0.1, 0.25, 0.3))])
+    assert list(noise) == ["0-0.1", "0.1-0.2", "0.2-0.3"] and [noise[k]["n"] for k in noise] == [2, 1, 2]
 
 
 def test_the_figure_marks_every_outcome(tmp_path):
     def row(k, left, right, status, p95, false=False):
-        return {"controller": k, "status": status, "p95_mm": p95, "speed_mm_s": 20.0, "false_completion": false,
+        return {"controller": k, "scene": "circle", "status": status, "p95_mm": p95, "speed_mm_s": 20.0, "false_completion": false,
                 "left_deg": left, "right_deg": right}
     rows = [row("chang", -10, 10, "completed", 0.2), row("chang", 20, -20, "completed", 0.9),
             row("chang", 0, 25, "ambiguous", 3.0), row("chang_arm", 5, 5, "completed", 4.0, false=True)]
