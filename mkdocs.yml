@@ -31,6 +31,7 @@ nav:
       - One-image targets: results/targets.md
       - Controllers compared: results/comparison.md
       - Monte Carlo: results/monte_carlo.md
+      - Rotation band: results/rotation_band.md
       - Lens distortion: results/lens.md
       - Calibration: results/calibration.md
       - Realism: results/realism.md
