@@ -268,12 +268,6 @@ class Follower:
     def dirs(self) -> tuple[int, int]:
         return self.state.heading, self.state.heading * self.orientation
 
-    @property
-    def arm_tip(self) -> np.ndarray | None:
-        """The arm's tip for the ``arm_jacobian`` layer (:attr:`kinematic_tip` with the layer
-        on, else None: the depth per pixel is then G_q's at G_q⁻¹(y))."""
-        return self.kinematic_tip if self.config.jacobian_at_arm else None
-
     def unwrap(self, i: int, s: float, ref: float) -> float:
         c = self.contours[i]
         if not c.closed:
@@ -616,12 +610,17 @@ class Follower:
         """How far [m] G_q's triangulation moves when image 2's point shifts 1 px along its
         epipolar line (image 1 fixed), at the tip's pixels y: the depth that a pairing error
         of 1 px costs inside a tangency zone, where the contour runs along the epipolar lines.
-        With the arm's tip (:attr:`arm_tip`), G_q's at that point instead: 1 / the image-2 speed
-        of a step along camera 1's ray through it (G_q⁻¹(y) is metres off where G_q's rays
-        nearly meet at infinity, and its depth per pixel tens of times too large there)."""
-        if self.arm_tip is not None:
-            d = self.arm_tip - self.rig.cameras[0].position
-            m = float(np.linalg.norm(self.rig.jacobian(self.arm_tip)[2:] @ (d / np.linalg.norm(d))))
+        Where the loop gives the arm's tip (:attr:`kinematic_tip`), whatever the layers, G_q's
+        at that point instead: 1 / the image-2 speed of a step along camera 1's ray through it.
+        G_q⁻¹(y) is metres off where G_q's rays nearly meet at infinity, and its depth per
+        pixel several times off under a rotated G_q: the verdict read its evidence in it and
+        both cried wolf (the 20°-rotated circle, 5.6 mm/px against 2.6 at the tip, a 0.70-mm
+        following `ambiguous`) and passed a tip 7.7 mm off C (the rotation band: 0.2 mm/px
+        with chang_adaptive's loop gain). The arm's tip is the loop's own evidence."""
+        at = self.kinematic_tip
+        if at is not None:
+            d = at - self.rig.cameras[0].position
+            m = float(np.linalg.norm(self.rig.jacobian(at)[2:] @ (d / np.linalg.norm(d))))
             return 1.0 / m if m > 0 else math.inf
         th = self.epipolar.theta_pixel
         g = np.array([th(1, y[2:] + [0.5, 0.0]) - th(1, y[2:] - [0.5, 0.0]),
