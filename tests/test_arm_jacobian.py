@@ -67,6 +67,28 @@ def test_the_jacobian_is_g_qs_at_the_arms_tip():
     assert np.linalg.norm(r_model - r) > 0.1  # G_q's own triangulation of the tip: far off
 
 
+def test_the_verdicts_depth_per_pixel_is_at_the_arms_tip_with_or_without_the_layer():
+    """The verdict reads its tangency-zone evidence in mm through the depth per pixel: G_q's at
+    the arm's tip whenever the loop hands it over, layer or not (at G_q⁻¹(y), metres off in the
+    band, it was several times off both ways: the 20°-rotated circle cried wolf at 5.6 mm/px
+    against 2.6); G_q⁻¹(y)'s only where the loop gives no tip."""
+    sc = load_scene("circle", BAND, check_reach=False)
+    c = sc.contour
+    r = np.asarray(c.dense(5e-3))[0] + np.array([0.0, 0.0, 0.02])
+    y = sc.rig.project(r)
+    d = r - sc.model_rig.cameras[0].position
+    at_tip = 1.0 / np.linalg.norm(sc.model_rig.jacobian(r)[2:] @ (d / np.linalg.norm(d)))
+    for layers in ({}, {"arm_jacobian": {"enabled": True}}):
+        ctrl = _chang(sc, **layers)
+        ctrl.start(image_contours(sc.rig, c.dense(5e-4), c.closed))
+        ctrl.step(y, 0.0, arm_tip=r)
+        assert ctrl.follower.depth_per_px(y) == pytest.approx(at_tip, rel=1e-9)
+    ctrl = _chang(sc)
+    ctrl.start(image_contours(sc.rig, c.dense(5e-4), c.closed))
+    ctrl.step(y, 0.0)  # no arm tip: G_q's own triangulation of the tip
+    assert ctrl.follower.depth_per_px(y) != pytest.approx(at_tip, rel=0.05)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["circle", "line"])
 def test_the_layer_follows_the_verged_band_on_the_plant(name):
