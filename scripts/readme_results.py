@@ -699,7 +699,11 @@ def rotation_band_table(name: str = "rotation_band.json") -> str:
     for part, by in d["by_angle"].items():
         for k, b in by.items():
             rows.append(f"| {part} | `{k}` | " + " | ".join(f"{b[x]['in_goal']}/{b[x]['n']}" for x in bins) + " |")
-    from rotation_band import by_verge  # the script's own bins, applied to the recorded rows
+    from rotation_band import by_noise, by_verge  # the script's own bins, applied to the recorded rows
+
+    def cells(b: dict, keys) -> str:  # "in the goal/n", and "(completed)" where more completed
+        return " | ".join(f"{b[x]['in_goal']}/{b[x]['n']}" + (f" ({b[x]['completed']})" if b[x]["completed"] > b[x]["in_goal"]
+                                                              else "") for x in keys)
 
     verge = {part: {k: by_verge([r for r in rs if r["controller"] == k]) for k in d["summary"][part]}
              for part, rs in d["rows"].items()}
@@ -709,11 +713,7 @@ def rotation_band_table(name: str = "rotation_band.json") -> str:
              "| part | controller | " + " | ".join(vbins) + " |", "|---|---|" + "---|" * len(vbins)]
     for part, by in verge.items():
         for k, b in by.items():
-            rows.append(f"| {part} | `{k}` | " + " | ".join(
-                f"{b[x]['in_goal']}/{b[x]['n']}" + (f" ({b[x]['completed']})" if b[x]["completed"] > b[x]["in_goal"] else "")
-                for x in vbins) + " |")
-    from rotation_band import by_noise
-
+            rows.append(f"| {part} | `{k}` | {cells(b, vbins)} |")
     plant = d["rows"].get("plant", [])
     noise = {k: by_noise([r for r in plant if r["controller"] == k]) for k in d["summary"].get("plant", {})}
     if noise:
@@ -721,9 +721,7 @@ def rotation_band_table(name: str = "rotation_band.json") -> str:
         rows += ["", "On the plant, in the goal by the pixel noise σ [px] of the draw (completed in brackets "
                  "where more completed):", "", "| controller | " + " | ".join(nbins) + " |", "|---|" + "---|" * len(nbins)]
         for k, b in noise.items():
-            rows.append(f"| `{k}` | " + " | ".join(
-                f"{b[x]['in_goal']}/{b[x]['n']}" + (f" ({b[x]['completed']})" if b[x]["completed"] > b[x]["in_goal"] else "")
-                for x in nbins) + " |")
+            rows.append(f"| `{k}` | {cells(b, nbins)} |")
     prov = d["provenance"]
     rows += ["", f"`{prov['command']}` at {str(prov['commit'])[:10]} on {prov['machine']['cpu']} ({prov['date'][:10]}), "
              f"{sum(len(v) for v in d['rows'].values())} episodes in {sum(d['wall_s'].values()) / 60:.0f} min (2 worker processes)."]

@@ -16,16 +16,16 @@ Per part (plant, rendered) and label: the completion and false-completion rates 
 Wilson intervals, the share in the goal (completed, p95 ≤ 0.5 mm, speed ≥ 15 mm/s), the median
 and 90th percentile of p95, the median speed, and the same by the larger of the two angles
 (0-10°, 10-20°, 20-30°). :func:`by_verge` bins the rows by the draw's verge, (right − left) / 2,
-and :func:`by_noise` the plant's by its pixel noise (docs/results/rotation_band.md's tables), and :func:`figure` marks every draw in the plane
-of the two angles by its outcome.
+and :func:`by_noise` the plant's by its pixel noise (docs/results/rotation_band.md's tables);
+:func:`figure` marks every draw in the plane of the two angles by its outcome.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib.util
-import os
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -103,12 +103,19 @@ def summarize(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "statuses": dict(sorted(statuses.items()))}
 
 
-def by_angle(rows: list[dict[str, Any]]) -> dict[str, Any]:
+def binned(rows: list[dict[str, Any]], bins, value, sep: str = "-") -> dict[str, Any]:
+    """:func:`summarize` per bin (lo, hi) of ``value(row)``, lo ≤ v < hi, the last bin closed;
+    keyed "lo{sep}hi"."""
     out = {}
-    for lo, hi in BINS_DEG:
-        g = [r for r in rows if lo <= r["max_abs_deg"] < hi or (hi == BINS_DEG[-1][1] and r["max_abs_deg"] == hi)]
-        out[f"{lo:g}-{hi:g}"] = summarize(g)
+    for lo, hi in bins:
+        g = [r for r in rows if lo <= value(r) < hi or (hi == bins[-1][1] and value(r) == hi)]
+        out[f"{lo:g}{sep}{hi:g}"] = summarize(g)
     return out
+
+
+def by_angle(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    """:func:`binned` by the larger of the two angles (``BINS_DEG``)."""
+    return binned(rows, BINS_DEG, lambda r: r["max_abs_deg"])
 
 
 def verge_deg(d: dict[str, float]) -> float:
@@ -119,12 +126,8 @@ def verge_deg(d: dict[str, float]) -> float:
 
 
 def by_verge(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """:func:`summarize` per bin of :func:`verge_deg` (``VERGE_BINS_DEG``, the last bin closed)."""
-    out = {}
-    for lo, hi in VERGE_BINS_DEG:
-        g = [r for r in rows if lo <= verge_deg(r) < hi or (hi == VERGE_BINS_DEG[-1][1] and verge_deg(r) == hi)]
-        out[f"{lo:g} to {hi:g}"] = summarize(g)
-    return out
+    """:func:`binned` by :func:`verge_deg` (``VERGE_BINS_DEG``)."""
+    return binned(rows, VERGE_BINS_DEG, verge_deg, sep=" to ")
 
 
 #: Bins of the plant's pixel noise σ [px] (drawn in [0, 0.3]).
@@ -132,12 +135,8 @@ NOISE_BINS_PX = ((0.0, 0.1), (0.1, 0.2), (0.2, 0.3))
 
 
 def by_noise(rows: list[dict[str, Any]]) -> dict[str, Any]:
-    """:func:`summarize` per bin of the draw's pixel noise σ (``NOISE_BINS_PX``, the last bin closed)."""
-    out = {}
-    for lo, hi in NOISE_BINS_PX:
-        g = [r for r in rows if lo <= r["noise_px"] < hi or (hi == NOISE_BINS_PX[-1][1] and r["noise_px"] == hi)]
-        out[f"{lo:g}-{hi:g}"] = summarize(g)
-    return out
+    """:func:`binned` by the draw's pixel noise σ (``NOISE_BINS_PX``)."""
+    return binned(rows, NOISE_BINS_PX, lambda r: r["noise_px"])
 
 
 OUTCOME_STYLE = {  # outcome: (marker, colour, label)

@@ -630,7 +630,7 @@ class CorrespondenceTracker:
         self.dirs = (int(directions[0]), int(directions[1]))
         self.last = (float(s1), float(s2))
         m = self._slope_ratio(s1, s2)
-        cond = min(float(self._cond(0, s1)), float(self._cond(1, s2)))
+        cond = self._pair_cond(s1, s2)
         self.anchor = (float(s1), float(s2), m if m is not None else self._length_ratio())
         if m is None or cond < self.exit_factor * self.anchor_conditioning:
             # The contact pair is only as good as the images' depth resolution there: trust it
@@ -857,7 +857,7 @@ class CorrespondenceTracker:
         (:meth:`_cond`: under G_q, and the learnt geometry where trusted). With ``coord`` (a
         learnt geometry's coordinate) its slopes, no δ'."""
         c = self.coord
-        if min(float(self._cond(0, s1)), float(self._cond(1, s2))) < self.min_conditioning:
+        if self._pair_cond(s1, s2) < self.min_conditioning:
             return None
         # θ_2(φ(s_1)) = θ_1(s_1) + δ(s_1)  ⇒  φ' = (θ_1' + δ') / θ_2'.
         m_coord, dd = (c, self.delta_model()[2]) if coord is None else (coord, 0.0)
@@ -1045,6 +1045,10 @@ class CorrespondenceTracker:
         L = self.learned()
         return c if L is None else np.minimum(c, L.conditioning(i, s))
 
+    def _pair_cond(self, s1: float, s2: float) -> float:
+        """A pair's conditioning: the lower of :meth:`_cond` on image 1 at s1 and image 2 at s2."""
+        return min(float(self._cond(0, s1)), float(self._cond(1, s2)))
+
     def partner(self, s1: float) -> Pairing:
         """The partner on image 2 of the set-point at arc length s1 on image 1 (and the zone
         bookkeeping: see :class:`Zone`)."""
@@ -1066,7 +1070,7 @@ class CorrespondenceTracker:
             # Inside the zone the images still pair weakly: a match there is off by about the
             # contours' error over its conditioning. An interpolation farther than twice that
             # from it is one the images contradict.
-            cw = min(float(self._cond(0, s1)), float(self._cond(1, pr.s2)))
+            cw = self._pair_cond(s1, pr.s2)
             if cw >= self.sample_conditioning:
                 weak = self._match(s1, pr.s2, reach=5.0, min_cond=self.sample_conditioning)
                 if weak is not None:
@@ -1129,22 +1133,23 @@ class CorrespondenceTracker:
         l1, l2 = self.last
         base = self.anchor if self.anchor is not None else self._fallback_anchor
         guess = l2 + d1 * d2 * base[2] * (s1 - l1)
-        if self.smooth_px > 0 and min(float(self._cond(0, s1)), float(self._cond(1, guess))) >= self.min_conditioning:
+        c1 = float(self._cond(0, s1))  # image 1's at the set-point: every branch below judges by it
+        if self.smooth_px > 0 and min(c1, float(self._cond(1, guess))) >= self.min_conditioning:
             sm = self._smoothed(s1, guess, base[2])
             if sm is not None and float(self._cond(1, sm)) >= self.min_conditioning:
                 s2 = sm
-                cond = min(float(self._cond(0, s1)), float(self._cond(1, s2)))
+                cond = min(c1, float(self._cond(1, s2)))
                 m = self._slope_ratio(s1, s2)
                 self.anchor = (s1, s2, self._anchor_slope(m, cond, base[2]))
                 self.last = (s1, s2)
                 return Pairing(s2, "matched", cond)
         s2 = None
-        if float(self._cond(0, s1)) >= self.min_conditioning:
+        if c1 >= self.min_conditioning:
             s2 = self._match(s1, guess, reach=10.0 + 0.5 * abs(s1 - l1))
         if s2 is not None:
             m = self._slope_ratio(s1, s2)
             if m is not None:
-                cond = min(float(self._cond(0, s1)), float(self._cond(1, s2)))
+                cond = min(c1, float(self._cond(1, s2)))
                 self.anchor = (s1, s2, self._anchor_slope(m, cond, base[2]))
                 self.last = (s1, s2)
                 return Pairing(s2, "matched", cond)
@@ -1152,7 +1157,7 @@ class CorrespondenceTracker:
         a1, a2, ma = base
         ex = self._exit_pair(s1)
         x = d1 * (s1 - a1)
-        cond = min(float(self._cond(0, s1)), float(self._cond(1, guess)))
+        cond = min(c1, float(self._cond(1, guess)))
         end = ex is None and not c.contours[0].closed
         if end:
             # No conditioned pair left before an open contour's end: the two images' end

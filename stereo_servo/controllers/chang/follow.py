@@ -541,16 +541,16 @@ class Follower:
         if z.tip_samples:
             S = np.asarray(z.tip_samples, dtype=float)
             tip_mm = float(np.max(np.where(np.isfinite(S[:, 2]), S[:, 2], S[:, 1] * mm_per_px)))
-        if contradicted and z.tip_samples and not inside:
-            contradicted = tip_mm > c.max_tip_deviation_mm
-        # The tip's own images put it off C in the zone or on its way back, whatever its exit
-        # said: an exit within max_exit_jump_mm is no evidence that the tip stayed on C.
-        tip_off = tip_mm > c.max_tip_deviation_mm  # False for NaN: no sample, no evidence
+        # Off C, and the way back counted too: where the tip's own images put it more than
+        # max_tip_deviation_mm off, whatever the exit said (an exit within max_exit_jump_mm is no
+        # evidence that the tip stayed on C; NaN, no sample: no evidence), or where the exit
+        # showed the pair off and the tip's samples cannot answer for it (none, or ``inside``).
+        off = tip_mm > c.max_tip_deviation_mm or (contradicted and (inside or not z.tip_samples))
         if z.unanchored:
             key = "zone_unanchored"
         elif z.extrapolated:
             key = "zone_extrapolated"
-        elif not math.isfinite(z.evidence_px) or contradicted or tip_off:
+        elif not math.isfinite(z.evidence_px) or off:
             key = "zone_evidence"
         elif z.judged_length_px > c.max_zone_fraction * self.contours[0].length:
             # less the stretch only G_q calls a tangency, where the learnt geometry is trusted
@@ -560,7 +560,7 @@ class Follower:
             key = "zone_corner"
         else:
             return []
-        return [key, "zone_recovery"] if contradicted or tip_off else [key]
+        return [key, "zone_recovery"] if off else [key]
 
     def _meets_corner(self, z) -> bool:
         """Whether a corner of image 1's contour (:func:`~stereo_servo.polyline.corners`) lies in
