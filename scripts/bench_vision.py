@@ -5,8 +5,10 @@
 Writes (and prints) a JSON with its provenance: tip segmentation of both frames per control step (tracked ROI, and a cold
 whole-frame search), the t = 0 contour extraction, and a nearest-point query on a
 5,000-vertex polyline, timed on SCENE (default circle); then per shipped scene the contour polyline's vertex error against
-the true projection (p95, max) and its coverage, and the tip centre's error over 40 arm poses
-around the start (median, p95, max), both cameras pooled, at the scene's render settings.
+the true projection (rms, p95, max) and its coverage, and the tip centre's error over 40 arm poses
+around the start (rms, median, p95, max), both cameras pooled, at the scene's render settings.
+The rms figures are the record behind the error the vision states
+(:data:`stereo_servo.vision.STATED_NOISE_PX`).
 """
 from __future__ import annotations
 
@@ -62,8 +64,10 @@ def accuracy() -> dict:
                     if o.visible and not o.partial:
                         terr.append(float(np.linalg.norm(o.center_px - cam.project(world.tip_position))))
         v, t = np.array(verr), np.array(terr)
-        out[path.stem] = {"contour_p95_px": float(np.percentile(v, 95)), "contour_max_px": float(v.max()),
+        out[path.stem] = {"contour_rms_px": float(np.sqrt(np.mean(v ** 2))),  # vision.STATED_NOISE_PX's record
+                          "contour_p95_px": float(np.percentile(v, 95)), "contour_max_px": float(v.max()),
                           "coverage": float(min(cover)), "tip_median_px": float(np.median(t)),
+                          "tip_rms_px": float(np.sqrt(np.mean(t ** 2))),
                           "tip_p95_px": float(np.percentile(t, 95)), "tip_max_px": float(t.max()), "tip_n": int(len(t))}
         print(path.stem, out[path.stem], flush=True)
     return out
