@@ -85,7 +85,8 @@ class Sensor(Protocol):
 
     A sensor may state its measurement noise as an attribute ``measurement_noise_px``: the
     1σ error [px] of its tip pixels and of its contour images across the curve, or None (not
-    stated: the rendered vision, whose contour error varies along the curve). :func:`run_loop`
+    stated). The rendered sensor states ``vision.stated_noise_px`` (by default the vision's error
+    as its benchmark measures it: :func:`stereo_servo.vision.stated_noise_px`). :func:`run_loop`
     hands it to a controller that has the same attribute, before its ``start``."""
 
     def acquire(self) -> Any:

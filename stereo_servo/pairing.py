@@ -88,8 +88,8 @@ __all__ = ["EpipolarCoordinate", "Pairing", "Zone", "CorrespondenceTracker", "Wh
 
 #: The pairing error a trusted match may carry [px]: a match errs by about the measurements'
 #: error across the epipolar lines over its conditioning, so a sensor with noise σ has its
-#: matches trusted down to the sine σ / MATCH_TOLERANCE_PX (0.2 for the rendered vision's
-#: 0.05 px: ``controller.min_conditioning``'s default).
+#: matches trusted down to the sine σ / MATCH_TOLERANCE_PX (0.16 for the rendered vision's
+#: stated 0.04 px; 0.2, ``controller.min_conditioning``'s default, from 0.05 px up).
 MATCH_TOLERANCE_PX = 0.25
 #: The tip's own evidence of a zone (:attr:`Zone.tip_deviation_px`) covers the zone and the
 #: stretch past its exit this many zone lengths long (at least :data:`TIP_EVIDENCE_MIN_PX`):
@@ -110,8 +110,8 @@ TIP_EVIDENCE_MEDIAN = 5
 def matching_conditioning(min_conditioning: float, floor: float, noise_px: float | None) -> float:
     """The sine at and above which the tracker trusts an epipolar match (fact 3's threshold).
 
-    ``noise_px``: the sensor's stated measurement noise σ [px] (None: not stated, as the
-    rendered vision's is not). Unstated, the threshold is ``min_conditioning``. Stated, it is
+    ``noise_px``: the sensor's stated measurement noise σ [px] (None: not stated). Unstated,
+    the threshold is ``min_conditioning``. Stated, it is
     σ / :data:`MATCH_TOLERANCE_PX`, kept between ``floor`` and ``min_conditioning``: exact
     measurements (σ = 0) are matched down to ``floor``, 0.05 px of noise at 0.2 as before.
 
@@ -127,10 +127,14 @@ def matching_conditioning(min_conditioning: float, floor: float, noise_px: float
     1.8 px off (1.9 mm) mid-line. Matched with δ, with exact measurements, it is exact.
     Measured on the plant family (ideal measurements, 20° model): lines within 0.5 mm 24 → 29
     of 30, the whole family 242 → 255 of 260; exact model within 0.3 mm 249 → 255 of 260.
-    On rendered images a threshold of 0.1 put the elongated tilted ellipse at p95 0.54 mm
-    against 0.36 mm (and the 20° circle 0.41 → 0.35 mm, but ``ambiguous``): there the
-    contours' sub-pixel error over a small sine is what a match is off by, so the rendered
-    sensor states nothing and keeps 0.2."""
+    On rendered images the contours' sub-pixel error over a small sine is what a match is off
+    by, so the rendered vision states its measured error (``vision.stated_noise_px``, 0.04 px
+    with anti-aliasing: :data:`stereo_servo.vision.STATED_NOISE_PX`) and matches down to 0.16.
+    Measured on the shipped elongated tilted ellipse: stating nothing (0.2) it followed at
+    p95 0.36 mm and ended ``ambiguous`` (its two tangency zones 20% of the image each, over
+    ``max_zone_fraction``); stating 0.04 px it ends ``completed`` at 0.39 mm; stating 0.02 px
+    (0.1, the floor) it follows at 0.83 mm: a threshold below what the images support costs
+    accuracy."""
     if noise_px is None:
         return float(min_conditioning)
     return float(min(min_conditioning, max(floor, float(noise_px) / MATCH_TOLERANCE_PX)))

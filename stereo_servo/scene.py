@@ -145,6 +145,7 @@ SCHEMA: dict[str, dict[str, tuple[str, Any, str]]] = {
     "controller": _ControllerKeys(),  # the common keys and the kind's own (the registry)
     "vision": {
         "noise_sigma": ("float", 0.0, "Gaussian pixel noise added to rendered images [grey levels]"),
+        "stated_noise_px": ("float_auto", "auto", "the 1σ error the vision states for its tip pixels and its contour images across the curve, which the controller's epipolar matching threshold (σ / 0.25 px, in [0.1, 0.2]) and target band (2σ) follow [px]; `auto`: the pipeline's error as scripts/bench_vision.py measures it, 0.04 px with 4× anti-aliased renders, 0.07 px with fewer samples (resolved at load; stating 0.05 matches only down to the sine 0.2)"),
         "capture": ("str", "start", "where the t = 0 contour capture (M(0)) is taken: `start` (the arm at its start pose, possibly hiding part of the contour) or `survey` (the arm moved clear of both views for the capture, then back)"),
         "max_bridge_px": ("float", 80.0, "a contour image split at t = 0 by an occluder (the arm) is joined into one curve across gaps up to this long, the bridged stretches counted as unverified (0: never join; the episode then needs one whole curve per image) [px]"),
         "bridge_confirm_px": ("float", 0.5, "a bridged stretch is looked at again 0.5 s in (the wait doubling after each look that does not confirm it) once the tip is clear of it, and counts as observed when the centreline then seen runs along the whole bridge within this distance (0: never looked at again; it stays unverified) [px]"),
@@ -837,6 +838,13 @@ def scene_from_dict(raw: dict, path: str = "<dict>", *, name_default: str = "sce
         raise _err(path, "vision.max_weak_tip_fraction", f"must be in [0, 1), got {settings['vision']['max_weak_tip_fraction']}")
     if settings["vision"]["noise_sigma"] < 0:
         raise _err(path, "vision.noise_sigma", "must be ≥ 0")
+    sn = settings["vision"]["stated_noise_px"]
+    if sn == "auto":
+        from .vision_base import stated_noise_px  # OpenCV's module: imported where it is needed
+
+        settings["vision"]["stated_noise_px"] = stated_noise_px(rr["samples"], rr["capture_samples"])
+    elif not 0 < sn <= 10:
+        raise _err(path, "vision.stated_noise_px", f"must be \"auto\" or in (0, 10] px, got {sn}")
     if not 0 < settings["contour"]["tube_radius_m"] <= _MAX_TUBE_RADIUS_M:
         raise _err(path, "contour.tube_radius_m", f"must be in (0, {_MAX_TUBE_RADIUS_M:g}] m, "
                    f"got {settings['contour']['tube_radius_m']}")

@@ -140,6 +140,9 @@ class RenderedSensor:
         self.world = world
         self._rng = rng
         self._sigma = scene.config.vision.noise_sigma
+        #: the 1σ error it states for its tip pixels and contour images [px]
+        #: (``vision.stated_noise_px``; :func:`stereo_servo.vision.stated_noise_px`)
+        self.measurement_noise_px: float = float(scene.config.vision.stated_noise_px)
         rset = scene.config.render
         self._rset = rset
         self.bridged_px: dict[str, float] = {}  # per camera: the t = 0 contour bridged across occluders [px]

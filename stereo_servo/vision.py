@@ -28,13 +28,17 @@ from __future__ import annotations
 from .centreline import ContourObservation, ContourPiece, capture_contours, extract_contour, merge_contours
 from .tip import TipObservation, TipTracker, segment_tip
 from .vision_base import (
-    DEFAULT_VISION_CONFIG, HSVRange, VisionConfig, check_frame, check_image, colour_mask, colour_weights,
+    DEFAULT_VISION_CONFIG, STATED_NOISE_ALIASED_PX, STATED_NOISE_PX, HSVRange, VisionConfig, check_frame, check_image,
+    colour_mask, colour_weights, stated_noise_px,
 )
 
 __all__ = [
     "HSVRange",
     "VisionConfig",
     "DEFAULT_VISION_CONFIG",
+    "STATED_NOISE_PX",
+    "STATED_NOISE_ALIASED_PX",
+    "stated_noise_px",
     "TipObservation",
     "TipTracker",
     "ContourPiece",

@@ -30,6 +30,9 @@ __all__ = [
     "HSVRange",
     "VisionConfig",
     "DEFAULT_VISION_CONFIG",
+    "STATED_NOISE_PX",
+    "STATED_NOISE_ALIASED_PX",
+    "stated_noise_px",
     "check_image",
     "check_frame",
     "colour_mask",
@@ -329,6 +332,27 @@ class VisionConfig:
 
 
 DEFAULT_VISION_CONFIG = VisionConfig()
+
+#: The pipeline's 1σ error [px], with 4× anti-aliased renders (``render.samples`` and
+#: ``render.capture_samples`` ≥ 4, the default): of the t = 0 contour images across the curve,
+#: and of the tip centre. Measured against the true projections by ``scripts/bench_vision.py``
+#: (docs/results/vision.json's ``contour_rms_px`` and ``tip_rms_px``) on every shipped scene: the
+#: contours' rms is 0.02 px on the lines, 0.03–0.05 px on the curves (through a lens too) and
+#: about the same at 640×480, the tip's 0.03–0.04 px. One image cannot measure it (that needs the
+#: truth), so the vision states the benchmark's figure: what the controller's matching threshold
+#: and target band follow (:func:`stereo_servo.pairing.matching_conditioning`).
+STATED_NOISE_PX = 0.04
+#: ... and without anti-aliasing (``samples`` < 4): the crisp edges' error is about 1.7× larger
+#: (the circle's contour rms 0.064 against 0.037 px).
+STATED_NOISE_ALIASED_PX = 0.07
+
+
+def stated_noise_px(samples: int, capture_samples: int) -> float:
+    """The 1σ error [px] the rendered vision states for its tip pixels and contour images, at
+    the renders' anti-aliasing (``render.samples``, ``render.capture_samples``):
+    :data:`STATED_NOISE_PX`, or :data:`STATED_NOISE_ALIASED_PX` where either renders with fewer
+    than 4 samples."""
+    return STATED_NOISE_PX if min(int(samples), int(capture_samples)) >= 4 else STATED_NOISE_ALIASED_PX
 
 
 # ----------------------------------------------------------------------------------------

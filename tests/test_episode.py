@@ -22,7 +22,10 @@ pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("test_episode")]
 
 #: (circle_rotated completes since the pairing takes its far pairs from the epipolar geometry
 #: learnt from the tip's pixel pairs: without it, it ended ``ambiguous``.)
-SCENES = ["line", "line_rotated", "circle", "circle_rotated", "helix", "helix_rotated", "circle_panda"]
+#: (ellipse_tilted completes since the rendered vision states its error, 0.04 px: its
+#: tangency zones, matched down to the sine 0.16, are short enough to be verified; stating
+#: nothing, at 0.2, it ended ``ambiguous`` at p95 0.36 mm.)
+SCENES = ["line", "line_rotated", "circle", "circle_rotated", "helix", "helix_rotated", "circle_panda", "ellipse_tilted"]
 #: Scenes where the images may not confirm the pairing through the epipolar tangencies (README,
 #: "Following through epipolar tangencies"). Required of them: never a false success, and a
 #: bounded error.

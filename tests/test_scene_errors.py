@@ -189,3 +189,23 @@ def test_field_of_view_out_of_range_names_key_and_range(tmp_path, sensor):
     assert text != BASE
     expect(tmp_path, text, r"rig\.sensor_size_mm", r"field of view",
            r"allowed: 0\.5° to 150°")
+
+
+@pytest.mark.parametrize("value", ["0", "-0.04", "11", '"none"'])
+def test_a_stated_noise_out_of_range_names_the_key_and_what_is_allowed(value):
+    """``vision.stated_noise_px`` is ``"auto"`` or a positive number of pixels: 0 would claim
+    exact images (matching down to the floor), and only "auto" is a word."""
+    with pytest.raises(SceneError, match=r"vision\.stated_noise_px.*(auto|finite number)") as info:
+        load_scene("circle", [f"vision.stated_noise_px={value}"], check_reach=False)
+    assert info.value.key == "vision.stated_noise_px"
+
+
+def test_the_stated_noise_follows_the_anti_aliasing_and_a_stated_number_is_kept():
+    """``auto`` resolves at load (metrics.json's settings then hold the number) to the
+    pipeline's measured error: 0.04 px with 4× anti-aliased renders, 0.07 px with crisp ones."""
+    from stereo_servo.vision import STATED_NOISE_ALIASED_PX, STATED_NOISE_PX
+
+    assert load_scene("circle", check_reach=False).settings["vision"]["stated_noise_px"] == STATED_NOISE_PX == 0.04
+    for crisp in ("render.samples=0", "render.capture_samples=1"):
+        assert load_scene("circle", [crisp], check_reach=False).config.vision.stated_noise_px == STATED_NOISE_ALIASED_PX
+    assert load_scene("circle", ["vision.stated_noise_px=0.05"], check_reach=False).config.vision.stated_noise_px == 0.05

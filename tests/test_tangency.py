@@ -262,9 +262,10 @@ def test_long_tangency_zones_are_not_claimed_as_verified():
     tangencies (more than ``max_zone_fraction``): the interpolated pairing there is a guess the
     images cannot check, so the controller says so, although the guess is good here.
 
-    The zones are those of the fixed 0.2 threshold (the rendered vision's, which states no
-    noise). The plant's exact measurements are matched down to 0.1, where the zones are short
-    enough to be verified: that episode is ``completed``, and truly on C."""
+    The zones are those of the fixed 0.2 threshold (a sensor that states 0.05 px or more, or
+    nothing). The plant's exact measurements are matched down to 0.1, where the zones are short
+    enough to be verified: that episode is ``completed``, and truly on C (and so is the rendered
+    one, whose vision states 0.04 px: test_episode.py)."""
     from stereo_servo.robot import load_pinocchio_arm
 
     sc = load_scene("ellipse_tilted")
@@ -791,7 +792,7 @@ def test_a_line_near_an_epipolar_plane_is_matched_when_the_sensor_is_exact(rigs,
 
 @pytest.mark.slow
 def test_noisy_or_unstated_measurements_keep_the_fixed_threshold(rigs, config):
-    """0.05 px of noise (the rendered vision's) matches at 0.2 as before, and contours the sensor
+    """0.05 px of noise matches at 0.2 as before, and contours the sensor
     was handed (accuracy unknown) state nothing: the floor then has no effect at all, the runs
     are the same to the bit as with the floor at the threshold."""
     case = _near_epipolar_line(rigs)
@@ -812,7 +813,8 @@ def test_noisy_or_unstated_measurements_keep_the_fixed_threshold(rigs, config):
 
 def test_a_sensor_that_states_nothing_leaves_the_threshold_fixed(rigs, config):
     """The loop hands the controller the sensor's ``measurement_noise_px``, None where the sensor
-    has none (as the rendered sensor has none), whatever the controller held before."""
+    has none, whatever the controller held before. The rendered sensor states the scene's
+    ``vision.stated_noise_px``."""
     from stereo_servo.errors import ControllerError
     from stereo_servo.loop import run_loop
     from stereo_servo.plants import KinematicPlant
@@ -821,7 +823,7 @@ def test_a_sensor_that_states_nothing_leaves_the_threshold_fixed(rigs, config):
 
     sc = load_scene("line")
     rendered = RenderedSensor(sc, build_world(sc), np.random.default_rng(0))
-    assert getattr(rendered, "measurement_noise_px", None) is None
+    assert rendered.measurement_noise_px == sc.config.vision.stated_noise_px == 0.04
     case = _near_epipolar_line(rigs)
     true_rig, model_rig = rigs["rotated"]
     contours = image_contours(true_rig, case.contour.dense(5e-4), False)

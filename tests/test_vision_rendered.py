@@ -68,6 +68,20 @@ def test_contour_and_masks_on_rendered_scene(name):
         visible = near[iu[:, 1], iu[:, 0]]
         obs = extract_contour(img, closed_hint=scene.contour.closed, camera=cam.name)
         _assert_on_truth(obs, cam, scene, uv, visible)
+        # The error the vision states (vision.stated_noise_px, the pipeline's 1σ pooled over the
+        # shipped scenes) holds within a quarter on every shipped image: measured 0.02–0.048 px rms.
+        V = _inner_vertices(obs, scene)
+        rms = float(np.sqrt(np.mean(seg_dist(V, uv) ** 2)))
+        assert rms <= 1.25 * scene.config.vision.stated_noise_px, (cam.name, rms)
+
+
+def _inner_vertices(obs, scene) -> np.ndarray:
+    """The capture's vertices, an open contour's less a tube width at each end (its flat caps)."""
+    V = obs.pieces[0].vertices
+    if scene.contour.closed:
+        return V
+    s = np.r_[0, np.cumsum(np.linalg.norm(np.diff(V, axis=0), axis=1))]
+    return V[(s > obs.width_px) & (s < s[-1] - obs.width_px)]
 
 
 def _assert_on_truth(obs, cam, scene, uv, visible=None):

@@ -30,9 +30,10 @@ __all__ = ["Approach", "TargetEvidence", "TARGET_EVIDENCE_M", "TARGET_BAND_UNSTA
 #: the approach accepts at the set-points (``target_tolerance_m``, 0.1 mm) and 0.05 mm for
 #: G_q's depth scale.
 TARGET_EVIDENCE_M = 3.5e-4
-#: The images' cross-contour uncertainty where the sensor states no noise (the rendered
-#: vision) [px]: its measured contour and tip p95 at 1280×960 are 0.08 and 0.07 px
-#: (docs/results/vision.json), about 0.1 px together.
+#: The images' cross-contour uncertainty where the sensor states no noise [px]: the rendered
+#: vision's measured contour and tip p95 at 1280×960 are 0.08 and 0.07 px
+#: (docs/results/vision.json), about 0.1 px together (it now states its 1σ, 0.04 px: a band
+#: of 0.08 px).
 TARGET_BAND_UNSTATED_PX = 0.1
 #: Its floor where the sensor states its noise σ (the band is then 2σ) [px]: the ideal
 #: sensor's polylines are exact projections resampled every ~1 px, a few thousandths off.

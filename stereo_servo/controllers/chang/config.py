@@ -76,7 +76,7 @@ class ControllerConfig:
             plane bisecting the baseline; kept for comparison).
         min_conditioning: sine of the smallest angle between an image contour and the epipolar
             lines at which the epipolar match is trusted, in (0, 1), where the sensor does not
-            state its measurement noise (the rendered vision does not). Whatever the sensor
+            state its measurement noise (or states 0.05 px or more). Whatever the sensor
             states, it stays the approach's threshold and the base of the 2× that a zone's exit
             pair and the contact anchor need.
         min_conditioning_floor: where the sensor states its measurement noise σ [px]
