@@ -213,7 +213,7 @@ def resolution_table() -> str:
     d = _load("resolution.json")
     c = d["configs"]
     keys = [k for k in ("full_640", "roi_640", "roi_1280") if k in c]
-    names = list(c[keys[0]]["results"])
+    names = list(dict.fromkeys(n for k in keys for n in c[k]["results"]))  # a configuration may hold more scenes
 
     def cell(k, name, fn):
         m = c[k]["results"].get(name)

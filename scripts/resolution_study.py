@@ -89,13 +89,16 @@ def main(argv: list[str] | None = None) -> int:
            "machine": machine_info(), "overrides": args.set, "configs": {}}
     if args.merge and args.output.exists():
         old = json.loads(args.output.read_text())
-        doc["configs"] = {k: v for k, v in old["configs"].items() if k not in args.configs}
+        # each configuration kept names the run it came from (a record older than this names none)
+        doc["configs"] = {k: {"provenance": old.get("provenance"), **v} if "provenance" not in v else v
+                          for k, v in old["configs"].items() if k not in args.configs}
         doc["command"] = old["command"] + " ; " + doc["command"]
     t0 = time.time()
     for key in args.configs:
         title, ov = CONFIGS[key]
         lines = list(HEADER)
-        entry = doc["configs"][key] = {"title": title, "overrides": ov if isinstance(ov, list) else {}, "results": {}}
+        entry = doc["configs"][key] = {"title": title, "overrides": ov if isinstance(ov, list) else {}, "results": {},
+                                       "provenance": prov}
         print(f"\n{title}\n" + "\n".join(lines), flush=True)
         for name in args.scenes:
             scene_ov = ov if isinstance(ov, list) else ov(name)
