@@ -527,6 +527,29 @@ def test_an_open_contour_ending_in_a_tangency_zone_is_paired_to_its_end_points(r
     assert abs(float(ctrl.follower.state.sd[1]) - s2_end) < 2.0 * config.epsilon_px
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["exact", "rotated"])
+def test_a_zone_extrapolated_and_matched_again_is_judged_by_its_exit(rigs, config, model):
+    """Held-out family spline #2 (seed 1): near its end no pair is conditioned 0.4 (the exit
+    pair's requirement) within reach, so two zones carry the map's slope on
+    (``extrapolated``), and both are matched again a few pixels later. Their exits were within
+    0.2 mm and the tip within 0.11 mm, yet ``extrapolated`` alone made them unverified and the
+    episode said ``ambiguous`` on the tip following at p95 0.13 mm (exact) and 0.24 mm (20°):
+    two of the ablation's four false alarms. A zone matched again is judged by its exit jump,
+    which for a slope carried on is the drift it accumulated; one never matched again (an open
+    contour's last zone) stays unverified (the test above)."""
+    case = [c for c in make_family("spline", 3, rigs, seed=1) if c.index == 2 and c.model == model][0]
+    true_rig, model_rig = rigs[model]
+    ctrl = StereoServoController(model_rig, config=config)
+    run = simulate(true_rig, model_rig, case.contour, case.r0, controller=ctrl, duration_s=60.0, seed=case.index)
+    st = following_stats(case.contour, run.t, run.r, run.distance, run.s_contour)
+    zones = ctrl.tracker.judged_zones()
+    assert any(z.extrapolated and np.isfinite(z.exit_jump_px) for z in zones)  # the case still shows its trap
+    assert ctrl.tracker.open_zone() is None
+    assert run.final_status is Status.COMPLETED, ctrl.ambiguous_reason
+    assert st["p95_mm"] < 0.5 and st["coverage"] >= 0.99  # truly on C (ground truth)
+
+
 # --- rigs that no shipped scene uses (family.other_rigs; benchmarked by scripts/rig_family.py) ---
 def _other_case(rig: str, family: str, index: int, model: str, seed: int = 7):
     rigs = other_rigs(rig)

@@ -32,7 +32,7 @@ __all__ = ["FollowState", "Follower", "residual_offsets"]
 #: ``metrics.json``'s ``unverified``).
 UNVERIFIED_CAUSES = {
     "zone_unanchored": "tangency zones the pass began in (their entry never confirmed)",
-    "zone_extrapolated": "tangency zones with no well-conditioned pair in reach ahead",
+    "zone_extrapolated": "tangency zones with no well-conditioned pair in reach ahead, never matched again (an open contour's last zone)",
     "zone_evidence": "tangency zones whose exit jump or drift exceeded the verdict's MAX_EXIT_JUMP_MM, the tip's own images putting it off too, whose weak matches inside contradicted the map by as much, or where the tip's own images put it more than max_tip_deviation_mm off whatever the exit said",
     "zone_long": "tangency zones longer than controller.max_zone_fraction of the image (less any stretch only G_q called a tangency where the learnt geometry is trusted)",
     "zone_corner": "tangency zones that meet a corner of the contour's image (the map they interpolate is not smooth there)",
@@ -475,7 +475,7 @@ class Follower:
     def unverified_px(self, y: np.ndarray) -> float:
         """Image-1 arc length [px] followed without the images confirming the pairing.
 
-        ``"epipolar"`` pairing: the tangency zones that were extrapolated, are still open, began
+        ``"epipolar"`` pairing: the tangency zones that were extrapolated and never matched again, are still open, began
         at contact (entry unconfirmed), are longer than ``max_zone_fraction`` of the contour,
         meet a corner, or whose evidence (:attr:`~stereo_servo.pairing.Zone.evidence_px`,
         converted by G_q's depth per pixel of image-2 shift at the tip y) exceeds
@@ -548,7 +548,12 @@ class Follower:
         off = tip_mm > c.max_tip_deviation_mm or (contradicted and (inside or not z.tip_samples))
         if z.unanchored:
             key = "zone_unanchored"
-        elif z.extrapolated:
+        elif z.extrapolated and not math.isfinite(z.exit_jump_px):
+            # Carried on with nothing ahead to aim at, and never matched again: nothing checked
+            # it. One matched again has its exit jump, which for a slope carried on is the drift
+            # it accumulated, and is judged by it below (a held-out spline's two zones, extrapolated
+            # for want of a pair conditioned 0.4 ahead near its end, exited within 0.2 mm with the
+            # tip within 0.11 mm, and the episode said ``ambiguous``).
             key = "zone_extrapolated"
         elif not math.isfinite(z.evidence_px) or off:
             key = "zone_evidence"
