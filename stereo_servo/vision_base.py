@@ -337,10 +337,11 @@ DEFAULT_VISION_CONFIG = VisionConfig()
 #: ``render.capture_samples`` ≥ 4, the default): of the t = 0 contour images across the curve,
 #: and of the tip centre. Measured against the true projections by ``scripts/bench_vision.py``
 #: (docs/results/vision.json's ``contour_rms_px`` and ``tip_rms_px``) on every shipped scene: the
-#: contours' rms is 0.02 px on the lines, 0.03–0.05 px on the curves (through a lens too) and
-#: about the same at 640×480, the tip's 0.03–0.04 px. One image cannot measure it (that needs the
-#: truth), so the vision states the benchmark's figure: what the controller's matching threshold
-#: and target band follow (:func:`stereo_servo.pairing.matching_conditioning`).
+#: contours' rms is 0.015–0.044 px (0.035 pooled; the lines lowest, the knot and the lens
+#: highest; about the same at 640×480), the tip's 0.035–0.045 px (0.040 pooled). One image
+#: cannot measure it (that needs the truth), so the vision states the benchmark's figure: what
+#: the controller's matching threshold and target band follow
+#: (:func:`stereo_servo.pairing.matching_conditioning`).
 STATED_NOISE_PX = 0.04
 #: ... and without anti-aliasing (``samples`` < 4): the crisp edges' error is about 1.7× larger
 #: (the circle's contour rms 0.064 against 0.037 px).
