@@ -38,6 +38,41 @@ def test_the_paper_law_follows_the_circle_within_a_millimetre(name):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("name", ["line", "line_rotated"])
+def test_the_paper_law_follows_the_line_within_a_millimetre_to_its_end(name):
+    """The paper's figures 2-3: contact at about v_max, then along the line within 1 mm to the
+    end the traversal heads for (0.78 mm exact, 0.14 mm under the 20° model). The way back
+    across the visited half to the other frontier is not in those figures: the falsified
+    stretch leaves each image's nearest admissible point 30 mm away, and eq. 10 carries the tip
+    there on G_q's straight line, which under the 20° model bows 3.4 mm off C (``chang``
+    stays within 0.73 mm over the whole episode: docs/method.md)."""
+    sc, run, st = _run(name)
+    assert run.final_status is Status.COMPLETED and st["coverage"] >= 0.99, st
+    fol = np.flatnonzero(run.status == "following")
+    s = run.s_contour / sc.contour.length
+    i0 = fol[0]
+    heading = np.sign(s[i0 + 30] - s[i0])
+    i_end = i0 + int(np.argmax(heading * (s[i0:] - s[i0])))
+    assert min(s[i_end], 1.0 - s[i_end]) < 0.01  # the pass reached the line's end
+    assert 1e3 * run.distance[i0 : i_end + 1].max() < 1.0
+    speed = 1e3 * sc.contour.length * abs(s[i_end] - s[i0]) / (run.t[i_end] - run.t[i0])  # [mm/s]
+    assert 12.0 <= speed <= 30.0, speed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["line", "circle"])
+def test_the_paper_law_completes_the_rendered_line_and_circle(name):
+    """Rendered images, OpenCV segmentation and the dynamic UR5: the paper's law alone completes
+    the shipped line (p95 0.16 mm) and circle (0.86 mm) and stays within 1 mm."""
+    from stereo_servo.episode import run_episode
+
+    m = run_episode(name, overrides={"controller.kind": "chang_paper"}, video=False, figure=False).metrics
+    assert m["status"] == "completed", (m["status"], m.get("error"))
+    assert m["following_error_mm"]["p95"] < 1.0 and m["coverage"] >= 0.99, m["following_error_mm"]
+    assert m["false_completion"] is False
+
+
+@pytest.mark.slow
 def test_the_paper_law_fails_on_the_tilted_ellipse():
     """The trap the layers answer: the elongated ellipse hugs the epipolar planes, eq. 7's two
     nearest points stop corresponding, and the tip follows millimetres off C while both images
