@@ -192,13 +192,9 @@ def vision_table(name: str = "vision.json") -> str:
             "| scene | contour rms [px] | contour p95 [px] | contour max [px] | coverage | tip rms [px] | tip median [px] "
             "| tip p95 [px] | tip max [px] |",
             "|---|---|---|---|---|---|---|---|---|"]
-
-    def rms(a, key):  # a record older than the rms columns has none
-        return f"{a[key]:.3f}" if key in a else "–"
-
     for sc, a in d["accuracy"].items():
-        rows.append(f"| {sc} | {rms(a, 'contour_rms_px')} | {a['contour_p95_px']:.3f} | {a['contour_max_px']:.3f} | "
-                    f"{100 * a['coverage']:.1f}% | {rms(a, 'tip_rms_px')} | {a['tip_median_px']:.3f} | "
+        rows.append(f"| {sc} | {a['contour_rms_px']:.3f} | {a['contour_p95_px']:.3f} | {a['contour_max_px']:.3f} | "
+                    f"{100 * a['coverage']:.1f}% | {a['tip_rms_px']:.3f} | {a['tip_median_px']:.3f} | "
                     f"{a['tip_p95_px']:.3f} | {a['tip_max_px']:.3f} |")
     return "\n".join(rows)
 

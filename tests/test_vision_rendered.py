@@ -96,8 +96,7 @@ def _assert_on_truth(obs, cam, scene, uv, visible=None):
             ends = ends[::-1]
         bound = 0.2165 * obs.width_px + 0.3
         assert np.linalg.norm(V[0] - ends[0]) <= bound and np.linalg.norm(V[-1] - ends[1]) <= bound, (cam.name, V[[0, -1]], ends)
-        s = np.r_[0, np.cumsum(np.linalg.norm(np.diff(V, axis=0), axis=1))]
-        V = V[(s > obs.width_px) & (s < s[-1] - obs.width_px)]
+        V = _inner_vertices(obs, scene)
     assert seg_dist(V, uv).max() <= 0.5, cam.name
     assert evaluate(obs, uv, visible)[1] >= 0.98, cam.name
 
